@@ -1,0 +1,154 @@
+"""Bridge modal models.
+
+Contract (every modal model implements it, the integrator only sees these arrays):
+
+- ``omega``        (N,) natural circular frequencies [rad/s]
+- ``modal_mass``   (N,) generalised masses M_n [kg]
+- ``damping_ratio``(N,) modal damping ratios [-]
+- ``length``       total deck length [m]; x = 0 at the entry support
+- ``patch_average(xc, a)`` -> (phi, dphi, d2phi), each (T, N): the exact average of the
+  mode shapes over the patch [xc - a/2, xc + a/2] clipped to the deck, and its first and
+  second derivatives with respect to the patch centre xc [1/m, 1/m^2]. ``a = 0`` is point
+  contact (phi_n(xc) and its derivatives). Off the deck all three are zero.
+- ``shape(x)``      (P, N) mode shapes at output points (deflection w = shape @ q, downward +)
+- ``moment_shape(x)`` (P, N) so that the bending moment M = moment_shape @ q [N m],
+  sagging positive: M = -EI w'' with w downward positive.
+- ``static_deflection(x_obs, x_load)`` deflection at x_obs per unit downward point load at
+  x_load, from the exact static solution (not the mode series) [m/N].
+
+Displacements are positive downward (PHYSICS.md conventions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, parallel=True)
+def _sine_patch_kernel(xc, a, L, n_modes):
+    """Patch averages of sin(n pi x / L) and their xc-derivatives (closed form).
+
+    Uses the Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) so that only
+    four trig calls are needed per sample, whatever the mode count.
+    """
+    T = xc.shape[0]
+    phi = np.zeros((T, n_modes))
+    dphi = np.zeros((T, n_modes))
+    d2phi = np.zeros((T, n_modes))
+    k1 = np.pi / L
+    for t in prange(T):
+        x = xc[t]
+        if a <= 0.0:
+            if x < 0.0 or x > L:
+                continue
+            s1 = np.sin(k1 * x)
+            c1 = np.cos(k1 * x)
+            s_prev, s_cur = 0.0, s1
+            c_prev, c_cur = 1.0, c1
+            for n in range(n_modes):
+                k = k1 * (n + 1)
+                phi[t, n] = s_cur
+                dphi[t, n] = k * c_cur
+                d2phi[t, n] = -k * k * s_cur
+                s_prev, s_cur = s_cur, 2.0 * c1 * s_cur - s_prev
+                c_prev, c_cur = c_cur, 2.0 * c1 * c_cur - c_prev
+            continue
+        x1 = x - 0.5 * a
+        x2 = x + 0.5 * a
+        lo = max(x1, 0.0)
+        hi = min(x2, L)
+        if lo >= hi:
+            continue
+        # the ends that are clipped do not move with xc: their terms drop out of d/dxc
+        in_lo = 1.0 if x1 > 0.0 else 0.0
+        in_hi = 1.0 if x2 < L else 0.0
+        sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
+        sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
+        sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
+        sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
+        for n in range(n_modes):
+            k = k1 * (n + 1)
+            phi[t, n] = (cl_cur - ch_cur) / (k * a)
+            dphi[t, n] = (sh_cur - sl_cur) / a
+            d2phi[t, n] = k * (in_hi * ch_cur - in_lo * cl_cur) / a
+            sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
+            cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
+            sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
+            ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
+    return phi, dphi, d2phi
+
+
+@dataclass(frozen=True)
+class SimplySupportedBeam:
+    """Simply supported Euler-Bernoulli beam, closed-form modes phi_n = sin(n pi x / L).
+
+    span [m], flexural_rigidity EI [N m^2], mass_per_length m̄ [kg/m], damping_ratio ζ [-].
+    ω_n = (nπ/L)² √(EI/m̄), M_n = m̄ L / 2.
+    """
+
+    span: float
+    flexural_rigidity: float
+    mass_per_length: float
+    n_modes: int = 10
+    damping_ratio: float = 0.02
+
+    def __post_init__(self):
+        if not (self.span > 0 and self.flexural_rigidity > 0 and self.mass_per_length > 0):
+            raise ValueError("span, flexural_rigidity and mass_per_length must be positive")
+        if self.n_modes < 1:
+            raise ValueError("n_modes must be >= 1")
+
+    @property
+    def length(self) -> float:
+        return float(self.span)
+
+    @property
+    def wavenumbers(self) -> np.ndarray:
+        return np.arange(1, self.n_modes + 1) * np.pi / self.span
+
+    @property
+    def omega(self) -> np.ndarray:
+        return self.wavenumbers**2 * np.sqrt(self.flexural_rigidity / self.mass_per_length)
+
+    @property
+    def modal_mass(self) -> np.ndarray:
+        return np.full(self.n_modes, 0.5 * self.mass_per_length * self.span)
+
+    @property
+    def damping_ratios(self) -> np.ndarray:
+        return np.full(self.n_modes, float(self.damping_ratio))
+
+    def patch_average(self, xc, a: float):
+        xc = np.ascontiguousarray(xc, dtype=np.float64)
+        return _sine_patch_kernel(xc, float(a), float(self.span), int(self.n_modes))
+
+    def shape(self, x) -> np.ndarray:
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        inside = (x >= 0) & (x <= self.span)
+        return np.sin(np.outer(x, self.wavenumbers)) * inside[:, None]
+
+    def moment_shape(self, x) -> np.ndarray:
+        # M = -EI w'' = EI Σ (nπ/L)² sin(nπx/L) q_n  (sagging positive, w downward)
+        return self.flexural_rigidity * self.shape(x) * self.wavenumbers[None, :] ** 2
+
+    def static_deflection(self, x_obs, x_load) -> np.ndarray:
+        """Exact deflection at x_obs per unit point load at x_load [m/N] (broadcasting).
+
+        For a ≤ b (a = smaller of the two positions, b = larger):
+        w = P a (L - b) (2 L b - b² - a²) / (6 EI L).  At x_obs = L/2 and x ≤ L/2 this is
+        P x (3L² - 4x²) / (48 EI).
+        """
+        L, EI = self.span, self.flexural_rigidity
+        xo = np.asarray(x_obs, dtype=float)
+        xl = np.asarray(x_load, dtype=float)
+        a_ = np.minimum(xo, xl)
+        b_ = np.maximum(xo, xl)
+        w = a_ * (L - b_) * (2 * L * b_ - b_**2 - a_**2) / (6 * EI * L)
+        on = (xl >= 0) & (xl <= L) & (xo >= 0) & (xo <= L)
+        return np.where(on, w, 0.0)
+
+    def default_output_points(self) -> np.ndarray:
+        return np.array([0.5 * self.span])

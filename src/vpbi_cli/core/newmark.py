@@ -1,0 +1,334 @@
+"""Batched Newmark-β integration of coupled vehicle-pavement-bridge systems.
+
+State per scenario: vehicle DOFs u_v (nv, downward, absolute) and modal coordinates q (nb).
+The coupled effective matrix of each step, S = M + γΔt C + βΔt² K, is a constant vehicle
+block S_vv, a constant diagonal modal block D, and one low-rank term per contact (PHYSICS.md
+"Coupled equations"). Writing the contact force of contact i as
+
+    F_i = F̃_i + α_i ü_{j(i)} - V_iᵀ q̈          (F̃_i from the Newmark predictors)
+
+and z_i = V_iᵀ q̈, the bridge block is eliminated exactly (a Schur complement on the few
+vehicle/contact unknowns):
+
+    S_vv ü_v - E z              = r̃_v - E F̃
+    (I + G) z - G A Eᵀ ü_v      = h + G F̃,   G_ki = V_kᵀ D⁻¹ Φ_i,  h_k = V_kᵀ D⁻¹ r̃_b
+    q̈ = D⁻¹ (r̃_b + Σ_i Φ_i F_i)
+
+so a step costs O(nc·nb + (nv+nc)³) instead of a dense (nv+nb)³ factorisation.
+
+Spring contact (pavement k_p, c_p on DOF j):  F̃ = k(ũ_j - Φ·q̃ + r̄) + c(u̇̃_j - Φ·q̇̃ - Φ'·q̃ + v r̄'),
+   α = γΔt c + βΔt² k,  V = α Φ + βΔt² c Φ'.
+Rigid contact (mass m on the deck, constant force W):
+   F̃ = W + m(v² r̄'' - 2 Φ'·q̇̃ - Φ''·q̃),  α = 0,  V = m(Φ + 2γΔt Φ' + βΔt² Φ'').
+Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along the moving patch).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_SINGULAR = 2
+STATUS_BLOWUP = 3
+STATUS_MESSAGES = {
+    STATUS_OK: "ok",
+    STATUS_NONFINITE: "non-finite response (NaN/inf): the integration broke down; "
+                      "reduce dt or check the parameters",
+    STATUS_SINGULAR: "singular coupled system matrix: check masses and stiffnesses",
+    STATUS_BLOWUP: "response blew up (displacements > 1 km): the integration is unstable; "
+                   "reduce dt or use gamma = 0.5, beta = 0.25",
+}
+BLOWUP_LIMIT = 1e3  # m: a displacement sum beyond this is an unstable integration
+
+
+@njit(cache=True)
+def _solve_small(A, b, n):
+    """Gaussian elimination with partial pivoting on the leading n×n block (in place)."""
+    for col in range(n):
+        piv = col
+        best = abs(A[col, col])
+        for r in range(col + 1, n):
+            if abs(A[r, col]) > best:
+                best = abs(A[r, col])
+                piv = r
+        if best == 0.0 or not np.isfinite(best):
+            return False
+        if piv != col:
+            for c in range(n):
+                tmp = A[col, c]
+                A[col, c] = A[piv, c]
+                A[piv, c] = tmp
+            tmp = b[col]
+            b[col] = b[piv]
+            b[piv] = tmp
+        inv = 1.0 / A[col, col]
+        for r in range(col + 1, n):
+            fac = A[r, col] * inv
+            if fac != 0.0:
+                for c in range(col + 1, n):
+                    A[r, c] -= fac * A[col, c]
+                b[r] -= fac * b[col]
+    for r in range(n - 1, -1, -1):
+        acc = b[r]
+        for c in range(r + 1, n):
+            acc -= A[r, c] * b[c]
+        b[r] = acc / A[r, r]
+    return True
+
+
+@njit(cache=True)
+def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
+            Lout, NO, NL, NC, stats, hist, hrow, write, lin_buf):
+    ch = 0
+    # bridge: deflection, acceleration, moment at the output points
+    for p in range(no):
+        w = 0.0
+        acc = 0.0
+        mom = 0.0
+        for n in range(nb):
+            w += obs_w[s, p, n] * q[n]
+            acc += obs_w[s, p, n] * qdd[n]
+            mom += obs_m[s, p, n] * q[n]
+        _stat(stats, s, p, w, t, hist, hrow, write)
+        _stat(stats, s, NO + p, acc, t, hist, hrow, write)
+        _stat(stats, s, 2 * NO + p, mom, t, hist, hrow, write)
+    # vehicle outputs: rows over [u, u̇, ü, F, d, d̈]
+    base = 3 * NO
+    for r in range(nl):
+        val = 0.0
+        for j in range(nv):
+            val += Lout[s, r, j] * u_v[j]
+            val += Lout[s, r, nv + j] * v_v[j]
+            val += Lout[s, r, 2 * nv + j] * a_v[j]
+        for i in range(nc):
+            val += Lout[s, r, 3 * nv + i] * F[i]
+            val += Lout[s, r, 3 * nv + nc + i] * d[i]
+            val += Lout[s, r, 3 * nv + 2 * nc + i] * dd[i]
+        _stat(stats, s, base + r, val, t, hist, hrow, write)
+    base += NL
+    for i in range(nc):
+        _stat(stats, s, base + i, F[i], t, hist, hrow, write)
+        _stat(stats, s, base + NC + i, d[i], t, hist, hrow, write)
+    return ch
+
+
+@njit(cache=True)
+def _stat(stats, s, c, val, t, hist, hrow, write):
+    if val > stats[s, c, 0]:
+        stats[s, c, 0] = val
+        stats[s, c, 2] = t
+    if val < stats[s, c, 1]:
+        stats[s, c, 1] = val
+        stats[s, c, 3] = t
+    if write:
+        hist[hrow, c] = val
+
+
+@njit(cache=True, parallel=True)
+def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
+                   nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
+                   Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
+                   ckind, cdof, ck, cc, cm, cw,
+                   PHI, DPHI, D2PHI, RB, DRB, D2RB,
+                   u0, a0, obs_w, obs_m, Lout, record,
+                   stats, hist, status, last_step):
+    """Integrate every scenario of the batch; see the module docstring for the algebra.
+
+    Ragged per-step inputs (PHI ... D2RB) hold n_steps+1 samples per scenario starting at
+    step_off[s]; per-scenario padded inputs are sliced to that scenario's sizes.
+    Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step, hist rows at every
+    ``decim``-th step from hist_off[s] (when record[s]), status[s] and last_step[s].
+    """
+    S = step_off.shape[0] - 1
+    NO = obs_w.shape[1]
+    NL = Lout.shape[1]
+    NC = ckind.shape[1]
+    NVmax = Mv.shape[1]
+    for s in prange(S):
+        nv = nv_arr[s]
+        nb = nb_arr[s]
+        nc = nc_arr[s]
+        no = no_arr[s]
+        nl = nl_arr[s]
+        h = dt[s]
+        g = gamma[s]
+        b = beta[s]
+        k0 = step_off[s]
+        nsteps = step_off[s + 1] - k0 - 1
+        n_small = nv + nc
+        u_v = u0[s, :nv].copy()
+        v_v = np.zeros(nv)
+        a_v = a0[s, :nv].copy()
+        ut_v = np.zeros(nv)
+        vt_v = np.zeros(nv)
+        rv = np.zeros(nv)
+        q = np.zeros(nb)
+        qd = np.zeros(nb)
+        qdd = np.zeros(nb)
+        qt = np.zeros(nb)
+        qdt = np.zeros(nb)
+        rb = np.zeros(nb)
+        Dinv = np.empty(nb)
+        for n in range(nb):
+            Dinv[n] = 1.0 / (Mb[s, n] + g * h * Cb[s, n] + b * h * h * Kb[s, n])
+        V = np.zeros((nc, nb))
+        Ft = np.zeros(nc)
+        alpha = np.zeros(nc)
+        hk = np.zeros(nc)
+        F = np.zeros(nc)
+        d = np.zeros(nc)
+        dd = np.zeros(nc)
+        A = np.zeros((n_small, n_small))
+        x = np.zeros(n_small)
+        lin_buf = np.zeros(1)
+        # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
+        for i in range(nc):
+            if ckind[s, i] == 0:
+                j = cdof[s, i]
+                d[i] = u_v[j] + RB[k0, i]
+                dd[i] = a_v[j]
+                F[i] = ck[s, i] * d[i] + cc[s, i] * (v_v[j] + DRB[k0, i])
+            else:
+                d[i] = -RB[k0, i]
+                dd[i] = -D2RB[k0, i]
+                F[i] = cw[s, i] - cm[s, i] * dd[i]
+        for c in range(stats.shape[1]):
+            stats[s, c, 0] = -np.inf
+            stats[s, c, 1] = np.inf
+        hbase = hist_off[s]
+        _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
+                Lout, NO, NL, NC, stats, hist, hbase, record[s], lin_buf)
+        st = 0
+        done = 0
+        for k in range(1, nsteps + 1):
+            idx = k0 + k
+            c1 = (0.5 - b) * h * h
+            c2 = (1.0 - g) * h
+            for j in range(nv):
+                ut_v[j] = u_v[j] + h * v_v[j] + c1 * a_v[j]
+                vt_v[j] = v_v[j] + c2 * a_v[j]
+            for n in range(nb):
+                qt[n] = q[n] + h * qd[n] + c1 * qdd[n]
+                qdt[n] = qd[n] + c2 * qdd[n]
+                rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n]
+            for j in range(nv):
+                acc = fv[s, j]
+                for m in range(nv):
+                    acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
+                rv[j] = acc
+            # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b
+            for i in range(nc):
+                w = 0.0
+                wd = 0.0
+                p1 = 0.0
+                p2 = 0.0
+                for n in range(nb):
+                    w += PHI[idx, i, n] * qt[n]
+                    wd += PHI[idx, i, n] * qdt[n] + DPHI[idx, i, n] * qt[n]
+                    p1 += DPHI[idx, i, n] * qdt[n]
+                    p2 += D2PHI[idx, i, n] * qt[n]
+                if ckind[s, i] == 0:
+                    j = cdof[s, i]
+                    kk = ck[s, i]
+                    cd = cc[s, i]
+                    Ft[i] = kk * (ut_v[j] - w + RB[idx, i]) + cd * (vt_v[j] - wd + DRB[idx, i])
+                    alpha[i] = g * h * cd + b * h * h * kk
+                    for n in range(nb):
+                        V[i, n] = alpha[i] * PHI[idx, i, n] + b * h * h * cd * DPHI[idx, i, n]
+                else:
+                    mm = cm[s, i]
+                    Ft[i] = cw[s, i] + mm * (D2RB[idx, i] - 2.0 * p1 - p2)
+                    alpha[i] = 0.0
+                    for n in range(nb):
+                        V[i, n] = mm * (PHI[idx, i, n] + 2.0 * g * h * DPHI[idx, i, n]
+                                        + b * h * h * D2PHI[idx, i, n])
+                acc = 0.0
+                for n in range(nb):
+                    acc += V[i, n] * Dinv[n] * rb[n]
+                hk[i] = acc
+            # assemble the small (nv + nc) system
+            for r in range(n_small):
+                for c in range(n_small):
+                    A[r, c] = 0.0
+            for r in range(nv):
+                for c in range(nv):
+                    A[r, c] = Svv[s, r, c]
+                x[r] = rv[r]
+            for i in range(nc):
+                x[nv + i] = hk[i]
+                A[nv + i, nv + i] = 1.0
+            for kc in range(nc):
+                for i in range(nc):
+                    gki = 0.0
+                    for n in range(nb):
+                        gki += V[kc, n] * Dinv[n] * PHI[idx, i, n]
+                    A[nv + kc, nv + i] += gki
+                    x[nv + kc] += gki * Ft[i]
+                    if ckind[s, i] == 0:
+                        A[nv + kc, cdof[s, i]] -= gki * alpha[i]
+            for i in range(nc):
+                if ckind[s, i] == 0:
+                    j = cdof[s, i]
+                    A[j, nv + i] -= 1.0
+                    x[j] -= Ft[i]
+            if n_small > 0:
+                if not _solve_small(A, x, n_small):
+                    st = 2
+                    break
+            for j in range(nv):
+                a_v[j] = x[j]
+            for i in range(nc):
+                F[i] = Ft[i] - x[nv + i]
+                if ckind[s, i] == 0:
+                    F[i] += alpha[i] * a_v[cdof[s, i]]
+            for n in range(nb):
+                acc = rb[n]
+                for i in range(nc):
+                    acc += PHI[idx, i, n] * F[i]
+                qdd[n] = Dinv[n] * acc
+            # Newmark correctors
+            bh2 = b * h * h
+            gh = g * h
+            for j in range(nv):
+                u_v[j] = ut_v[j] + bh2 * a_v[j]
+                v_v[j] = vt_v[j] + gh * a_v[j]
+            big = 0.0
+            fin = 0.0
+            for n in range(nb):
+                q[n] = qt[n] + bh2 * qdd[n]
+                qd[n] = qdt[n] + gh * qdd[n]
+                big += abs(q[n])
+                fin += qdd[n]
+            for j in range(nv):
+                big += abs(u_v[j])
+                fin += a_v[j]
+            # contact kinematics at the new step
+            for i in range(nc):
+                w = 0.0
+                wdd = 0.0
+                for n in range(nb):
+                    w += PHI[idx, i, n] * q[n]
+                    wdd += (PHI[idx, i, n] * qdd[n] + 2.0 * DPHI[idx, i, n] * qd[n]
+                            + D2PHI[idx, i, n] * q[n])
+                if ckind[s, i] == 0:
+                    j = cdof[s, i]
+                    d[i] = u_v[j] - w + RB[idx, i]
+                    dd[i] = a_v[j]
+                else:
+                    d[i] = w - RB[idx, i]
+                    dd[i] = wdd - D2RB[idx, i]
+                fin += F[i]
+            if not (np.isfinite(big) and np.isfinite(fin)):
+                st = 1
+                break
+            if big > BLOWUP_LIMIT:
+                st = 3
+                break
+            write = record[s] and (k % decim[s] == 0)
+            _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
+                    obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, lin_buf)
+            done = k
+        status[s] = st
+        last_step[s] = done

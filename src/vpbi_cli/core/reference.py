@@ -1,0 +1,121 @@
+"""Plain dense reference integrator (one scenario, full matrices, np.linalg.solve per step).
+
+Assembles M, C, K, f of PHYSICS.md "Coupled equations" literally at every step and solves the
+Newmark effective system densely. It is slow on purpose: it is the yardstick that the
+structured batched kernel is checked against (tests) and timed against (benchmarks).
+Returns the same quantities as the kernel for the first output point: deflection history and
+the contact forces, plus the full state history.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .solver import Scenario, _initial_state
+from .vehicles import SPRING
+
+
+def assemble(sc: Scenario, t: float):
+    """Full (M, C, K, f) at time t [s], DOF order [vehicle DOFs, q_1..q_N]."""
+    veh, br = sc.vehicle, sc.bridge
+    nv, nb = veh.n_dof, br.omega.size
+    n = nv + nb
+    xs = sc.contact_positions(np.array([t]))[0]
+    M = np.zeros((n, n))
+    C = np.zeros((n, n))
+    K = np.zeros((n, n))
+    f = np.zeros(n)
+    M[:nv, :nv] = veh.mass
+    C[:nv, :nv] = veh.damping
+    K[:nv, :nv] = veh.stiffness
+    f[:nv] = veh.gravity_load
+    mn, om = br.modal_mass, br.omega
+    b = slice(nv, n)
+    M[b, b] += np.diag(mn)
+    C[b, b] += np.diag(2 * br.damping_ratios * om * mn)
+    K[b, b] += np.diag(om**2 * mn)
+    v = sc.speed
+    for i, c in enumerate(veh.contacts):
+        p, dp, d2p = (arr[0] for arr in br.patch_average(np.array([xs[i]]), c.length))
+        Phi, Phi1, Phi2 = p, v * dp, v * v * d2p
+        if sc.profile is not None:
+            r, dr, d2r = (np.atleast_1d(a)[0] for a in sc.profile.patch_average(
+                np.array([xs[i]]), c.length))
+        else:
+            r = dr = d2r = 0.0
+        if c.kind == SPRING:
+            j = c.dof
+            e = np.zeros(nv)
+            e[j] = 1.0
+            kp, cp = c.stiffness, c.damping
+            # C += c_p [[e eᵀ, -e Φᵀ], [-Φ eᵀ, Φ Φᵀ]]
+            C[:nv, :nv] += cp * np.outer(e, e)
+            C[:nv, b] -= cp * np.outer(e, Phi)
+            C[b, :nv] -= cp * np.outer(Phi, e)
+            C[b, b] += cp * np.outer(Phi, Phi)
+            # K += k_p [[e eᵀ, -e Φᵀ], [-Φ eᵀ, Φ Φᵀ]] + c_p [[0, -e Φ'ᵀ], [0, Φ Φ'ᵀ]]
+            K[:nv, :nv] += kp * np.outer(e, e)
+            K[:nv, b] -= kp * np.outer(e, Phi) + cp * np.outer(e, Phi1)
+            K[b, :nv] -= kp * np.outer(Phi, e)
+            K[b, b] += kp * np.outer(Phi, Phi) + cp * np.outer(Phi, Phi1)
+            force = kp * r + cp * v * dr
+            f[j] -= force
+            f[b] += Phi * force
+        else:
+            m = c.mass
+            # mass riding on the deck: ÿ = Φ·q̈ + 2Φ'·q̇ + Φ''·q - v² r̄''
+            M[b, b] += m * np.outer(Phi, Phi)
+            C[b, b] += 2 * m * np.outer(Phi, Phi1)
+            K[b, b] += m * np.outer(Phi, Phi2)
+            f[b] += Phi * (c.weight + m * v * v * d2r)
+    return M, C, K, f
+
+
+def integrate_dense(sc: Scenario):
+    """Newmark-β with full matrices; returns dict of t, u (T, n), a (T, n)."""
+    veh = sc.vehicle
+    nv, nb = veh.n_dof, sc.bridge.omega.size
+    n = nv + nb
+    h, g, be = sc.dt, sc.gamma, sc.beta
+    N = sc.n_steps
+    u = np.zeros(n)
+    u[:nv] = initial_vehicle_state(sc)
+    vel = np.zeros(n)
+    acc = np.zeros(n)
+    U = np.zeros((N + 1, n))
+    A = np.zeros((N + 1, n))
+    U[0] = u
+    for k in range(1, N + 1):
+        M, C, K, f = assemble(sc, k * h)
+        ut = u + h * vel + (0.5 - be) * h * h * acc
+        vt = vel + (1 - g) * h * acc
+        S = M + g * h * C + be * h * h * K
+        acc = np.linalg.solve(S, f - C @ vt - K @ ut)
+        u = ut + be * h * h * acc
+        vel = vt + g * h * acc
+        U[k] = u
+        A[k] = acc
+    return {"t": np.arange(N + 1) * h, "u": U, "a": A, "nv": nv}
+
+
+def initial_vehicle_state(sc: Scenario) -> np.ndarray:
+    """Vehicle displacements of the quasi-static start (as the kernel's start)."""
+    veh = sc.vehicle
+    rb0, drb0 = [], []
+    xs0 = sc.contact_positions(np.array([0.0]))[0]
+    for i, c in enumerate(veh.contacts):
+        if sc.profile is not None:
+            r, dr, _ = sc.profile.patch_average(np.array([xs0[i]]), c.length)
+            rb0.append(float(np.atleast_1d(r)[0]))
+            drb0.append(sc.speed * float(np.atleast_1d(dr)[0]))
+        else:
+            rb0.append(0.0)
+            drb0.append(0.0)
+    return _initial_state(veh, np.array(rb0), np.array(drb0))[0]
+
+
+def midspan_peak_dense(sc: Scenario) -> float:
+    out = integrate_dense(sc)
+    nv = out["nv"]
+    w = out["u"][:, nv:] @ sc.bridge.shape(np.array([0.5 * sc.bridge.length]))[0]
+    return float(w.max())

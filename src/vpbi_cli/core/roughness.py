@@ -1,0 +1,157 @@
+"""Road profiles: ISO 8608 random profiles and user (x, elevation) samples.
+
+Elevation r(x) is positive UPWARD (a bump); x in metres along the deck (0 at the entry
+support). Every profile is represented as a piecewise-linear function through samples, and
+the tyre patch sees its exact patch average r̄(xc) = (1/a) ∫ r over [xc - a/2, xc + a/2].
+
+ISO 8608 (GB/T 7031 has the same class values): one-sided displacement PSD
+G_d(n) = G_d(n0) (n / n0)^-w, n0 = 0.1 cycle/m, w = 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+N0 = 0.1  # reference spatial frequency [cycle/m]
+
+# geometric-mean G_d(n0) of each class [m^3] (ISO 8608 Table; class bounds are x1/2 and x2)
+ISO8608_GD0 = {
+    "A": 16e-6,
+    "B": 64e-6,
+    "C": 256e-6,
+    "D": 1024e-6,
+    "E": 4096e-6,
+    "F": 16384e-6,
+    "G": 65536e-6,
+    "H": 262144e-6,
+}
+
+
+def iso8608_psd(n, road_class: str, waviness: float = 2.0) -> np.ndarray:
+    """One-sided displacement PSD G_d(n) [m^3] of an ISO 8608 class at n [cycle/m]."""
+    gd0 = ISO8608_GD0[road_class.upper()]
+    return gd0 * (np.asarray(n, dtype=float) / N0) ** (-waviness)
+
+
+def iso8608_variance(road_class: str, n_min: float, n_max: float) -> float:
+    """∫ G_d dn over [n_min, n_max] for w = 2: G_d(n0) n0² (1/n_min - 1/n_max) [m^2]."""
+    return ISO8608_GD0[road_class.upper()] * N0**2 * (1.0 / n_min - 1.0 / n_max)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Piecewise-linear road profile through samples (x [m] increasing, r [m], up +).
+
+    Outside the sampled range the end values are held (flat continuation).
+    """
+
+    x: np.ndarray
+    r: np.ndarray
+
+    def __post_init__(self):
+        x = np.asarray(self.x, dtype=float)
+        r = np.asarray(self.r, dtype=float)
+        if x.ndim != 1 or x.shape != r.shape or x.size < 2:
+            raise ValueError("profile needs matching 1-D x and r arrays with at least 2 samples")
+        if np.any(np.diff(x) <= 0):
+            raise ValueError("profile x must be strictly increasing")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r))):
+            raise ValueError("profile contains non-finite values")
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "r", r)
+        slope = np.diff(r) / np.diff(x)
+        object.__setattr__(self, "_slope", slope)
+        # cumulative integral at the samples (trapezoid is exact for a linear interpolant)
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(x))])
+        object.__setattr__(self, "_cum", cum)
+
+    def _segment(self, xq):
+        i = np.searchsorted(self.x, xq, side="right") - 1
+        return np.clip(i, 0, self.x.size - 2)
+
+    def value(self, xq) -> np.ndarray:
+        return np.interp(xq, self.x, self.r)
+
+    def slope(self, xq) -> np.ndarray:
+        xq = np.asarray(xq, dtype=float)
+        s = self._slope[self._segment(xq)]
+        return np.where((xq < self.x[0]) | (xq > self.x[-1]), 0.0, s)
+
+    def integral(self, xq) -> np.ndarray:
+        """∫_{x[0]}^{xq} r dx, exact for the piecewise-linear interpolant (held ends)."""
+        xq = np.asarray(xq, dtype=float)
+        xc = np.clip(xq, self.x[0], self.x[-1])
+        i = self._segment(xc)
+        s = xc - self.x[i]
+        val = self._cum[i] + self.r[i] * s + 0.5 * self._slope[i] * s**2
+        val = val + np.where(xq < self.x[0], (xq - self.x[0]) * self.r[0], 0.0)
+        val = val + np.where(xq > self.x[-1], (xq - self.x[-1]) * self.r[-1], 0.0)
+        return val
+
+    def patch_average(self, xc, a: float):
+        """(r̄, dr̄/dxc, d²r̄/dxc²) of the patch of length a centred at xc.
+
+        a = 0 is point contact: (r, r', 0); the kinks of a piecewise-linear profile carry
+        curvature only as deltas, which are left out (documented limitation for moving_mass).
+        """
+        xc = np.asarray(xc, dtype=float)
+        if a <= 0.0:
+            return self.value(xc), self.slope(xc), np.zeros_like(xc)
+        x1, x2 = xc - 0.5 * a, xc + 0.5 * a
+        rbar = (self.integral(x2) - self.integral(x1)) / a
+        d1 = (self.value(x2) - self.value(x1)) / a
+        d2 = (self.slope(x2) - self.slope(x1)) / a
+        return rbar, d1, d2
+
+
+def iso8608_profile(
+    road_class: str,
+    seed: int,
+    x_start: float,
+    x_end: float,
+    n_min: float = 0.01,
+    n_max: float = 10.0,
+    samples_per_wavelength: int = 16,
+) -> Profile:
+    """ISO 8608 profile by random-phase harmonic superposition, sampled on [x_start, x_end].
+
+    r(x) = Σ_i sqrt(2 G_d(n_i) Δn) cos(2π n_i x + θ_i), θ_i ~ U[0, 2π) from
+    numpy.random.default_rng(seed), with n_i = i Δn in [n_min, n_max] and Δn = n_min / 2^m
+    (the smallest m whose period 1/Δn covers the requested range). The profile is anchored
+    at x = 0, so the same seed gives the same road over [x_start, x_end] whatever the span.
+    The sum is evaluated exactly at the samples with one inverse FFT.
+    """
+    if road_class.upper() not in ISO8608_GD0:
+        raise ValueError(f"unknown roughness class {road_class!r}; allowed: A..H")
+    if not (0 < n_min < n_max):
+        raise ValueError("need 0 < n_min < n_max")
+    length = x_end - x_start
+    m = 0
+    while (2**m) / n_min < length:
+        m += 1
+    period = (2**m) / n_min
+    dn = 1.0 / period
+    i_lo = int(np.ceil(n_min / dn - 1e-9))
+    i_hi = int(np.floor(n_max / dn + 1e-9))
+    idx = np.arange(i_lo, i_hi + 1)
+    n_i = idx * dn
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.0, 2.0 * np.pi, idx.size)
+    amp = np.sqrt(2.0 * iso8608_psd(n_i, road_class) * dn)
+    n_fft = 1
+    while n_fft < samples_per_wavelength * n_max * period:
+        n_fft *= 2
+    spec = np.zeros(n_fft, dtype=complex)
+    spec[idx] = amp * np.exp(1j * theta)
+    r_grid = np.real(np.fft.ifft(spec)) * n_fft  # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}
+    dx = period / n_fft
+    k0 = int(np.floor(x_start / dx))
+    k1 = int(np.ceil(x_end / dx))
+    k = np.arange(k0, k1 + 1)
+    return Profile(k * dx, r_grid[np.mod(k, n_fft)])
+
+
+def smooth_profile(x_start: float, x_end: float) -> Profile:
+    return Profile(np.array([x_start, x_end]), np.zeros(2))

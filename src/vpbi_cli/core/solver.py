@@ -1,0 +1,274 @@
+"""Scenarios in, responses out: builds the batched arrays and calls the Newmark kernel.
+
+Kinematics (PHYSICS.md "Time integration"): at t = 0 the front of the leading patch is at
+x = -approach_length, so the leading contact point is at x0 = -approach - a0/2; contact i is
+``offset_i`` behind it, x_i(t) = x0 + v t - offset_i (v > 0, travel in +x). The run ends
+when the rear of the last patch has left the deck, plus ``free_vibration`` seconds. The
+vehicle starts in (quasi-)static equilibrium on the approach; the bridge at rest, unloaded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import newmark as nm
+from .roughness import Profile
+from .vehicles import RIGID, SPRING, Vehicle
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One grid point. Units SI: speed [m/s], dt [s], lengths [m]."""
+
+    bridge: object
+    vehicle: Vehicle
+    speed: float
+    profile: Profile | None = None
+    dt: float = 1e-3
+    gamma: float = 0.5
+    beta: float = 0.25
+    approach_length: float = 0.0
+    free_vibration: float = 0.0
+    output_points: tuple | None = None
+    output_labels: tuple | None = None
+    record_history: bool = True
+    decimate: int = 1
+
+    def __post_init__(self):
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise ValueError(f"speed must be positive, got {self.speed}")
+        if not (self.dt > 0):
+            raise ValueError("dt must be positive")
+        if self.approach_length < 0 or self.free_vibration < 0:
+            raise ValueError("approach_length and free_vibration must be >= 0")
+        if self.decimate < 1:
+            raise ValueError("decimate must be >= 1")
+
+    @property
+    def x0(self) -> float:
+        a0 = self.vehicle.contacts[0].length
+        return -self.approach_length - 0.5 * a0
+
+    @property
+    def exit_time(self) -> float:
+        """Time at which the rear of the last patch leaves the deck [s]."""
+        L = self.bridge.length
+        return max((L + 0.5 * c.length + c.offset - self.x0) / self.speed
+                   for c in self.vehicle.contacts)
+
+    @property
+    def n_steps(self) -> int:
+        return int(math.ceil(self.exit_time / self.dt - 1e-9)) + int(
+            math.ceil(self.free_vibration / self.dt - 1e-9))
+
+    def contact_positions(self, t) -> np.ndarray:
+        """(T, nc) centre of each contact patch at times t [m]."""
+        offs = np.array([c.offset for c in self.vehicle.contacts])
+        return self.x0 + self.speed * np.asarray(t)[:, None] - offs[None, :]
+
+    def x_range(self) -> tuple[float, float]:
+        """Span of x that any patch touches during the run (for generating profiles)."""
+        t_end = self.n_steps * self.dt
+        lo = min(self.x0 - c.offset - 0.5 * c.length for c in self.vehicle.contacts)
+        hi = self.x0 + self.speed * t_end + 0.5 * self.vehicle.contacts[0].length
+        return lo, hi
+
+    def points(self):
+        pts = self.output_points
+        if pts is None:
+            pts = tuple(float(p) for p in self.bridge.default_output_points())
+        labels = self.output_labels
+        if labels is None:
+            L = self.bridge.length
+            labels = tuple("midspan" if abs(p - 0.5 * L) < 1e-9 * L else f"x{p:g}" for p in pts)
+        return np.asarray(pts, dtype=float), labels
+
+
+@dataclass
+class ScenarioResult:
+    status: int
+    message: str
+    channels: list
+    stats: np.ndarray  # (n_channels, 4): max, min, t_max, t_min
+    steps: int
+    history: dict | None = None  # name -> array; includes 't' and 'x'
+    peaks: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == nm.STATUS_OK
+
+    def stat(self, name):
+        return self.stats[self.channels.index(name)]
+
+
+def _initial_state(veh: Vehicle, rb0, drb0):
+    """Quasi-static equilibrium at t = 0 on the approach (zero velocities and accelerations).
+
+    (K + Σ k_i e eᵀ) u0 = f - Σ e (k_i r̄_i + c_i v r̄'_i): the damper term keeps a massless
+    contact plate in balance at t = 0 on a sloping profile (no start-up kick).
+    """
+    nv = veh.n_dof
+    if nv == 0:
+        return np.zeros(0), np.zeros(0)
+    K = veh.stiffness.copy()
+    f = veh.gravity_load.copy()
+    for i, c in enumerate(veh.contacts):
+        if c.kind == SPRING:
+            K[c.dof, c.dof] += c.stiffness
+            f[c.dof] -= c.stiffness * rb0[i] + c.damping * drb0[i]
+    return np.linalg.solve(K, f), np.zeros(nv)
+
+
+def solve(scenarios):
+    """Solve a batch of scenarios; returns one ScenarioResult per scenario (same order)."""
+    scenarios = list(scenarios)
+    S = len(scenarios)
+    if S == 0:
+        return []
+    nv = np.array([sc.vehicle.n_dof for sc in scenarios], dtype=np.int64)
+    nb = np.array([sc.bridge.omega.size for sc in scenarios], dtype=np.int64)
+    nc = np.array([sc.vehicle.n_contacts for sc in scenarios], dtype=np.int64)
+    pts = [sc.points() for sc in scenarios]
+    no = np.array([p[0].size for p in pts], dtype=np.int64)
+    nl = np.array([len(sc.vehicle.outputs) for sc in scenarios], dtype=np.int64)
+    NV, NB, NC, NO, NL = (max(int(a.max()), 1) for a in (nv, nb, nc, no, nl))
+    steps = np.array([sc.n_steps for sc in scenarios], dtype=np.int64)
+    step_off = np.zeros(S + 1, dtype=np.int64)
+    step_off[1:] = np.cumsum(steps + 1)
+    T = int(step_off[-1])
+    decim = np.array([sc.decimate for sc in scenarios], dtype=np.int64)
+    record = np.array([sc.record_history for sc in scenarios], dtype=np.bool_)
+    nrec = np.where(record, steps // decim + 1, 0)
+    hist_off = np.zeros(S + 1, dtype=np.int64)
+    hist_off[1:] = np.cumsum(nrec)
+
+    dt = np.array([sc.dt for sc in scenarios])
+    gamma = np.array([sc.gamma for sc in scenarios])
+    beta = np.array([sc.beta for sc in scenarios])
+    Mv = np.zeros((S, NV, NV))
+    Cv = np.zeros((S, NV, NV))
+    Kv = np.zeros((S, NV, NV))
+    Svv = np.zeros((S, NV, NV))
+    fv = np.zeros((S, NV))
+    u0 = np.zeros((S, NV))
+    a0 = np.zeros((S, NV))
+    Mb = np.ones((S, NB))
+    Cb = np.zeros((S, NB))
+    Kb = np.zeros((S, NB))
+    ckind = np.zeros((S, NC), dtype=np.int64)
+    cdof = np.zeros((S, NC), dtype=np.int64)
+    ck = np.zeros((S, NC))
+    cc = np.zeros((S, NC))
+    cm = np.zeros((S, NC))
+    cw = np.zeros((S, NC))
+    PHI = np.zeros((T, NC, NB))
+    DPHI = np.zeros((T, NC, NB))
+    D2PHI = np.zeros((T, NC, NB))
+    RB = np.zeros((T, NC))
+    DRB = np.zeros((T, NC))
+    D2RB = np.zeros((T, NC))
+    obs_w = np.zeros((S, NO, NB))
+    obs_m = np.zeros((S, NO, NB))
+    Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
+
+    for s, sc in enumerate(scenarios):
+        veh, br = sc.vehicle, sc.bridge
+        v_, b_, c_ = nv[s], nb[s], nc[s]
+        h, g, be = sc.dt, sc.gamma, sc.beta
+        Mv[s, :v_, :v_] = veh.mass
+        Cv[s, :v_, :v_] = veh.damping
+        Kv[s, :v_, :v_] = veh.stiffness
+        fv[s, :v_] = veh.gravity_load
+        S_vv = veh.mass + g * h * veh.damping + be * h * h * veh.stiffness
+        mn = br.modal_mass
+        om = br.omega
+        Mb[s, :b_] = mn
+        Cb[s, :b_] = 2.0 * br.damping_ratios * om * mn
+        Kb[s, :b_] = om**2 * mn
+        t = np.arange(steps[s] + 1) * h
+        xs = sc.contact_positions(t)
+        sl = slice(step_off[s], step_off[s + 1])
+        for i, con in enumerate(veh.contacts):
+            ckind[s, i] = con.kind
+            cdof[s, i] = max(con.dof, 0)
+            ck[s, i] = con.stiffness
+            cc[s, i] = con.damping
+            cm[s, i] = con.mass
+            cw[s, i] = con.weight
+            if con.kind == SPRING:
+                alpha = g * h * con.damping + be * h * h * con.stiffness
+                S_vv = S_vv.copy()
+                S_vv[con.dof, con.dof] += alpha
+            p, dp, d2p = br.patch_average(xs[:, i], con.length)
+            PHI[sl, i, :b_] = p
+            DPHI[sl, i, :b_] = sc.speed * dp
+            D2PHI[sl, i, :b_] = sc.speed**2 * d2p
+            if sc.profile is not None:
+                r, dr, d2r = sc.profile.patch_average(xs[:, i], con.length)
+                RB[sl, i] = r
+                DRB[sl, i] = sc.speed * dr
+                D2RB[sl, i] = sc.speed**2 * d2r
+        Svv[s, :v_, :v_] = S_vv
+        k0 = step_off[s]
+        u0[s, :v_], a0[s, :v_] = _initial_state(veh, RB[k0, :c_], DRB[k0, :c_])
+        xp, _ = pts[s]
+        obs_w[s, :no[s], :b_] = br.shape(xp)
+        obs_m[s, :no[s], :b_] = br.moment_shape(xp)
+        for r, row in enumerate(veh.outputs.values()):
+            # re-pack the row from (3 nv + 3 nc) into the padded (3 NV + 3 NC) layout
+            for blk in range(3):
+                Lout[s, r, blk * v_:(blk + 1) * v_] = row[blk * v_:(blk + 1) * v_]
+            base = 3 * v_
+            for blk in range(3):
+                Lout[s, r, 3 * v_ + blk * c_:3 * v_ + (blk + 1) * c_] = \
+                    row[base + blk * c_: base + (blk + 1) * c_]
+    n_ch = 3 * NO + NL + 2 * NC
+    stats = np.full((S, n_ch, 4), np.nan)
+    hist = np.zeros((max(int(hist_off[-1]), 1), n_ch))
+    status = np.zeros(S, dtype=np.int64)
+    last = np.zeros(S, dtype=np.int64)
+    nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, decim, nv, nb, nc, no, nl,
+                      Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
+                      PHI, DPHI, D2PHI, RB, DRB, D2RB, u0, a0, obs_w, obs_m, Lout, record,
+                      stats, hist, status, last)
+    # free the big per-step arrays before building results
+    del PHI, DPHI, D2PHI, RB, DRB, D2RB
+    results = []
+    for s, sc in enumerate(scenarios):
+        xp, labels = pts[s]
+        names, idx = [], []
+        for blk, q in enumerate(("displacement", "acceleration", "moment")):
+            for p, lab in enumerate(labels):
+                names.append(f"{lab}_{q}")
+                idx.append(blk * NO + p)
+        for r, name in enumerate(sc.vehicle.outputs):
+            names.append(name)
+            idx.append(3 * NO + r)
+        for i in range(nc[s]):
+            names.append(f"contact_force_{i}")
+            idx.append(3 * NO + NL + i)
+            names.append(f"contact_deflection_{i}")
+            idx.append(3 * NO + NL + NC + i)
+        st = int(status[s])
+        res = ScenarioResult(st, nm.STATUS_MESSAGES[st], names, stats[s, idx, :].copy(),
+                             int(steps[s]))
+        if st != nm.STATUS_OK:
+            res.stats[:] = np.nan
+        if sc.record_history and st == nm.STATUS_OK:
+            rows = hist[hist_off[s]:hist_off[s + 1]][:, idx]
+            k = np.arange(rows.shape[0]) * sc.decimate
+            tt = k * sc.dt
+            hd = {"t": tt, "x": sc.x0 + sc.speed * tt}
+            for j, name in enumerate(names):
+                hd[name] = rows[:, j].copy()
+            res.history = hd
+        results.append(res)
+    from .responses import add_peaks
+
+    for sc, res in zip(scenarios, results):
+        add_peaks(sc, res)
+    return results

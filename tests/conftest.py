@@ -1,0 +1,32 @@
+"""Shared fixtures. BLAS threads are pinned to 1: many tiny solves are slowed by threading."""
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
+
+from vpbi_cli.core.modes import SimplySupportedBeam  # noqa: E402
+from vpbi_cli.core.vehicles import quarter_car  # noqa: E402
+
+# Bridge of the issue (seed 000 style): EI [N m^2], m̄ [kg/m]
+EI = 4.87e10
+MBAR = 18358.0
+# Quarter truck of seed 004 Table 3 (kg, N/m, N s/m)
+MV, MT, KS, CS, KT = 4500.0, 650.0, 5.7e5, 2.1e4, 3.0e6
+KP, CP = 1.27e10, 5.0e7  # pavement N/m^3, N s/m^3
+
+
+@pytest.fixture
+def bridge25():
+    return SimplySupportedBeam(25.0, EI, MBAR, n_modes=10, damping_ratio=0.02)
+
+
+def qcar(**kw):
+    args = dict(body_mass=MV, axle_mass=MT, suspension_stiffness=KS, suspension_damping=CS,
+                tire_stiffness=KT, tire_damping=0.0, pavement="spring_damper",
+                pavement_stiffness=KP, pavement_damping=CP, contact_length=0.2,
+                contact_width=0.2, contact_mass=9.6)
+    args.update(kw)
+    return quarter_car(**args)

@@ -1,0 +1,60 @@
+"""Moving constant force: crawl-speed static limit and Frýba's closed-form series."""
+
+import numpy as np
+
+from conftest import EI, MBAR
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.solver import Scenario, solve
+from vpbi_cli.core.vehicles import G, moving_force
+
+MASS = 5150.0
+P = MASS * G  # 50521.5 N
+
+
+def test_crawl_speed_matches_static_influence_line():
+    L = 25.0
+    br = SimplySupportedBeam(L, EI, MBAR, n_modes=10, damping_ratio=0.02)
+    sc = Scenario(br, moving_force(MASS), speed=0.1, dt=0.05)
+    res = solve([sc])[0]
+    # P L³/(48 EI) = 50521.5·15625/(48·4.87e10) = 3.37696e-4 m
+    w_static = P * L**3 / (48 * EI)
+    assert abs(w_static - 3.37696e-4) < 1e-9
+    assert abs(res.peaks["max_midspan_displacement"] - w_static) / w_static < 5e-3
+    assert abs(res.peaks["static_midspan_displacement"] - w_static) / w_static < 1e-9
+    # whole history vs w(L/2) = P x(3L² - 4x²)/(48EI), x ≤ L/2 (symmetric beyond)
+    x = res.history["x"]
+    xs = np.where(x <= L / 2, x, L - x)
+    ref = np.where((x >= 0) & (x <= L), P * xs * (3 * L**2 - 4 * xs**2) / (48 * EI), 0.0)
+    err = np.max(np.abs(res.history["midspan_displacement"] - ref))
+    assert err / w_static < 5e-3
+    # quasi-static mid-span moment, load at mid-span: the N-mode series
+    # M = Σ_{n odd ≤ N} 2PL/(n²π²) (→ P L/4 = 315,759 N m as N → ∞; 10 modes give 303,004)
+    n = np.arange(1, 11, 2)
+    m_series = np.sum(2 * P * L / (n**2 * np.pi**2))
+    assert abs(m_series - 303004) < 5
+    assert abs(res.peaks["max_midspan_moment"] - m_series) / m_series < 5e-3
+
+
+def fryba_midspan(t, v, L, n_modes):
+    """Undamped SS beam under a constant force P moving at v (0 ≤ t ≤ L/v):
+    q_n(t) = 2P/(m̄L(ω_n² - Ω_n²)) [sin Ω_n t - (Ω_n/ω_n) sin ω_n t], Ω_n = nπv/L."""
+    w = np.zeros_like(t)
+    for n in range(1, n_modes + 1):
+        om = (n * np.pi / L) ** 2 * np.sqrt(EI / MBAR)
+        Om = n * np.pi * v / L
+        qn = 2 * P / (MBAR * L * (om**2 - Om**2)) * (np.sin(Om * t) - Om / om * np.sin(om * t))
+        w += qn * np.sin(n * np.pi / 2)
+    return w
+
+
+def test_moving_force_matches_fryba_series_at_two_speeds():
+    L = 25.0
+    br = SimplySupportedBeam(L, EI, MBAR, n_modes=10, damping_ratio=0.0)
+    for v in (20.0, 45.0):
+        sc = Scenario(br, moving_force(MASS), speed=v, dt=2e-4)
+        res = solve([sc])[0]
+        t = res.history["t"]
+        on = t <= L / v
+        ref = fryba_midspan(t[on], v, L, 10)
+        err = np.max(np.abs(res.history["midspan_displacement"][on] - ref))
+        assert err < 5e-3 * np.max(np.abs(ref)), (v, err, np.max(ref))
