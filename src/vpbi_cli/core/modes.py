@@ -27,8 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True, parallel=True)
-def _sine_patch_kernel(xc, a, L, n_modes):
+def _sine_patch(xc, a, L, n_modes):
     """Patch averages of sin(n pi x / L) and their xc-derivatives (closed form).
 
     Uses the Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) so that only
@@ -81,6 +80,11 @@ def _sine_patch_kernel(xc, a, L, n_modes):
     return phi, dphi, d2phi
 
 
+# serial version for short inputs (thread start-up dominates), parallel for long ones
+_sine_patch_serial = njit(cache=True)(_sine_patch)
+_sine_patch_parallel = njit(cache=True, parallel=True)(_sine_patch)
+
+
 @dataclass(frozen=True)
 class SimplySupportedBeam:
     """Simply supported Euler-Bernoulli beam, closed-form modes phi_n = sin(n pi x / L).
@@ -123,7 +127,8 @@ class SimplySupportedBeam:
 
     def patch_average(self, xc, a: float):
         xc = np.ascontiguousarray(xc, dtype=np.float64)
-        return _sine_patch_kernel(xc, float(a), float(self.span), int(self.n_modes))
+        kernel = _sine_patch_parallel if xc.size > 4096 else _sine_patch_serial
+        return kernel(xc, float(a), float(self.span), int(self.n_modes))
 
     def shape(self, x) -> np.ndarray:
         x = np.atleast_1d(np.asarray(x, dtype=float))
