@@ -27,19 +27,21 @@ import numpy as np
 from numba import njit, prange
 
 
-def _sine_patch(xc, a, L, n_modes):
-    """Patch averages of sin(n pi x / L) and their xc-derivatives (closed form).
+def _sine_patch(xc, a, L, n_modes, phi, dphi, d2phi, s1_, s2_):
+    """Patch averages of sin(n pi x / L) and their xc-derivatives (closed form), written
+    into phi, dphi·s1_, d2phi·s2_ (each (T, >= n_modes); rows off the deck are zeroed).
 
     Uses the Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) so that only
     four trig calls are needed per sample, whatever the mode count.
     """
     T = xc.shape[0]
-    phi = np.zeros((T, n_modes))
-    dphi = np.zeros((T, n_modes))
-    d2phi = np.zeros((T, n_modes))
     k1 = np.pi / L
     for t in prange(T):
         x = xc[t]
+        for n in range(n_modes):
+            phi[t, n] = 0.0
+            dphi[t, n] = 0.0
+            d2phi[t, n] = 0.0
         if a <= 0.0:
             if x < 0.0 or x > L:
                 continue
@@ -50,8 +52,8 @@ def _sine_patch(xc, a, L, n_modes):
             for n in range(n_modes):
                 k = k1 * (n + 1)
                 phi[t, n] = s_cur
-                dphi[t, n] = k * c_cur
-                d2phi[t, n] = -k * k * s_cur
+                dphi[t, n] = s1_ * k * c_cur
+                d2phi[t, n] = -s2_ * k * k * s_cur
                 s_prev, s_cur = s_cur, 2.0 * c1 * s_cur - s_prev
                 c_prev, c_cur = c_cur, 2.0 * c1 * c_cur - c_prev
             continue
@@ -71,13 +73,12 @@ def _sine_patch(xc, a, L, n_modes):
         for n in range(n_modes):
             k = k1 * (n + 1)
             phi[t, n] = (cl_cur - ch_cur) / (k * a)
-            dphi[t, n] = (sh_cur - sl_cur) / a
-            d2phi[t, n] = k * (in_hi * ch_cur - in_lo * cl_cur) / a
+            dphi[t, n] = s1_ * (sh_cur - sl_cur) / a
+            d2phi[t, n] = s2_ * k * (in_hi * ch_cur - in_lo * cl_cur) / a
             sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
             cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
             sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
             ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
-    return phi, dphi, d2phi
 
 
 # serial version for short inputs (thread start-up dominates), parallel for long ones
@@ -127,8 +128,17 @@ class SimplySupportedBeam:
 
     def patch_average(self, xc, a: float):
         xc = np.ascontiguousarray(xc, dtype=np.float64)
+        out = [np.empty((xc.size, self.n_modes)) for _ in range(3)]
+        self.patch_average_into(xc, a, *out)
+        return tuple(out)
+
+    def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):
+        """Write phi, scale1·dphi, scale2·d2phi into given (T, >= N) arrays (no temporaries;
+        the batch builder passes views of its per-step arrays with scale = v, v²)."""
+        xc = np.ascontiguousarray(xc, dtype=np.float64)
         kernel = _sine_patch_parallel if xc.size > 4096 else _sine_patch_serial
-        return kernel(xc, float(a), float(self.span), int(self.n_modes))
+        kernel(xc, float(a), float(self.span), int(self.n_modes), phi, dphi, d2phi,
+               float(scale1), float(scale2))
 
     def shape(self, x) -> np.ndarray:
         x = np.atleast_1d(np.asarray(x, dtype=float))

@@ -78,7 +78,88 @@ def _solve_small(A, b, n):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
+    """Closed-form patch average of sin(nπx/L) over [x - a/2, x + a/2] ∩ [0, L] (a = 0:
+    point value) and s1·d/dx, s2·d²/dx² of it, by the Chebyshev recurrence (same algebra as
+    modes._sine_patch, evaluated in the kernel so no per-step tables are needed)."""
+    for n in range(nb):
+        phi[n] = 0.0
+        dphi[n] = 0.0
+        d2phi[n] = 0.0
+    k1 = np.pi / L
+    if a <= 0.0:
+        if x < 0.0 or x > L:
+            return
+        sn1 = np.sin(k1 * x)
+        cn1 = np.cos(k1 * x)
+        s_prev, s_cur, c_prev, c_cur = 0.0, sn1, 1.0, cn1
+        for n in range(nb):
+            k = k1 * (n + 1)
+            phi[n] = s_cur
+            dphi[n] = s1 * k * c_cur
+            if need2:
+                d2phi[n] = -s2 * k * k * s_cur
+            s_prev, s_cur = s_cur, 2.0 * cn1 * s_cur - s_prev
+            c_prev, c_cur = c_cur, 2.0 * cn1 * c_cur - c_prev
+        return
+    x1 = x - 0.5 * a
+    x2 = x + 0.5 * a
+    lo = max(x1, 0.0)
+    hi = min(x2, L)
+    if lo >= hi:
+        return
+    in_lo = 1.0 if x1 > 0.0 else 0.0
+    in_hi = 1.0 if x2 < L else 0.0
+    sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
+    sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
+    sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
+    sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
+    inv_a = 1.0 / a
+    for n in range(nb):
+        k = k1 * (n + 1)
+        phi[n] = (cl_cur - ch_cur) * inv_a / k
+        dphi[n] = s1 * (sh_cur - sl_cur) * inv_a
+        if need2:
+            d2phi[n] = s2 * k * (in_hi * ch_cur - in_lo * cl_cur) * inv_a
+        sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
+        cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
+        sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
+        ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
+
+
+@njit(cache=True, inline="always")
+def _pl_at(xs, r, slope, cum, p0, p1, x, j):
+    """(value, slope, integral, segment) of the piecewise-linear profile xs[p0:p1] at x, with
+    held ends; j is the previous segment (queries move along the road, so walk from it)."""
+    if x <= xs[p0]:
+        return r[p0], 0.0, (x - xs[p0]) * r[p0], p0
+    if x >= xs[p1 - 1]:
+        return r[p1 - 1], 0.0, cum[p1 - 1] + (x - xs[p1 - 1]) * r[p1 - 1], p1 - 2
+    if j < p0 or j > p1 - 2:
+        j = p0
+    while j < p1 - 2 and xs[j + 1] <= x:
+        j += 1
+    while j > p0 and xs[j] > x:
+        j -= 1
+    sx = x - xs[j]
+    return r[j] + slope[j] * sx, slope[j], cum[j] + r[j] * sx + 0.5 * slope[j] * sx * sx, j
+
+
+@njit(cache=True, inline="always")
+def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
+    """(r̄, v dr̄/dx, v² d²r̄/dx²) of the patch at x; jj[i, 0:2] hold walking segment indices."""
+    if p0 < 0:
+        return 0.0, 0.0, 0.0
+    if a <= 0.0:
+        val, sl, _, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x, jj[i, 0])
+        return val, v * sl, 0.0
+    va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0])
+    vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1])
+    return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
+
+
+@njit(cache=True, inline="always")
 def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
             Lout, NO, NL, NC, stats, hist, hrow, write, lin_buf):
     ch = 0
@@ -114,7 +195,7 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
     return ch
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _stat(stats, s, c, val, t, hist, hrow, write):
     if val > stats[s, c, 0]:
         stats[s, c, 0] = val
@@ -130,14 +211,19 @@ def _stat(stats, s, c, val, t, hist, hrow, write):
 def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
-                   ckind, cdof, ck, cc, cm, cw,
-                   PHI, DPHI, D2PHI, RB, DRB, D2RB,
+                   ckind, cdof, ck, cc, cm, cw, clen, coff, x0, speed,
+                   shape_kind, span, PHI, DPHI, D2PHI,
+                   prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, a0, obs_w, obs_m, Lout, record,
                    stats, hist, status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
-    Ragged per-step inputs (PHI ... D2RB) hold n_steps+1 samples per scenario starting at
-    step_off[s]; per-scenario padded inputs are sliced to that scenario's sizes.
+    Mode shapes under contact i: shape_kind[s] = 0 evaluates the closed-form sine beam of
+    span[s] in the kernel; shape_kind[s] = 1 reads the ragged per-step tables PHI, DPHI,
+    D2PHI (n_steps+1 rows per scenario from step_off[s]; already scaled by v and v²), the
+    route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
+    (prof_start < 0: smooth). Contact i is at x0[s] + speed[s]·t - coff[s, i].
+    Per-scenario padded inputs are sliced to that scenario's sizes.
     Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step, hist rows at every
     ``decim``-th step from hist_off[s] (when record[s]), status[s] and last_step[s].
     """
@@ -173,6 +259,16 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         Dinv = np.empty(nb)
         for n in range(nb):
             Dinv[n] = 1.0 / (Mb[s, n] + g * h * Cb[s, n] + b * h * h * Kb[s, n])
+        PH = np.zeros((nc, nb))
+        DPH = np.zeros((nc, nb))
+        D2PH = np.zeros((nc, nb))
+        RBi = np.zeros(nc)
+        DRBi = np.zeros(nc)
+        D2RBi = np.zeros(nc)
+        jj = np.full((nc, 2), -1, dtype=np.int64)
+        pa = prof_start[s]
+        pb = prof_end[s]
+        vel = speed[s]
         V = np.zeros((nc, nb))
         Ft = np.zeros(nc)
         alpha = np.zeros(nc)
@@ -185,14 +281,16 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         lin_buf = np.zeros(1)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
+            rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, x0[s] - coff[s, i],
+                                      clen[s, i], vel, jj, i)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
-                d[i] = u_v[j] + RB[k0, i]
+                d[i] = u_v[j] + rr
                 dd[i] = a_v[j]
-                F[i] = ck[s, i] * d[i] + cc[s, i] * (v_v[j] + DRB[k0, i])
+                F[i] = ck[s, i] * d[i] + cc[s, i] * (v_v[j] + dr)
             else:
-                d[i] = -RB[k0, i]
-                dd[i] = -D2RB[k0, i]
+                d[i] = -rr
+                dd[i] = -d2r
                 F[i] = cw[s, i] - cm[s, i] * dd[i]
         for c in range(stats.shape[1]):
             stats[s, c, 0] = -np.inf
@@ -218,32 +316,48 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                 for m in range(nv):
                     acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
                 rv[j] = acc
+            # mode shapes and profile under each patch at t_k
+            tk = k * h
+            for i in range(nc):
+                need2 = ckind[s, i] == 1
+                xi = x0[s] + vel * tk - coff[s, i]
+                if shape_kind[s] == 0:
+                    _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
+                                   vel * vel, need2)
+                else:
+                    for n in range(nb):
+                        PH[i, n] = PHI[idx, i, n]
+                        DPH[i, n] = DPHI[idx, i, n]
+                        D2PH[i, n] = D2PHI[idx, i, n] if need2 else 0.0
+                RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
+                                                        clen[s, i], vel, jj, i)
             # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b
             for i in range(nc):
-                w = 0.0
-                wd = 0.0
-                p1 = 0.0
-                p2 = 0.0
-                for n in range(nb):
-                    w += PHI[idx, i, n] * qt[n]
-                    wd += PHI[idx, i, n] * qdt[n] + DPHI[idx, i, n] * qt[n]
-                    p1 += DPHI[idx, i, n] * qdt[n]
-                    p2 += D2PHI[idx, i, n] * qt[n]
                 if ckind[s, i] == 0:
+                    w = 0.0
+                    wd = 0.0
+                    for n in range(nb):
+                        w += PH[i, n] * qt[n]
+                        wd += PH[i, n] * qdt[n] + DPH[i, n] * qt[n]
                     j = cdof[s, i]
                     kk = ck[s, i]
                     cd = cc[s, i]
-                    Ft[i] = kk * (ut_v[j] - w + RB[idx, i]) + cd * (vt_v[j] - wd + DRB[idx, i])
+                    Ft[i] = kk * (ut_v[j] - w + RBi[i]) + cd * (vt_v[j] - wd + DRBi[i])
                     alpha[i] = g * h * cd + b * h * h * kk
                     for n in range(nb):
-                        V[i, n] = alpha[i] * PHI[idx, i, n] + b * h * h * cd * DPHI[idx, i, n]
+                        V[i, n] = alpha[i] * PH[i, n] + b * h * h * cd * DPH[i, n]
                 else:
+                    p1 = 0.0
+                    p2 = 0.0
+                    for n in range(nb):
+                        p1 += DPH[i, n] * qdt[n]
+                        p2 += D2PH[i, n] * qt[n]
                     mm = cm[s, i]
-                    Ft[i] = cw[s, i] + mm * (D2RB[idx, i] - 2.0 * p1 - p2)
+                    Ft[i] = cw[s, i] + mm * (D2RBi[i] - 2.0 * p1 - p2)
                     alpha[i] = 0.0
                     for n in range(nb):
-                        V[i, n] = mm * (PHI[idx, i, n] + 2.0 * g * h * DPHI[idx, i, n]
-                                        + b * h * h * D2PHI[idx, i, n])
+                        V[i, n] = mm * (PH[i, n] + 2.0 * g * h * DPH[i, n]
+                                        + b * h * h * D2PH[i, n])
                 acc = 0.0
                 for n in range(nb):
                     acc += V[i, n] * Dinv[n] * rb[n]
@@ -263,7 +377,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                 for i in range(nc):
                     gki = 0.0
                     for n in range(nb):
-                        gki += V[kc, n] * Dinv[n] * PHI[idx, i, n]
+                        gki += V[kc, n] * Dinv[n] * PH[i, n]
                     A[nv + kc, nv + i] += gki
                     x[nv + kc] += gki * Ft[i]
                     if ckind[s, i] == 0:
@@ -286,7 +400,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
             for n in range(nb):
                 acc = rb[n]
                 for i in range(nc):
-                    acc += PHI[idx, i, n] * F[i]
+                    acc += PH[i, n] * F[i]
                 qdd[n] = Dinv[n] * acc
             # Newmark correctors
             bh2 = b * h * h
@@ -307,18 +421,19 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
             # contact kinematics at the new step
             for i in range(nc):
                 w = 0.0
-                wdd = 0.0
                 for n in range(nb):
-                    w += PHI[idx, i, n] * q[n]
-                    wdd += (PHI[idx, i, n] * qdd[n] + 2.0 * DPHI[idx, i, n] * qd[n]
-                            + D2PHI[idx, i, n] * q[n])
+                    w += PH[i, n] * q[n]
                 if ckind[s, i] == 0:
                     j = cdof[s, i]
-                    d[i] = u_v[j] - w + RB[idx, i]
+                    d[i] = u_v[j] - w + RBi[i]
                     dd[i] = a_v[j]
                 else:
-                    d[i] = w - RB[idx, i]
-                    dd[i] = wdd - D2RB[idx, i]
+                    wdd = 0.0
+                    for n in range(nb):
+                        wdd += (PH[i, n] * qdd[n] + 2.0 * DPH[i, n] * qd[n]
+                                + D2PH[i, n] * q[n])
+                    d[i] = w - RBi[i]
+                    dd[i] = wdd - D2RBi[i]
                 fin += F[i]
             if not (np.isfinite(big) and np.isfinite(fin)):
                 st = 1

@@ -30,10 +30,12 @@ PEAK_UNITS = {
 }
 
 
-def static_reference(bridge, contacts, x_obs, x_lead_min, x_lead_max, n=4001) -> float:
+def static_reference(bridge, contacts, x_obs, x_lead_min, x_lead_max, n=801) -> float:
     """Max over leading-contact positions of Σ_i P_i δ(x_obs, x_lead - offset_i) [m].
 
-    The grid of positions is refined with the positions that put each load exactly at x_obs.
+    The grid of positions is refined with the positions that put each load exactly at x_obs
+    (for a simply supported beam the maximum has one load at x_obs; the grid is a safety net
+    for other influence lines).
     """
     offs = np.array([c.offset for c in contacts])
     loads = np.array([c.static_load for c in contacts])

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 N0 = 0.1  # reference spatial frequency [cycle/m]
 
@@ -90,6 +91,11 @@ class Profile:
         val = val + np.where(xq > self.x[-1], (xq - self.x[-1]) * self.r[-1], 0.0)
         return val
 
+    def patch_average_into(self, xc, a, r_out, d1_out, d2_out, scale1=1.0, scale2=1.0):
+        """Write r̄, scale1·dr̄/dxc and scale2·d²r̄/dxc² into given arrays (compiled path)."""
+        _pl_patch(self.x, self.r, self._slope, self._cum, np.ascontiguousarray(xc, float),
+                  float(a), r_out, d1_out, d2_out, float(scale1), float(scale2))
+
     def patch_average(self, xc, a: float):
         """(r̄, dr̄/dxc, d²r̄/dxc²) of the patch of length a centred at xc.
 
@@ -106,6 +112,40 @@ class Profile:
         return rbar, d1, d2
 
 
+@njit(cache=True)
+def _pl_eval(xs, r, slope, cum, x, j):
+    """(value, slope, integral from xs[0]) at x of the piecewise-linear profile (held ends).
+    j is a starting guess for the segment (queries come in order along the road)."""
+    m = xs.shape[0]
+    if x <= xs[0]:
+        return r[0], 0.0, (x - xs[0]) * r[0], 0
+    if x >= xs[m - 1]:
+        return r[m - 1], 0.0, cum[m - 1] + (x - xs[m - 1]) * r[m - 1], m - 2
+    if j < 0 or j > m - 2 or xs[j] > x or xs[j + 1] < x:
+        j = np.searchsorted(xs, x, side="right") - 1
+        j = min(max(j, 0), m - 2)
+    s = x - xs[j]
+    return r[j] + slope[j] * s, slope[j], cum[j] + r[j] * s + 0.5 * slope[j] * s * s, j
+
+
+@njit(cache=True)
+def _pl_patch(xs, r, slope, cum, xq, a, r_out, d1_out, d2_out, s1, s2):
+    j1 = -1
+    j2 = -1
+    for t in range(xq.shape[0]):
+        if a <= 0.0:
+            v, sl, _, j1 = _pl_eval(xs, r, slope, cum, xq[t], j1)
+            r_out[t] = v
+            d1_out[t] = s1 * sl
+            d2_out[t] = 0.0
+        else:
+            va, sa, ia, j1 = _pl_eval(xs, r, slope, cum, xq[t] - 0.5 * a, j1)
+            vb, sb, ib, j2 = _pl_eval(xs, r, slope, cum, xq[t] + 0.5 * a, j2)
+            r_out[t] = (ib - ia) / a
+            d1_out[t] = s1 * (vb - va) / a
+            d2_out[t] = s2 * (sb - sa) / a
+
+
 def iso8608_profile(
     road_class: str,
     seed: int,
@@ -117,18 +157,20 @@ def iso8608_profile(
 ) -> Profile:
     """ISO 8608 profile by random-phase harmonic superposition, sampled on [x_start, x_end].
 
-    r(x) = Σ_i sqrt(2 G_d(n_i) Δn) cos(2π n_i x + θ_i), θ_i ~ U[0, 2π) from
-    numpy.random.default_rng(seed), with n_i = i Δn in [n_min, n_max] and Δn = n_min / 2^m
-    (the smallest m whose period 1/Δn covers the requested range). The profile is anchored
-    at x = 0, so the same seed gives the same road over [x_start, x_end] whatever the span.
-    The sum is evaluated exactly at the samples with one inverse FFT.
+    r(x) = Σ_i A_i cos(2π n_i x + θ_i), θ_i ~ U[0, 2π) from numpy.random.default_rng(seed),
+    n_i = i Δn in [n_min, n_max], with A_i = sqrt(2 ∫ G_d dn) over the band of width Δn
+    around n_i (= sqrt(2 G_d(n_i) Δn) for narrow bands; the band integral makes the variance
+    equal ∫ G_d dn exactly instead of over-weighting the steep low-frequency end).
+    Δn = n_min / 2^m with m ≥ 4 and a period 1/Δn that covers the requested range. The
+    profile is anchored at x = 0, so the same seed gives the same road over [x_start, x_end]
+    whatever the span. The sum is evaluated exactly at the samples with one inverse FFT.
     """
     if road_class.upper() not in ISO8608_GD0:
         raise ValueError(f"unknown roughness class {road_class!r}; allowed: A..H")
     if not (0 < n_min < n_max):
         raise ValueError("need 0 < n_min < n_max")
     length = x_end - x_start
-    m = 0
+    m = 4
     while (2**m) / n_min < length:
         m += 1
     period = (2**m) / n_min
@@ -139,7 +181,11 @@ def iso8608_profile(
     n_i = idx * dn
     rng = np.random.default_rng(seed)
     theta = rng.uniform(0.0, 2.0 * np.pi, idx.size)
-    amp = np.sqrt(2.0 * iso8608_psd(n_i, road_class) * dn)
+    lo = np.maximum(n_i - 0.5 * dn, n_min)
+    hi = np.minimum(n_i + 0.5 * dn, n_max)
+    # ∫ G_d dn over [lo, hi] for G_d = G0 (n/n0)^-2: G0 n0² (1/lo - 1/hi)
+    band_var = ISO8608_GD0[road_class.upper()] * N0**2 * (1.0 / lo - 1.0 / hi)
+    amp = np.sqrt(2.0 * band_var)
     n_fft = 1
     while n_fft < samples_per_wavelength * n_max * period:
         n_fft *= 2

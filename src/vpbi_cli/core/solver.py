@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import newmark as nm
+from .modes import SimplySupportedBeam
 from .roughness import Profile
 from .vehicles import RIGID, SPRING, Vehicle
 
@@ -165,12 +166,42 @@ def solve(scenarios):
     cc = np.zeros((S, NC))
     cm = np.zeros((S, NC))
     cw = np.zeros((S, NC))
-    PHI = np.zeros((T, NC, NB))
-    DPHI = np.zeros((T, NC, NB))
-    D2PHI = np.zeros((T, NC, NB))
-    RB = np.zeros((T, NC))
-    DRB = np.zeros((T, NC))
-    D2RB = np.zeros((T, NC))
+    # mode shapes: closed-form sine beams are evaluated inside the kernel; other modal models
+    # provide per-step tables (only rows of such scenarios are filled, others stay empty)
+    shape_kind = np.array([0 if isinstance(sc.bridge, SimplySupportedBeam) else 1
+                           for sc in scenarios], dtype=np.int64)
+    span = np.array([sc.bridge.length for sc in scenarios])
+    tabled = shape_kind == 1
+    any_rigid = any(c.kind == RIGID for sc in scenarios for c in sc.vehicle.contacts)
+    T_tab = T if tabled.any() else 1
+    PHI = np.zeros((T_tab, NC, NB))
+    DPHI = np.zeros((T_tab, NC, NB))
+    D2PHI = np.zeros((T_tab if any_rigid else 1, NC, NB))
+    clen = np.zeros((S, NC))
+    coff = np.zeros((S, NC))
+    x0 = np.array([sc.x0 for sc in scenarios])
+    speed = np.array([sc.speed for sc in scenarios])
+    # road profiles: each distinct Profile object is stored once
+    prof_start = np.full(S, -1, dtype=np.int64)
+    prof_end = np.full(S, -1, dtype=np.int64)
+    prof_parts, prof_pos, n_prof = [], {}, 0
+    for s, sc in enumerate(scenarios):
+        if sc.profile is None:
+            continue
+        key = id(sc.profile)
+        if key not in prof_pos:
+            prof_pos[key] = n_prof
+            prof_parts.append(sc.profile)
+            n_prof += sc.profile.x.size
+        prof_start[s] = prof_pos[key]
+        prof_end[s] = prof_pos[key] + sc.profile.x.size
+    if prof_parts:
+        pxs = np.concatenate([p.x for p in prof_parts])
+        pr = np.concatenate([p.r for p in prof_parts])
+        pslope = np.concatenate([np.append(p._slope, 0.0) for p in prof_parts])
+        pcum = np.concatenate([p._cum for p in prof_parts])
+    else:
+        pxs = pr = pslope = pcum = np.zeros(1)
     obs_w = np.zeros((S, NO, NB))
     obs_m = np.zeros((S, NO, NB))
     Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
@@ -189,10 +220,11 @@ def solve(scenarios):
         Mb[s, :b_] = mn
         Cb[s, :b_] = 2.0 * br.damping_ratios * om * mn
         Kb[s, :b_] = om**2 * mn
-        t = np.arange(steps[s] + 1) * h
-        xs = sc.contact_positions(t)
         sl = slice(step_off[s], step_off[s + 1])
+        xs = sc.contact_positions(np.arange(steps[s] + 1) * h) if tabled[s] else None
         for i, con in enumerate(veh.contacts):
+            clen[s, i] = con.length
+            coff[s, i] = con.offset
             ckind[s, i] = con.kind
             cdof[s, i] = max(con.dof, 0)
             ck[s, i] = con.stiffness
@@ -203,18 +235,19 @@ def solve(scenarios):
                 alpha = g * h * con.damping + be * h * h * con.stiffness
                 S_vv = S_vv.copy()
                 S_vv[con.dof, con.dof] += alpha
-            p, dp, d2p = br.patch_average(xs[:, i], con.length)
-            PHI[sl, i, :b_] = p
-            DPHI[sl, i, :b_] = sc.speed * dp
-            D2PHI[sl, i, :b_] = sc.speed**2 * d2p
-            if sc.profile is not None:
-                r, dr, d2r = sc.profile.patch_average(xs[:, i], con.length)
-                RB[sl, i] = r
-                DRB[sl, i] = sc.speed * dr
-                D2RB[sl, i] = sc.speed**2 * d2r
+            if tabled[s]:
+                d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
+                br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
+                                      DPHI[sl, i, :b_], d2_view, sc.speed, sc.speed**2)
         Svv[s, :v_, :v_] = S_vv
-        k0 = step_off[s]
-        u0[s, :v_], a0[s, :v_] = _initial_state(veh, RB[k0, :c_], DRB[k0, :c_])
+        rb0 = np.zeros(c_)
+        drb0 = np.zeros(c_)
+        if sc.profile is not None:
+            xs0 = sc.contact_positions(np.array([0.0]))[0]
+            for i, con in enumerate(veh.contacts):
+                r_, d_, _ = sc.profile.patch_average(xs0[i:i + 1], con.length)
+                rb0[i], drb0[i] = r_[0], sc.speed * d_[0]
+        u0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
         xp, _ = pts[s]
         obs_w[s, :no[s], :b_] = br.shape(xp)
         obs_m[s, :no[s], :b_] = br.moment_shape(xp)
@@ -233,10 +266,10 @@ def solve(scenarios):
     last = np.zeros(S, dtype=np.int64)
     nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
-                      PHI, DPHI, D2PHI, RB, DRB, D2RB, u0, a0, obs_w, obs_m, Lout, record,
-                      stats, hist, status, last)
-    # free the big per-step arrays before building results
-    del PHI, DPHI, D2PHI, RB, DRB, D2RB
+                      clen, coff, x0, speed, shape_kind, span, PHI, DPHI, D2PHI,
+                      prof_start, prof_end, pxs, pr, pslope, pcum,
+                      u0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
+    del PHI, DPHI, D2PHI
     results = []
     for s, sc in enumerate(scenarios):
         xp, labels = pts[s]

@@ -1,0 +1,103 @@
+"""Batching: a mixed batch equals one-scenario runs; structured kernel equals dense solves."""
+
+import numpy as np
+
+from conftest import EI, MBAR, MT, MV, qcar
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.reference import integrate_dense
+from vpbi_cli.core.roughness import iso8608_profile
+from vpbi_cli.core.solver import Scenario, solve
+from vpbi_cli.core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
+
+
+def mixed_batch():
+    prof = iso8608_profile("C", 11, -10.0, 60.0)
+    b20 = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4)
+    b40 = SimplySupportedBeam(40.0, EI * 1.5, MBAR, n_modes=12, damping_ratio=0.03)
+    return [
+        Scenario(b20, qcar(), 25.0, prof, dt=1e-3),
+        Scenario(b40, qcar(contact_length=0.0, contact_mass=0.0), 8.0, prof, dt=2e-3,
+                 approach_length=5.0, free_vibration=0.5, decimate=3),
+        Scenario(b20, moving_force(MV + MT), 30.0, None, dt=5e-4),
+        Scenario(b40, moving_mass(MV + MT), 15.0, prof, dt=1e-3, record_history=False),
+        Scenario(b20, sprung_mass(MV, 5.7e5, 2.1e4), 20.0, prof, dt=1e-3),
+        Scenario(b40, quarter_car(MV, MT, 5.7e5, 2.1e4, 3e6, 100.0, pavement="rigid",
+                                  contact_length=0.2, contact_width=0.2), 33.0, prof, dt=1e-3),
+        Scenario(b20, sprung_mass(MV, 5.7e5, 2.1e4, pavement="spring_damper",
+                                  pavement_stiffness=1e10, pavement_damping=1e7,
+                                  contact_length=0.15, contact_width=0.15, contact_mass=5.0),
+                 12.0, prof, dt=1e-3),
+    ]
+
+
+def test_batched_equals_single_for_every_member():
+    batch = mixed_batch()
+    together = solve(batch)
+    assert len({sc.n_steps for sc in batch}) == len(batch)  # different durations
+    for sc, rb in zip(batch, together):
+        rs = solve([sc])[0]
+        assert rb.ok and rs.ok
+        assert rb.steps == sc.n_steps  # nobody cut short
+        for k, v in rs.peaks.items():
+            if np.isnan(v):
+                assert np.isnan(rb.peaks[k])
+            else:
+                assert abs(rb.peaks[k] - v) <= 1e-10 * max(abs(v), 1e-300), k
+        if sc.record_history:
+            assert rb.history["t"].size == sc.n_steps // sc.decimate + 1
+            for k, v in rs.history.items():
+                np.testing.assert_allclose(rb.history[k], v, rtol=1e-10, atol=1e-300)
+
+
+def test_structured_kernel_equals_dense_newmark():
+    """The Schur-complement step solves the same equations as np.linalg.solve on the full
+    PHYSICS.md matrices (rounding-level agreement)."""
+    for sc in mixed_batch():
+        res = solve([sc])[0]
+        dense = integrate_dense(sc)
+        nv = dense["nv"]
+        w = dense["u"][:, nv:] @ sc.bridge.shape([0.5 * sc.bridge.length])[0]
+        assert abs(res.peaks["max_midspan_displacement"] - w.max()) < 1e-9 * w.max()
+        if sc.record_history:
+            np.testing.assert_allclose(res.history["midspan_displacement"],
+                                       w[:: sc.decimate], rtol=0, atol=1e-9 * w.max())
+
+
+def test_failing_scenario_is_flagged_and_others_finish():
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=10)
+    good = Scenario(br, qcar(), 25.0)
+    # explicit central difference (β = 0) with a step far beyond its stability limit
+    bad = Scenario(br, qcar(), 25.0, dt=5e-3, beta=0.0)
+    r = solve([good, bad, good])
+    assert r[0].ok and r[2].ok
+    assert not r[1].ok and r[1].status in (1, 3)
+    assert "unstable" in r[1].message or "non-finite" in r[1].message
+    assert np.isnan(r[1].peaks["max_midspan_displacement"])
+    assert r[0].peaks == r[2].peaks
+
+
+class TabledBeam:
+    """A modal model that is not the built-in closed form: it only implements the modal
+    contract (as an FE model will), so the solver takes the per-step table route."""
+
+    def __init__(self, beam):
+        self._b = beam
+        self.omega, self.modal_mass = beam.omega, beam.modal_mass
+        self.damping_ratios, self.length = beam.damping_ratios, beam.length
+
+    def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):
+        p, d1, d2 = self._b.patch_average(xc, a)
+        phi[:], dphi[:], d2phi[:] = p, scale1 * d1, scale2 * d2
+
+    def __getattr__(self, name):
+        return getattr(self._b, name)
+
+
+def test_generic_modal_model_route_equals_closed_form():
+    batch = mixed_batch()
+    tabled = [Scenario(TabledBeam(sc.bridge), sc.vehicle, sc.speed, sc.profile, sc.dt,
+                       approach_length=sc.approach_length, free_vibration=sc.free_vibration,
+                       decimate=sc.decimate, record_history=sc.record_history) for sc in batch]
+    for r1, r2 in zip(solve(batch), solve(tabled + batch[:1])):
+        for k, v in r1.peaks.items():
+            assert (np.isnan(v) and np.isnan(r2.peaks[k])) or abs(r2.peaks[k] - v) <= 1e-9 * abs(v)

@@ -1,0 +1,74 @@
+"""ISO 8608 profiles: PSD, variance, reproducibility; piecewise-linear patch averages."""
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.signal import welch
+
+from vpbi_cli.core.roughness import (ISO8608_GD0, Profile, iso8608_profile, iso8608_psd,
+                                     iso8608_variance)
+
+
+def test_class_values_and_psd_formula():
+    # G_d(n0) geometric means [1e-6 m^3]: A 16 ... H 262144, each class ×4
+    assert ISO8608_GD0["A"] == 16e-6 and ISO8608_GD0["H"] == 262144e-6
+    # G_d(n) = G_d(n0)(n/n0)^-2: class C at n = 1 cycle/m is 256e-6·0.01 = 2.56e-6 m^3
+    assert abs(iso8608_psd(1.0, "C") - 2.56e-6) < 1e-15
+    # ∫G dn = G_d(n0) n0² (1/n_min - 1/n_max): class B, 0.01..10 → 64e-6·0.01·99.9 = 6.3936e-5
+    assert abs(iso8608_variance("B", 0.01, 10.0) - 6.3936e-5) < 1e-12
+
+
+def test_same_seed_same_profile_and_anchored_at_zero():
+    p1 = iso8608_profile("C", 7, -5.0, 30.0)
+    p2 = iso8608_profile("C", 7, -5.0, 30.0)
+    np.testing.assert_array_equal(p1.r, p2.r)
+    p3 = iso8608_profile("C", 8, -5.0, 30.0)
+    assert not np.allclose(p1.r, p3.r)
+    # a longer request (another span) gives the same road where they overlap
+    p4 = iso8608_profile("C", 7, -5.0, 45.0)
+    xs = np.linspace(-5, 30, 101)
+    np.testing.assert_allclose(p1.value(xs), p4.value(xs), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("cls", ["A", "B", "D"])
+def test_variance_and_welch_psd_follow_the_class(cls):
+    n_min, n_max = 0.01, 10.0
+    var, psd = [], []
+    for seed in range(20):
+        p = iso8608_profile(cls, seed, 0.0, 400.0, n_min, n_max)
+        r = p.r
+        var.append(np.mean(r**2))  # mean square: expectation = variance of the process
+        f, g = welch(r, fs=1.0 / (p.x[1] - p.x[0]), nperseg=8192)
+        psd.append(g)
+    var_ref = iso8608_variance(cls, n_min, n_max)
+    assert abs(np.mean(var) - var_ref) / var_ref < 0.03
+    g = np.mean(psd, axis=0)
+    band = (f >= 0.2) & (f <= 5.0)
+    ratio = g[band] / iso8608_psd(f[band], cls)
+    # averaged periodogram within ±25 % of G_d(n) at every frequency of the band, ±5 % on average
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio
+    assert abs(np.exp(np.mean(np.log(ratio))) - 1) < 0.05
+
+
+def test_patch_average_of_piecewise_linear_profile_is_exact():
+    rng = np.random.default_rng(0)
+    x = np.cumsum(rng.uniform(0.05, 0.3, 60))
+    p = Profile(x, rng.normal(0, 0.01, x.size))
+    a = 0.37
+    for xc in (x[5] + 0.01, x[20] + 0.123, x[40]):
+        ref = quad(lambda s: p.value(s), xc - a / 2, xc + a / 2, points=x, limit=200)[0] / a
+        rb, d1, _ = p.patch_average(np.array([xc]), a)
+        assert abs(rb[0] - ref) < 1e-12
+        h = 1e-6
+        fd = (p.patch_average(np.array([xc + h]), a)[0] - p.patch_average(np.array([xc - h]), a)[0])
+        assert abs(d1[0] - fd[0] / (2 * h)) < 1e-5
+    # point contact: value and slope of the segment
+    r0, s0, _ = p.patch_average(np.array([0.5 * (x[3] + x[4])]), 0.0)
+    assert abs(s0[0] - (p.r[4] - p.r[3]) / (x[4] - x[3])) < 1e-12
+
+
+def test_bad_profiles_refused():
+    with pytest.raises(ValueError):
+        Profile(np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    with pytest.raises(ValueError):
+        iso8608_profile("Z", 1, 0, 10)
