@@ -161,7 +161,9 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
 
 @njit(cache=True, inline="always")
 def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
-            Lout, NO, NL, NC, stats, hist, hrow, write, lin_buf):
+            Lout, NO, NL, NC, stats, hist, hrow, write, on_deck):
+    """Update peaks (bridge channels always; vehicle and contact channels only while a patch
+    is on the deck, so the run-up on the approach does not enter them) and the history."""
     ch = 0
     # bridge: deflection, acceleration, moment at the output points
     for p in range(no):
@@ -172,9 +174,9 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
             w += obs_w[s, p, n] * q[n]
             acc += obs_w[s, p, n] * qdd[n]
             mom += obs_m[s, p, n] * q[n]
-        _stat(stats, s, p, w, t, hist, hrow, write)
-        _stat(stats, s, NO + p, acc, t, hist, hrow, write)
-        _stat(stats, s, 2 * NO + p, mom, t, hist, hrow, write)
+        _stat(stats, s, p, w, t, hist, hrow, write, True)
+        _stat(stats, s, NO + p, acc, t, hist, hrow, write, True)
+        _stat(stats, s, 2 * NO + p, mom, t, hist, hrow, write, True)
     # vehicle outputs: rows over [u, u̇, ü, F, d, d̈]
     base = 3 * NO
     for r in range(nl):
@@ -187,22 +189,23 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
             val += Lout[s, r, 3 * nv + i] * F[i]
             val += Lout[s, r, 3 * nv + nc + i] * d[i]
             val += Lout[s, r, 3 * nv + 2 * nc + i] * dd[i]
-        _stat(stats, s, base + r, val, t, hist, hrow, write)
+        _stat(stats, s, base + r, val, t, hist, hrow, write, on_deck)
     base += NL
     for i in range(nc):
-        _stat(stats, s, base + i, F[i], t, hist, hrow, write)
-        _stat(stats, s, base + NC + i, d[i], t, hist, hrow, write)
+        _stat(stats, s, base + i, F[i], t, hist, hrow, write, on_deck)
+        _stat(stats, s, base + NC + i, d[i], t, hist, hrow, write, on_deck)
     return ch
 
 
 @njit(cache=True, inline="always")
-def _stat(stats, s, c, val, t, hist, hrow, write):
-    if val > stats[s, c, 0]:
-        stats[s, c, 0] = val
-        stats[s, c, 2] = t
-    if val < stats[s, c, 1]:
-        stats[s, c, 1] = val
-        stats[s, c, 3] = t
+def _stat(stats, s, c, val, t, hist, hrow, write, use):
+    if use:
+        if val > stats[s, c, 0]:
+            stats[s, c, 0] = val
+            stats[s, c, 2] = t
+        if val < stats[s, c, 1]:
+            stats[s, c, 1] = val
+            stats[s, c, 3] = t
     if write:
         hist[hrow, c] = val
 
@@ -224,7 +227,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
     route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
     (prof_start < 0: smooth). Contact i is at x0[s] + speed[s]·t - coff[s, i].
     Per-scenario padded inputs are sliced to that scenario's sizes.
-    Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step, hist rows at every
+    Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step (vehicle and contact
+    channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
     ``decim``-th step from hist_off[s] (when record[s]), status[s] and last_step[s].
     """
     S = step_off.shape[0] - 1
@@ -278,7 +282,6 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         dd = np.zeros(nc)
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
-        lin_buf = np.zeros(1)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
             rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, x0[s] - coff[s, i],
@@ -296,8 +299,13 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
             stats[s, c, 0] = -np.inf
             stats[s, c, 1] = np.inf
         hbase = hist_off[s]
+        on0 = False
+        for i in range(nc):
+            xi = x0[s] - coff[s, i]
+            if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
+                on0 = True
         _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
-                Lout, NO, NL, NC, stats, hist, hbase, record[s], lin_buf)
+                Lout, NO, NL, NC, stats, hist, hbase, record[s], on0)
         st = 0
         done = 0
         for k in range(1, nsteps + 1):
@@ -318,9 +326,12 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                 rv[j] = acc
             # mode shapes and profile under each patch at t_k
             tk = k * h
+            on_deck = False
             for i in range(nc):
                 need2 = ckind[s, i] == 1
                 xi = x0[s] + vel * tk - coff[s, i]
+                if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
+                    on_deck = True
                 if shape_kind[s] == 0:
                     _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
                                    vel * vel, need2)
@@ -443,7 +454,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                 break
             write = record[s] and (k % decim[s] == 0)
             _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
-                    obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, lin_buf)
+                    obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
             done = k
         status[s] = st
         last_step[s] = done

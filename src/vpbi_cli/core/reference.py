@@ -79,9 +79,9 @@ def integrate_dense(sc: Scenario):
     h, g, be = sc.dt, sc.gamma, sc.beta
     N = sc.n_steps
     u = np.zeros(n)
-    u[:nv] = initial_vehicle_state(sc)
-    vel = np.zeros(n)
     acc = np.zeros(n)
+    u[:nv], acc[:nv] = initial_vehicle_state(sc, with_acceleration=True)
+    vel = np.zeros(n)
     U = np.zeros((N + 1, n))
     A = np.zeros((N + 1, n))
     U[0] = u
@@ -98,8 +98,8 @@ def integrate_dense(sc: Scenario):
     return {"t": np.arange(N + 1) * h, "u": U, "a": A, "nv": nv}
 
 
-def initial_vehicle_state(sc: Scenario) -> np.ndarray:
-    """Vehicle displacements of the quasi-static start (as the kernel's start)."""
+def initial_vehicle_state(sc: Scenario, with_acceleration=False):
+    """Vehicle displacements (and accelerations) at the start, as the kernel's start."""
     veh = sc.vehicle
     rb0, drb0 = [], []
     xs0 = sc.contact_positions(np.array([0.0]))[0]
@@ -111,7 +111,8 @@ def initial_vehicle_state(sc: Scenario) -> np.ndarray:
         else:
             rb0.append(0.0)
             drb0.append(0.0)
-    return _initial_state(veh, np.array(rb0), np.array(drb0))[0]
+    u0, a0 = _initial_state(veh, np.array(rb0), np.array(drb0))
+    return (u0, a0) if with_acceleration else u0
 
 
 def midspan_peak_dense(sc: Scenario) -> float:

@@ -107,21 +107,32 @@ class ScenarioResult:
 
 
 def _initial_state(veh: Vehicle, rb0, drb0):
-    """Quasi-static equilibrium at t = 0 on the approach (zero velocities and accelerations).
+    """Start on the approach (PHYSICS.md): velocities zero, springs at their static
+    compression including the profile under each contact,
 
-    (K + Σ k_i e eᵀ) u0 = f - Σ e (k_i r̄_i + c_i v r̄'_i): the damper term keeps a massless
-    contact plate in balance at t = 0 on a sloping profile (no start-up kick).
+        (K + Σ k_i e eᵀ) u0 = f - Σ e k_i r̄_i,
+
+    and the initial accelerations from the equation of motion, M ü0 = f - K u0 - Σ e F_i(0),
+    whose only residual is the pavement damper term -c_i v r̄'_i on a sloping profile
+    (zero on a smooth road). Massless DOFs get ü0 = 0; the first step restores their balance.
     """
     nv = veh.n_dof
     if nv == 0:
         return np.zeros(0), np.zeros(0)
     K = veh.stiffness.copy()
     f = veh.gravity_load.copy()
+    resid = np.zeros(nv)
     for i, c in enumerate(veh.contacts):
         if c.kind == SPRING:
             K[c.dof, c.dof] += c.stiffness
-            f[c.dof] -= c.stiffness * rb0[i] + c.damping * drb0[i]
-    return np.linalg.solve(K, f), np.zeros(nv)
+            f[c.dof] -= c.stiffness * rb0[i]
+            resid[c.dof] -= c.damping * drb0[i]
+    u0 = np.linalg.solve(K, f)
+    live = np.diag(veh.mass) > 0
+    a0 = np.zeros(nv)
+    if live.any():
+        a0[live] = np.linalg.solve(veh.mass[np.ix_(live, live)], resid[live])
+    return u0, a0
 
 
 def solve(scenarios):

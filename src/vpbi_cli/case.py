@@ -1,0 +1,303 @@
+"""Case files: the pydantic models of a study, loading, overrides and error messages.
+
+The only TOML-aware module. Every model forbids unknown keys. Errors are raised as
+``CaseError`` whose message names the file, the key path, what was wrong and what is allowed;
+the CLI prints it and exits with code 2.
+
+Defaults (documented in the README with sources): the quarter truck of seed 004 (Table 3),
+the 25 m bridge of the VPBI study (EI = 4.87e10 N m², m̄ = 18358 kg/m), the asphalt layer of
+seed 001 (density 2400 kg/m³, 0.10 m) and the pavement coefficients K_p = 1.27e10 N/m³,
+C_p = 5.0e7 N s/m³.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import sys
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class CaseError(Exception):
+    """Bad input: the message is complete and meant for the user (exit code 2)."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+Positive = Field(gt=0)
+
+
+class StudyCfg(_Model):
+    name: str = Field(default="study", pattern=r"^[A-Za-z0-9_.-]+$",
+                      description="study name; results go to results/<name>/")
+    description: str = ""
+
+
+VehicleModel = Literal["moving_force", "moving_mass", "sprung_mass", "quarter_car"]
+
+
+class VehicleCfg(_Model):
+    model: VehicleModel = "quarter_car"
+    speed: Optional[float] = Field(default=None, gt=0, description="m/s")
+    speed_kmh: Optional[float] = Field(default=None, gt=0, description="km/h")
+    body_mass: Optional[float] = Field(
+        default=None, gt=0,
+        description="kg; sprung mass (quarter_car, sprung_mass) or total mass (moving_*); "
+                    "default 4500 (seed 004), 5150 for moving_* models")
+    axle_mass: float = Field(default=650.0, gt=0, description="kg, unsprung mass")
+    suspension_stiffness: float = Field(default=5.7e5, gt=0, description="N/m")
+    suspension_damping: float = Field(default=2.1e4, ge=0, description="N s/m")
+    tire_stiffness: float = Field(default=3.0e6, gt=0, description="N/m")
+    tire_damping: float = Field(default=0.0, ge=0, description="N s/m")
+
+    def resolved_body_mass(self) -> float:
+        if self.body_mass is not None:
+            return self.body_mass
+        return 5150.0 if self.model.startswith("moving_") else 4500.0
+
+    def speed_ms(self) -> float:
+        return self.speed if self.speed is not None else self.speed_kmh / 3.6
+
+
+class PavementCfg(_Model):
+    model: Literal["spring_damper", "rigid"] = "spring_damper"
+    stiffness: float = Field(default=1.27e10, gt=0, description="K_p, N/m^3")
+    damping: float = Field(default=5.0e7, ge=0, description="C_p, N s/m^3")
+    contact_length: float = Field(default=0.2, ge=0, description="m along travel; 0 = point")
+    contact_width: float = Field(default=0.2, ge=0, description="m across travel")
+    contact_mass: Optional[float] = Field(
+        default=None, ge=0, description="kg; default density * thickness * contact area")
+    point_contact_area: float = Field(
+        default=0.04, gt=0, description="m^2; spring area used when the patch has no area")
+    thickness: float = Field(default=0.10, gt=0, description="m, asphalt layer")
+    density: float = Field(default=2400.0, gt=0, description="kg/m^3, asphalt")
+
+    def area(self) -> float:
+        a = self.contact_length * self.contact_width
+        return a if a > 0 else self.point_contact_area
+
+    def resolved_contact_mass(self) -> float:
+        if self.contact_mass is not None:
+            return self.contact_mass
+        return self.density * self.thickness * self.area()
+
+
+class BridgeCfg(_Model):
+    span: float = Field(default=25.0, gt=0, description="m")
+    flexural_rigidity: Optional[float] = Field(default=None, gt=0,
+                                               description="EI, N m^2 (default 4.87e10)")
+    elastic_modulus: Optional[float] = Field(default=None, gt=0, description="E, Pa")
+    second_moment: Optional[float] = Field(default=None, gt=0, description="I, m^4")
+    mass_per_length: float = Field(default=18358.0, gt=0, description="kg/m")
+    damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
+    modes: int = Field(default=10, ge=1, le=200, description="number of modes")
+
+    @model_validator(mode="after")
+    def _one_rigidity(self):
+        has_ei = self.flexural_rigidity is not None
+        has_e, has_i = self.elastic_modulus is not None, self.second_moment is not None
+        if has_ei and (has_e or has_i):
+            raise ValueError("give either flexural_rigidity or elastic_modulus + second_moment, "
+                             "not both")
+        if has_e != has_i:
+            raise ValueError("elastic_modulus and second_moment must be given together")
+        return self
+
+    def ei(self) -> float:
+        if self.flexural_rigidity is not None:
+            return self.flexural_rigidity
+        if self.elastic_modulus is not None:
+            return self.elastic_modulus * self.second_moment
+        return 4.87e10
+
+
+RoughnessClass = Literal["smooth", "A", "B", "C", "D", "E", "F", "G", "H"]
+
+
+class RoughnessCfg(_Model):
+    class_: RoughnessClass = Field(default="smooth", alias="class",
+                                   description="smooth, or ISO 8608 class A..H")
+    profile_file: Optional[str] = Field(
+        default=None, description="CSV of x [m], elevation [m, up +]; relative to the case")
+    seed: int = Field(default=1, ge=0)
+    realizations: int = Field(default=1, ge=1, le=100000)
+    n_min: float = Field(default=0.01, gt=0, description="cycle/m")
+    n_max: float = Field(default=10.0, gt=0, description="cycle/m")
+
+    @model_validator(mode="after")
+    def _band(self):
+        if self.n_min >= self.n_max:
+            raise ValueError(f"n_min ({self.n_min}) must be below n_max ({self.n_max})")
+        if self.profile_file is not None and self.class_ != "smooth":
+            raise ValueError("give either class or profile_file, not both")
+        return self
+
+
+class SolverCfg(_Model):
+    dt: float = Field(default=0.001, gt=0, description="s")
+    newmark_gamma: float = Field(default=0.5, ge=0.5, le=1.0)
+    newmark_beta: float = Field(default=0.25, ge=0.0, le=0.5)
+    approach_length: float = Field(default=0.0, ge=0, description="m of road before the deck")
+    free_vibration: float = Field(default=0.0, ge=0, description="s after the vehicle leaves")
+
+
+class OutputCfg(_Model):
+    histories: bool = True
+    decimate: int = Field(default=1, ge=1)
+
+
+class Case(_Model):
+    study: StudyCfg = StudyCfg()
+    vehicle: VehicleCfg = VehicleCfg()
+    pavement: PavementCfg = PavementCfg()
+    bridge: BridgeCfg = BridgeCfg()
+    roughness: RoughnessCfg = RoughnessCfg()
+    solver: SolverCfg = SolverCfg()
+    output: OutputCfg = OutputCfg()
+    sweep: dict[str, Union[list, dict, str]] = Field(
+        default_factory=dict,
+        description="axes: span, speed, speed_kmh, contact_patch, Kp, Cp or any numeric "
+                    "dotted key path; values as a list or {start, stop, step|num}; "
+                    "combine = 'product' | 'zip'")
+
+
+# ---------------------------------------------------------------------------- loading
+
+def _fmt_loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _allowed_keys(model_cls, loc) -> list[str]:
+    """Keys allowed at the parent of ``loc`` (for unknown-key messages)."""
+    cls = model_cls
+    for part in loc[:-1]:
+        field = cls.model_fields.get(part) if isinstance(part, str) else None
+        if field is None:
+            # alias lookup
+            for name, f in cls.model_fields.items():
+                if f.alias == part:
+                    field = f
+                    break
+        if field is None or not isinstance(field.annotation, type) or not issubclass(
+                field.annotation, BaseModel):
+            return []
+        cls = field.annotation
+    return [f.alias or n for n, f in cls.model_fields.items()]
+
+
+def format_validation_error(path: str, err: ValidationError, model_cls=None) -> str:
+    model_cls = model_cls or Case
+    lines = []
+    for e in err.errors():
+        loc = _fmt_loc(e["loc"])
+        if e["type"] == "extra_forbidden":
+            allowed = _allowed_keys(model_cls, e["loc"])
+            lines.append(f"{path}: {loc}: unknown key; allowed here: {', '.join(allowed)}")
+        elif e["type"] == "missing":
+            lines.append(f"{path}: {loc}: required key is missing")
+        else:
+            msg = e["msg"].removeprefix("Value error, ")
+            got = e.get("input")
+            got_s = f" (got {got!r})" if got is not None and not isinstance(got, dict) else ""
+            lines.append(f"{path}: {loc or '(top level)'}: {msg}{got_s}")
+    return "\n".join(lines)
+
+
+def parse_value(text: str):
+    """A --set value: a TOML value if it parses as one, else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict, overrides: list[str], path: str) -> dict:
+    raw = copy.deepcopy(raw)
+    for item in overrides or []:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected KEY=VALUE, e.g. --set bridge.span=30")
+        key, val = item.split("=", 1)
+        parts = key.strip().split(".")
+        if parts[0] == "sweep" and len(parts) > 1:
+            parts = ["sweep", ".".join(parts[1:])]
+        node = raw
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise CaseError(f"{path}: --set {key}: {p} is not a section")
+        node[parts[-1]] = parse_value(val.strip())
+    return raw
+
+
+def read_toml(path: Path) -> tuple[dict, bytes]:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise CaseError(f"{path}: case file not found") from None
+    except OSError as exc:
+        raise CaseError(f"{path}: cannot read case file: {exc.strerror}") from None
+    try:
+        return tomllib.loads(data.decode("utf-8")), data
+    except UnicodeDecodeError:
+        raise CaseError(f"{path}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{path}: malformed TOML: {exc}") from None
+
+
+class LoadedCase:
+    """A validated case with where it came from (path, SHA-256 of the file bytes)."""
+
+    def __init__(self, case: Case, path: Path, sha256: str, raw: dict):
+        self.case = case
+        self.path = path
+        self.sha256 = sha256
+        self.raw = raw
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent
+
+
+def validate_dict(raw: dict, path: str) -> Case:
+    try:
+        return Case.model_validate(raw)
+    except ValidationError as err:
+        raise CaseError(format_validation_error(path, err)) from None
+
+
+def load_case(path, overrides: list[str] | None = None) -> LoadedCase:
+    path = Path(path)
+    raw, data = read_toml(path)
+    raw = apply_overrides(raw, overrides or [], str(path))
+    if "study" not in raw or "name" not in raw.get("study", {}):
+        raw.setdefault("study", {})
+        if isinstance(raw["study"], dict):
+            raw["study"].setdefault("name", _safe_name(path.stem))
+    case = validate_dict(raw, str(path))
+    return LoadedCase(case, path, hashlib.sha256(data).hexdigest(), raw)
+
+
+def _safe_name(stem: str) -> str:
+    out = "".join(c if (c.isalnum() or c in "_.-") else "_" for c in stem)
+    return out or "study"
+
+
+def is_finite_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

@@ -1,0 +1,407 @@
+"""Grid points -> core scenarios -> batches -> rows. No printing: progress goes out through
+a callback; failures are recorded per scenario with their reason."""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from . import __version__
+from .case import Case, CaseError, LoadedCase, validate_dict
+from .core.modes import SimplySupportedBeam
+from .core.responses import PEAK_UNITS
+from .core.roughness import Profile, iso8608_profile
+from .core.solver import Scenario, solve
+from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
+from .grid import Grid, build_grid, set_path
+from .store import ResultStore, with_units
+
+HISTORY_COLUMNS = {
+    "case_id": "-",
+    "t": "s",
+    "x": "m",
+    "midspan_displacement": "m",
+    "midspan_acceleration": "m/s^2",
+    "midspan_moment": "N m",
+    "body_displacement": "m",
+    "body_acceleration": "m/s^2",
+    "tire_force": "N",
+    "pavement_force": "N",
+    "pavement_deformation": "m",
+}
+SUMMARY_FIXED_UNITS = {"case_id": "-", "realization": "-", "speed": "m/s", "span": "m",
+                       "status": "-"}
+AXIS_UNITS = {"span": "m", "speed": "m/s", "speed_kmh": "km/h", "contact_length": "m",
+              "contact_width": "m", "Kp": "N/m^3", "Cp": "N s/m^3"}
+STEPS_PER_SECOND = 2.0e6  # rough throughput of this machine for the work estimate
+
+
+# ------------------------------------------------------------------------- planning
+
+@dataclass
+class Plan:
+    loaded: LoadedCase
+    grid: Grid
+    realizations: int
+    base_raw: dict
+    warnings: list = field(default_factory=list)
+    total_steps: int = 0
+
+    @property
+    def n_scenarios(self) -> int:
+        return self.grid.size * self.realizations
+
+    def items(self):
+        """(case_id, realization, axis columns, settings) for every scenario, in order."""
+        R = self.realizations
+        for g, (cols, sets) in enumerate(self.grid.points()):
+            for r in range(R):
+                yield g * R + r, r, cols, sets
+
+
+def point_case(base_raw: dict, sets: dict, file: str) -> Case:
+    raw = copy.deepcopy(base_raw)
+    for path, val in sets.items():
+        set_path(raw, path, val)
+    return validate_dict(raw, file)
+
+
+def resolved_base(loaded: LoadedCase) -> dict:
+    raw = copy.deepcopy(loaded.raw)
+    raw.pop("sweep", None)
+    return raw
+
+
+def make_plan(loaded: LoadedCase) -> Plan:
+    file = str(loaded.path)
+    case = loaded.case
+    grid = build_grid(case, file)
+    base = resolved_base(loaded)
+    plan = Plan(loaded, grid, case.roughness.realizations, base)
+    warns = {}
+    label = {}
+    for g, (cols, sets) in enumerate(grid.points()):
+        where = f"{file}: sweep point {g} ({_fmt_cols(cols)})" if cols else file
+        try:
+            pc = point_case(base, sets, where)
+        except CaseError as exc:
+            raise CaseError(str(exc)) from None
+        errs, w = physics_checks(pc, where)
+        if errs:
+            raise CaseError("\n".join(errs))
+        for key, msg in w:
+            warns.setdefault(key, msg)
+            label[key] = label.get(key, 0) + 1
+        sc = build_scenario(pc, 0, loaded.base_dir, {}, with_profile=False)
+        plan.total_steps += sc.n_steps * plan.realizations
+    _check_profile_file(case, loaded.base_dir, file)
+    if plan.realizations > 1 and case.roughness.class_ == "smooth" and \
+            case.roughness.profile_file is None:
+        warns["real"] = (f"{file}: roughness.realizations = {plan.realizations} on a smooth "
+                         f"road gives identical results")
+        label["real"] = 1
+    plan.warnings = [msg + (f" [{label[k]} grid points]" if label[k] > 1 else "")
+                     for k, msg in warns.items()]
+    return plan
+
+
+def _fmt_cols(cols: dict) -> str:
+    return ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                     for k, v in cols.items())
+
+
+def physics_checks(case: Case, where: str):
+    """Errors and (key, warning) pairs that no schema can express."""
+    errors, warns = [], []
+    b, s = case.bridge, case.solver
+    N, L = b.modes, b.span
+    omega_max = (N * math.pi / L) ** 2 * math.sqrt(b.ei() / b.mass_per_length)
+    T = 2 * math.pi / omega_max
+    if s.dt > T / 2:
+        errors.append(
+            f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s "
+            f"at span {L:g} m); allowed: dt <= {T / 2:.3g} s (T/2; T/10 = {T / 10:.3g} s is "
+            f"recommended), or fewer bridge.modes")
+    elif s.dt > T / 10:
+        warns.append(("dt_bridge", f"{where}: solver.dt = {s.dt:g} s is longer than a tenth "
+                      f"of the period of bridge mode {N} ({T:.3g} s); that mode is integrated "
+                      f"with visible period error"))
+    try:
+        veh = vehicle_from(case)
+    except ValueError as exc:
+        errors.append(f"{where}: vehicle/pavement: {exc}")
+        return errors, warns
+    if veh.n_dof:
+        K = veh.stiffness.copy()
+        for c in veh.contacts:
+            if c.kind == 0:
+                K[c.dof, c.dof] += c.stiffness
+        m = np.diag(veh.mass)
+        live = m > 0
+        if live.any():
+            # massless DOFs condensed out statically
+            Kaa, Kab = K[np.ix_(live, live)], K[np.ix_(live, ~live)]
+            Kbb = K[np.ix_(~live, ~live)]
+            Kc = Kaa - Kab @ np.linalg.solve(Kbb, Kab.T) if (~live).any() else Kaa
+            w2 = np.linalg.eigvals(np.linalg.solve(np.diag(m[live]), Kc)).real
+            f_max = math.sqrt(max(w2.max(), 0.0)) / (2 * math.pi)
+            if f_max > 0 and s.dt > 1 / (10 * f_max):
+                warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
+                              f"the highest vehicle/pavement frequency {f_max:.4g} Hz "
+                              f"(dt <= {1 / (10 * f_max):.3g} s would); average-acceleration "
+                              f"Newmark stays stable and treats it quasi-statically"))
+    return errors, warns
+
+
+def _check_profile_file(case: Case, base_dir: Path, file: str):
+    pf = case.roughness.profile_file
+    if pf is None:
+        return
+    p = (base_dir / pf) if not Path(pf).is_absolute() else Path(pf)
+    if not p.exists():
+        raise CaseError(f"{file}: roughness.profile_file: file not found: {p}")
+    load_profile_file(p, file)
+
+
+def load_profile_file(p: Path, file: str = "") -> Profile:
+    try:
+        data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2)
+    except ValueError:
+        try:
+            data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2, skiprows=1)
+        except ValueError as exc:
+            raise CaseError(f"{file}: roughness.profile_file: {p}: expected two numeric CSV "
+                            f"columns x [m], elevation [m] ({exc})") from None
+    if data.shape[1] != 2 or data.shape[0] < 2:
+        raise CaseError(f"{file}: roughness.profile_file: {p}: expected two CSV columns "
+                        f"x [m], elevation [m] and at least two rows")
+    try:
+        return Profile(data[:, 0], data[:, 1])
+    except ValueError as exc:
+        raise CaseError(f"{file}: roughness.profile_file: {p}: {exc}") from None
+
+
+# ------------------------------------------------------------------------- scenarios
+
+def vehicle_from(case: Case):
+    v, p = case.vehicle, case.pavement
+    body = v.resolved_body_mass()
+    pav = dict(pavement=p.model, pavement_stiffness=p.stiffness, pavement_damping=p.damping,
+               contact_length=p.contact_length, contact_width=p.contact_width,
+               contact_mass=p.resolved_contact_mass(), contact_area=p.area())
+    if v.model == "quarter_car":
+        return quarter_car(body, v.axle_mass, v.suspension_stiffness, v.suspension_damping,
+                           v.tire_stiffness, v.tire_damping, **pav)
+    if v.model == "sprung_mass":
+        return sprung_mass(body, v.suspension_stiffness, v.suspension_damping, **pav)
+    if v.model == "moving_mass":
+        return moving_mass(body, **pav)
+    return moving_force(body, contact_length=p.contact_length, contact_width=p.contact_width)
+
+
+def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
+                   with_profile: bool = True) -> Scenario:
+    b, s, o = case.bridge, case.solver, case.output
+    bridge = SimplySupportedBeam(b.span, b.ei(), b.mass_per_length, b.modes, b.damping_ratio)
+    sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
+                  s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
+                  record_history=o.histories, decimate=o.decimate)
+    if not with_profile:
+        return sc
+    rough = case.roughness
+    if rough.profile_file is not None:
+        p = Path(rough.profile_file)
+        p = p if p.is_absolute() else base_dir / p
+        key = ("file", str(p))
+        if key not in cache:
+            cache[key] = load_profile_file(p)
+        return replace(sc, profile=cache[key])
+    if rough.class_ == "smooth":
+        return sc
+    lo, hi = sc.x_range()
+    key = (rough.class_, rough.seed + realization, rough.n_min, rough.n_max)
+    have = cache.get(key)
+    if have is None or have.x[0] > lo or have.x[-1] < hi:
+        # profiles are anchored at x = 0: a wider regeneration gives the same road
+        lo2 = min(lo, have.x[0]) if have is not None else lo - 1.0
+        hi2 = max(hi, have.x[-1]) if have is not None else hi + 1.0
+        cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo2, hi2,
+                                     rough.n_min, rough.n_max)
+    return replace(sc, profile=cache[key])
+
+
+def _history_frame(case_id: int, res) -> pd.DataFrame:
+    h = res.history
+    n = h["t"].size
+    nan = np.full(n, np.nan)
+    return pd.DataFrame({
+        "case_id": np.full(n, case_id, dtype=np.int64),
+        "t": h["t"],
+        "x": h["x"],
+        "midspan_displacement": h["midspan_displacement"],
+        "midspan_acceleration": h["midspan_acceleration"],
+        "midspan_moment": h["midspan_moment"],
+        "body_displacement": h["body_displacement"],
+        "body_acceleration": h["body_acceleration"],
+        "tire_force": h["tire_force_0"],
+        "pavement_force": h["contact_force_0"],
+        "pavement_deformation": h.get("pavement_deformation_0", nan),
+    })
+
+
+def solve_items(items, base_raw: dict, base_dir: str, file: str):
+    """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df)."""
+    cache: dict = {}
+    scen, meta, rows = [], [], []
+    for cid, r, cols, sets in items:
+        row = {"case_id": cid, "realization": r,
+               **{k: (v if isinstance(v, str) else float(v)) for k, v in cols.items()}}
+        try:
+            pc = point_case(base_raw, sets, file)
+            sc = build_scenario(pc, r, Path(base_dir), cache)
+        except (CaseError, ValueError) as exc:
+            row.update({"speed": np.nan, "span": np.nan, "status": f"failed: {exc}"})
+            row.update({k: np.nan for k in PEAK_UNITS})
+            rows.append(row)
+            continue
+        row.update({"speed": sc.speed, "span": sc.bridge.length})
+        scen.append(sc)
+        meta.append(row)
+        rows.append(row)
+    hist = []
+    if scen:
+        results = solve(scen)
+        for row, res in zip(meta, results):
+            row["status"] = "ok" if res.ok else f"failed: {res.message}"
+            row.update(res.peaks)
+            if res.ok and res.history is not None:
+                hist.append(_history_frame(row["case_id"], res))
+    rows.sort(key=lambda r: r["case_id"])
+    return rows, (pd.concat(hist, ignore_index=True) if hist else None)
+
+
+def _solve_items_worker(args):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import numba
+
+    numba.set_num_threads(1)  # processes share the cores; no threads inside each
+    return solve_items(*args)
+
+
+# ------------------------------------------------------------------------- running
+
+@dataclass
+class RunOutcome:
+    out_dir: Path
+    n_scenarios: int
+    n_failed: int
+    failures: list
+    wall_time: float
+    batches: int
+    skipped_batches: int
+    rows: dict
+
+
+def summary_units(grid: Grid) -> dict:
+    units = dict(SUMMARY_FIXED_UNITS)
+    for c in grid.columns:
+        units[c] = AXIS_UNITS.get(c, "-")
+    units.update(PEAK_UNITS)
+    return units
+
+
+def resolved_case_dict(loaded: LoadedCase) -> dict:
+    """The case with every default filled in (no None values: TOML has no null)."""
+    data = loaded.case.model_dump(by_alias=True, exclude_none=True)
+    data["sweep"] = {k: v for k, v in loaded.case.sweep.items()}
+    if not data["sweep"]:
+        data.pop("sweep")
+    return data
+
+
+def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1,
+             batch_size=256, progress=None) -> RunOutcome:
+    import tomli_w
+
+    t0 = time.time()
+    loaded = plan.loaded
+    resolved = resolved_case_dict(loaded)
+    store = ResultStore(out_dir)
+    man = store.prepare(overwrite, resume, loaded.sha256, resolved)
+    done = set(man.get("batches_done", []))
+    items = list(plan.items())
+    batches = [items[i:i + batch_size] for i in range(0, len(items), batch_size)]
+    n_batches = len(batches)
+    manifest = {
+        "tool": "vpbi",
+        "version": __version__,
+        "case_file": str(loaded.path),
+        "case_sha256": loaded.sha256,
+        "resolved_case": resolved,
+        "grid": {"axes": {a.name: [list(v) if len(v) > 1 else v[0] for v in a.values]
+                          for a in plan.grid.axes},
+                 "combine": plan.grid.combine, "points": plan.grid.size,
+                 "realizations": plan.realizations, "scenarios": plan.n_scenarios},
+        "batch_size": batch_size,
+        "batches_total": n_batches,
+        "batches_done": sorted(done),
+        "started": man.get("started", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
+        "timings": man.get("timings", {}),
+        "status": "running",
+    }
+    store.write_case_toml(tomli_w.dumps(resolved))
+    store.write_manifest(manifest)
+    units = summary_units(plan.grid)
+    todo = [b for b in range(n_batches) if b not in done]
+    file = str(loaded.path)
+    args = [(batches[b], plan.base_raw, str(loaded.base_dir), file) for b in todo]
+
+    def record(b, rows, hist):
+        table = with_units(pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False),
+                           units)
+        if hist is not None:
+            store.write_part("histories", b, with_units(
+                pa.Table.from_pandas(hist, preserve_index=False), HISTORY_COLUMNS))
+        store.write_part("summary", b, table)  # summary last: it marks the batch complete
+        done.add(b)
+        manifest["batches_done"] = sorted(done)
+        store.write_manifest(manifest)
+        if progress:
+            progress(len(done), n_batches)
+
+    t_solve = time.time()
+    if workers > 1 and len(todo) > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers,
+                                 mp_context=mp.get_context("spawn")) as ex:
+            for b, (rows, hist) in zip(todo, ex.map(_solve_items_worker, args)):
+                record(b, rows, hist)
+    else:
+        for b, a in zip(todo, args):
+            rows, hist = solve_items(*a)
+            record(b, rows, hist)
+    t_solved = time.time()
+    counts = store.finalize(sorted(done), units, loaded.case.output.histories)
+    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
+    failed = summary[summary["status"] != "ok"]
+    manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
+                           "total_s": round(time.time() - t0, 3)}
+    manifest["status"] = "complete"
+    manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    manifest["rows"] = counts
+    manifest["failed"] = int(len(failed))
+    store.write_manifest(manifest)
+    return RunOutcome(out_dir, plan.n_scenarios, int(len(failed)),
+                      [{"case_id": int(c), "reason": s} for c, s in
+                       zip(failed["case_id"][:50], failed["status"][:50])],
+                      time.time() - t0, n_batches, n_batches - len(todo), counts)
