@@ -169,7 +169,7 @@ span = 25.0                  # m
 flexural_rigidity = 4.87e10  # EI, N m^2 (or elastic_modulus + second_moment)
 mass_per_length = 18358.0    # kg/m
 damping_ratio = 0.02         # modal damping ratio
-modes = 10
+modes = 5                    # odd modes 1, 3, 5 carry the mid-span response
 
 [roughness]
 class = "B"                  # smooth | A..H (ISO 8608), or profile_file = "x_elev.csv"
@@ -177,7 +177,7 @@ seed = 1
 realizations = 1
 
 [solver]
-dt = 0.001                   # s
+dt = 0.0005                  # s (dt <= T/2 of the highest mode is required, T/10 advised)
 approach_length = 0.0        # m of road before the deck
 free_vibration = 0.0         # s after the vehicle leaves
 

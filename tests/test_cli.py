@@ -1,0 +1,239 @@
+"""The vpbi command end to end: shipped cases, results contract, bad input, resume."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from vpbi_cli.case import load_case
+from vpbi_cli.cli import app
+from vpbi_cli.runner import make_plan, run_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = sorted((ROOT / "cases").glob("*.toml"))
+runner = CliRunner()
+
+SUMMARY_COLUMNS = ["case_id", "realization", "status", "max_midspan_displacement",
+                   "t_max_midspan_displacement", "max_midspan_acceleration",
+                   "max_body_acceleration", "max_tire_force", "min_tire_force",
+                   "max_pavement_deformation", "static_midspan_displacement", "daf", "dlc",
+                   "speed", "span"]
+HISTORY_COLUMNS = ["case_id", "t", "x", "midspan_displacement", "midspan_acceleration",
+                   "midspan_moment", "body_displacement", "body_acceleration", "tire_force",
+                   "pavement_force", "pavement_deformation"]
+
+MINIMAL = """
+[study]
+name = "mini"
+[vehicle]
+speed_kmh = 72.0
+[bridge]
+span = 20.0
+modes = 4
+[solver]
+dt = 0.001
+"""
+
+
+def write(tmp_path, text, name="case.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.stem for c in CASES])
+def test_every_shipped_case_runs_and_reads_back(case, tmp_path):
+    out = tmp_path / case.stem
+    r = invoke("run", case, "--out", out, "--json", "--quiet")
+    assert r.exit_code == 0, r.stderr + r.stdout
+    info = json.loads(r.stdout)
+    s = pd.read_parquet(out / "summary.parquet")
+    h = pd.read_parquet(out / "histories.parquet")
+    assert info["scenarios"] == len(s) and info["failed"] == 0
+    assert set(SUMMARY_COLUMNS) <= set(s.columns)
+    assert list(h.columns) == HISTORY_COLUMNS
+    assert (s["status"] == "ok").all()
+    assert s["case_id"].is_unique and sorted(h["case_id"].unique()) == sorted(s["case_id"])
+    grid = json.loads((out / "manifest.json").read_text())["grid"]
+    for axis in grid["axes"]:
+        cols = ["contact_length", "contact_width"] if axis == "contact_patch" else [axis]
+        assert set(cols) <= set(s.columns)
+    # physics sanity on every row: DAF near 1, static deflection P L^3/(48 EI)
+    ok = s[s["status"] == "ok"]
+    assert ((ok["daf"] > 0.9) & (ok["daf"] < 1.6)).all()
+    meta = pq.read_schema(out / "summary.parquet").field("max_tire_force").metadata
+    assert meta[b"unit"] == b"N"
+    # the resolved case is re-runnable as it is
+    r2 = invoke("run", out / "case.toml", "--out", tmp_path / "again", "--quiet")
+    assert r2.exit_code == 0, r2.stderr
+    s2 = pd.read_parquet(tmp_path / "again" / "summary.parquet")
+    pd.testing.assert_frame_equal(s, s2)
+
+
+def test_static_column_matches_closed_form(tmp_path):
+    p = write(tmp_path, MINIMAL + '[sweep]\nspan = [15.0, 20.0]\n')
+    assert invoke("run", p, "--out", tmp_path / "o", "-q").exit_code == 0
+    s = pd.read_parquet(tmp_path / "o" / "summary.parquet")
+    # quarter car + contact plate weight (4500 + 650 + 2400*0.1*0.04) g L^3 / (48 EI)
+    W = (4500 + 650 + 9.6) * 9.81
+    np.testing.assert_allclose(s["static_midspan_displacement"],
+                               W * s["span"] ** 3 / (48 * 4.87e10), rtol=1e-9)
+
+
+def test_json_run_summary_and_exit_codes(tmp_path):
+    p = write(tmp_path, MINIMAL)
+    r = invoke("run", p, "--out", tmp_path / "o", "--json")
+    assert r.exit_code == 0
+    info = json.loads(r.stdout)
+    assert info["scenarios"] == 1 and info["failed"] == 0
+    assert Path(info["summary"]).exists() and Path(info["histories"]).exists()
+    assert "wall_time_s" in info
+
+
+def test_failing_scenario_recorded_exit_1(tmp_path):
+    # β = 0 (explicit) at dt = 1 ms cannot integrate the stiff contact plate: that point
+    # fails, the other finishes
+    p = write(tmp_path, MINIMAL + '[sweep]\n"solver.newmark_beta" = [0.25, 0.0]\n')
+    r = invoke("run", p, "--out", tmp_path / "o", "--json", "-q")
+    assert r.exit_code == 1
+    info = json.loads(r.stdout)
+    assert info["failed"] == 1 and info["failures"][0]["case_id"] == 1
+    s = pd.read_parquet(tmp_path / "o" / "summary.parquet")
+    assert s.loc[0, "status"] == "ok" and s.loc[1, "status"].startswith("failed:")
+    assert np.isnan(s.loc[1, "max_midspan_displacement"])
+
+
+def test_existing_results_are_not_overwritten(tmp_path):
+    p = write(tmp_path, MINIMAL)
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    before = (out / "summary.parquet").read_bytes()
+    r = invoke("run", p, "--out", out, "-q", "--set", "bridge.span=30")
+    assert r.exit_code == 2 and "--overwrite" in r.stderr
+    assert (out / "summary.parquet").read_bytes() == before
+    r = invoke("run", p, "--out", out, "-q", "--set", "bridge.span=30", "--overwrite")
+    assert r.exit_code == 0
+    assert pd.read_parquet(out / "summary.parquet")["span"].iloc[0] == 30.0
+
+
+def test_resume_after_interruption_has_no_lost_or_duplicate_rows(tmp_path):
+    p = write(tmp_path, MINIMAL + '[sweep]\nspan = { start = 10.0, stop = 30.0, step = 2.5 }\n')
+    ref = tmp_path / "ref"
+    assert invoke("run", p, "--out", ref, "-q", "--batch-size", "2").exit_code == 0
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_after_two(done, total):
+        if done == 2:
+            raise Interrupt
+
+    out = tmp_path / "o"
+    with pytest.raises(Interrupt):
+        run_plan(make_plan(load_case(p)), out, batch_size=2, progress=stop_after_two)
+    assert not (out / "summary.parquet").exists()
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["batches_done"] == [0, 1] and man["status"] == "running"
+    r = invoke("run", p, "--out", out, "--resume", "--json", "-q", "--batch-size", "2")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["skipped_batches"] == 2
+    a = pd.read_parquet(ref / "summary.parquet")
+    b = pd.read_parquet(out / "summary.parquet")
+    pd.testing.assert_frame_equal(a, b)
+    ha = pd.read_parquet(ref / "histories.parquet")
+    hb = pd.read_parquet(out / "histories.parquet")
+    pd.testing.assert_frame_equal(ha, hb)
+    # resuming with another case is refused
+    r = invoke("run", p, "--out", out, "--resume", "--set", "bridge.modes=3")
+    assert r.exit_code == 2 and "different case" in r.stderr
+
+
+def test_workers_give_the_same_results(tmp_path):
+    p = write(tmp_path, MINIMAL + '[roughness]\nclass = "C"\nrealizations = 3\n'
+              '[sweep]\nspan = [15.0, 20.0]\n')
+    assert invoke("run", p, "--out", tmp_path / "a", "-q", "--batch-size", "2").exit_code == 0
+    r = invoke("run", p, "--out", tmp_path / "b", "-q", "--batch-size", "2", "--workers", "2")
+    assert r.exit_code == 0, r.stderr
+    a = pd.read_parquet(tmp_path / "a" / "summary.parquet")
+    b = pd.read_parquet(tmp_path / "b" / "summary.parquet")
+    pd.testing.assert_frame_equal(a, b)
+    assert list(a["realization"]) == [0, 1, 2, 0, 1, 2]
+    # realisations differ, same seed reproduces
+    assert a["max_tire_force"].nunique() > 1
+
+
+def test_profile_file_and_set_overrides(tmp_path):
+    x = np.arange(-2.0, 40.0, 0.05)
+    np.savetxt(tmp_path / "road.csv", np.c_[x, 0.003 * np.sin(2 * np.pi * x / 5)],
+               delimiter=",", header="x,elevation", comments="")
+    p = write(tmp_path, MINIMAL + '[roughness]\nprofile_file = "road.csv"\n')
+    r = invoke("run", p, "--out", tmp_path / "o", "-q", "--set", "vehicle.speed_kmh=36")
+    assert r.exit_code == 0, r.stderr
+    s = pd.read_parquet(tmp_path / "o" / "summary.parquet")
+    assert s["speed"].iloc[0] == pytest.approx(10.0)
+    assert s["dlc"].iloc[0] > 0.01  # the wavy road excites the tyre
+
+
+def test_validate_schema_init(tmp_path, monkeypatch):
+    r = invoke("validate", CASES[0], "--json", "-q")
+    assert r.exit_code == 0 and json.loads(r.stdout)["valid"] is True
+    schema = json.loads(invoke("schema").stdout)
+    assert "vehicle" in schema["properties"]
+    monkeypatch.chdir(tmp_path)
+    assert invoke("init", "starter").exit_code == 0
+    assert invoke("validate", "starter.toml", "-q").exit_code == 0
+    r = invoke("init", "starter")
+    assert r.exit_code == 2 and "already exists" in r.stderr
+
+
+def test_dt_beyond_a_tenth_of_the_top_mode_only_warns(tmp_path):
+    # mode 4 of 20 m: T = 2π/((4π/20)² √(EI/m̄)) = 0.0153 s; dt = 0.002 s > T/10
+    p = write(tmp_path, MINIMAL.replace("dt = 0.001", "dt = 0.002"))
+    r = invoke("validate", p)
+    assert r.exit_code == 0 and "warning:" in r.stderr and "bridge mode 4" in r.stderr
+
+
+BAD = [
+    ("malformed", "[vehicle\nspeed = 3", "malformed TOML"),
+    ("unknown key", MINIMAL + "[output]\nhistory = true\n", "output.history: unknown key"),
+    ("wrong type", MINIMAL.replace("span = 20.0", 'span = "long"'), "bridge.span"),
+    ("range missing stop", MINIMAL + "[sweep]\nspan = { start = 10.0, step = 5.0 }\n",
+     "sweep.span: a range needs start, stop"),
+    ("both speeds", MINIMAL.replace("speed_kmh = 72.0", "speed_kmh = 72.0\nspeed = 20.0"),
+     "both are set"),
+    ("no speed", MINIMAL.replace("speed_kmh = 72.0", ""), "neither is set"),
+    ("negative mass", MINIMAL.replace("speed_kmh = 72.0", "speed_kmh = 72.0\nbody_mass = -1"),
+     "vehicle.body_mass: Input should be greater than 0"),
+    ("zero span", MINIMAL.replace("span = 20.0", "span = 0"), "bridge.span"),
+    ("negative stiffness", MINIMAL + "[pavement]\nstiffness = -5e9\n", "pavement.stiffness"),
+    ("modes < 1", MINIMAL.replace("modes = 4", "modes = 0"), "bridge.modes"),
+    ("dt too long", MINIMAL.replace("dt = 0.001", "dt = 0.01"), "solver.dt: 0.01 s cannot"),
+    ("unknown class", MINIMAL + '[roughness]\nclass = "Q"\n', "roughness.class"),
+    ("missing profile", MINIMAL + '[roughness]\nprofile_file = "nope.csv"\n',
+     "roughness.profile_file: file not found"),
+    ("zip unequal", MINIMAL.replace('speed_kmh = 72.0', '') +
+     '[sweep]\ncombine = "zip"\nspan = [10.0, 20.0]\nspeed_kmh = [36.0]\n', "equal length"),
+    ("unknown axis", MINIMAL + '[sweep]\n"bridge.colour" = [1.0]\n', "sweep.bridge.colour"),
+    ("bad sweep value", MINIMAL + '[sweep]\nspan = [10.0, -5.0]\n', "sweep point 1"),
+]
+
+
+@pytest.mark.parametrize("name,text,expect", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_clear_message_exit_2(name, text, expect, tmp_path):
+    p = write(tmp_path, text)
+    for cmd in ("validate", "run"):
+        r = invoke(cmd, p, "--out", tmp_path / "o") if cmd == "run" else invoke(cmd, p)
+        assert r.exit_code == 2, (name, r.stdout, r.stderr)
+        assert expect in r.stderr, (name, r.stderr)
+        assert str(p) in r.stderr  # names the file
+        assert "Traceback" not in r.stderr + r.stdout
+    assert not (tmp_path / "o").exists()  # nothing written for bad input
