@@ -133,6 +133,54 @@ def validate(
 
 
 @app.command()
+def report(
+    results_dir: Path = typer.Argument(..., help="results folder (or a folder of them)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="report folder "
+                                       "(default RESULTS_DIR/report)"),
+    axis: Optional[str] = typer.Option(None, "--axis", help="axis to fit along"),
+    at: List[str] = typer.Option([], "--at", help="fix another axis: --at speed_kmh=90"),
+    metrics: Optional[str] = typer.Option(None, "--metrics", help="comma-separated metrics"),
+    laws: str = typer.Option("linear,exponential,power,quadratic", "--laws",
+                             help="comma-separated laws to try"),
+    fmt: str = typer.Option("md", "--format", help="md or html (html also writes md)"),
+    no_histories: bool = typer.Option(False, "--no-histories",
+                                      help="report without time-history plots"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable summary on stdout"),
+):
+    """Fit trend laws (linear, exponential, power, quadratic), write tables, plots, report.md."""
+    from .report_io import find_studies, make_report
+
+    if fmt not in ("md", "html"):
+        _err(f"--format {fmt}: allowed: md, html")
+        raise typer.Exit(2)
+    try:
+        studies = find_studies(results_dir)
+        if len(studies) > 1 and out is not None:
+            raise CaseError("--out cannot be used with a folder of several studies")
+        reports = [make_report(st, out, axis, at,
+                               metrics.split(",") if metrics else None,
+                               [x.strip() for x in laws.split(",") if x.strip()], fmt,
+                               not no_histories) for st in studies]
+    except CaseError as exc:
+        _bad_input(exc)
+    if as_json:
+        typer.echo(json.dumps(reports if len(reports) > 1 else reports[0], default=str))
+        return
+    for rep in reports:
+        typer.echo(f"{rep['study']}: report in {rep['out_dir']}/report.md")
+        rows = rep["best"]
+        if not rows:
+            continue
+        w1 = max(len(r["axis"]) for r in rows)
+        w2 = max(len(r["metric"]) for r in rows)
+        typer.echo(f"  {'axis':<{w1}}  {'metric':<{w2}}  {'R²':>7}  best law   [trend]")
+        for r in rows:
+            r2 = f"{r['R²']:.4f}" if r["R²"] == r["R²"] else "   –   "
+            typer.echo(f"  {r['axis']:<{w1}}  {r['metric']:<{w2}}  {r2:>7}  {r['best law']}"
+                       + (f"   [{r['trend']}]" if r["trend"] else ""))
+
+
+@app.command()
 def schema():
     """Print the JSON Schema of case files (for editor completion)."""
     typer.echo(json.dumps(Case.model_json_schema(by_alias=True), indent=2))

@@ -1,0 +1,245 @@
+"""Trend laws and tables from a results folder (DataFrames in, plain dicts/DataFrames out).
+
+Laws are fitted by nonlinear least squares on the data as they are (scipy.optimize.curve_fit,
+y scaled to order one); log-linear fits only provide starting values. Model choice by AICc
+(small-sample Akaike criterion, AICc = n ln(SSR/n) + 2k + 2k(k+1)/(n-k-1)), with laws within
+2 units of the lowest treated as ties won by the law with fewer parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import OptimizeWarning, curve_fit
+
+from .core.responses import PEAK_UNITS
+
+
+@dataclass(frozen=True)
+class Law:
+    name: str
+    params: tuple
+    func: object
+    formula: str  # with {0}, {1}, ... for parameters and {x} for the axis name
+
+    def guess(self, x, y):
+        return _GUESSES[self.name](x, y)
+
+
+def _lin(x, a, b):
+    return a + b * x
+
+
+def _exp(x, a, b):
+    return a * np.exp(b * x)
+
+
+def _pow(x, a, b):
+    return a * np.power(x, b)
+
+
+def _quad(x, a, b, c):
+    return a + b * x + c * x * x
+
+
+def _guess_lin(x, y):
+    b, a = np.polyfit(x, y, 1)
+    return [a, b]
+
+
+def _guess_exp(x, y):
+    if np.all(y > 0):
+        b, ln_a = np.polyfit(x, np.log(y), 1)  # starting values only
+        return [math.exp(ln_a), b]
+    if np.all(y < 0):
+        b, ln_a = np.polyfit(x, np.log(-y), 1)
+        return [-math.exp(ln_a), b]
+    return [float(np.mean(y)), 0.0]
+
+
+def _guess_pow(x, y):
+    if np.all(y > 0):
+        b, ln_a = np.polyfit(np.log(x), np.log(y), 1)
+        return [math.exp(ln_a), b]
+    return [float(np.mean(y)), 0.0]
+
+
+def _guess_quad(x, y):
+    c, b, a = np.polyfit(x, y, 2)
+    return [a, b, c]
+
+
+_GUESSES = {"linear": _guess_lin, "exponential": _guess_exp, "power": _guess_pow,
+            "quadratic": _guess_quad}
+
+LAWS = {
+    "linear": Law("linear", ("a", "b"), _lin, "y = {0} + {1}·{x}"),
+    "exponential": Law("exponential", ("a", "b"), _exp, "y = {0}·exp({1}·{x})"),
+    "power": Law("power", ("a", "b"), _pow, "y = {0}·{x}^{1}"),
+    "quadratic": Law("quadratic", ("a", "b", "c"), _quad, "y = {0} + {1}·{x} + {2}·{x}²"),
+}
+
+
+@dataclass
+class Fit:
+    axis: str
+    metric: str
+    law: str
+    ok: bool
+    message: str = ""
+    params: dict = field(default_factory=dict)
+    stderr: dict = field(default_factory=dict)
+    r2: float = float("nan")
+    rmse: float = float("nan")
+    aicc: float = float("nan")
+    n: int = 0
+    formula: str = ""
+    best: bool = False
+    rank: int = 0
+    growth: str = ""
+
+    def predict(self, x):
+        law = LAWS[self.law]
+        return law.func(np.asarray(x, dtype=float), *[self.params[p] for p in law.params])
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("axis", "metric", "law", "ok", "message",
+                                              "params", "stderr", "r2", "rmse", "aicc", "n",
+                                              "formula", "best", "rank", "growth")}
+
+
+def _num(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def aicc(ssr: float, n: int, k: int) -> float:
+    if n - k - 1 <= 0:
+        return float("nan")
+    ssr = max(ssr, 1e-300)
+    return n * math.log(ssr / n) + 2 * k + 2 * k * (k + 1) / (n - k - 1)
+
+
+def fit_law(law_name: str, x, y, axis: str = "x", metric: str = "y") -> Fit:
+    """Fit one law; a law that cannot be fitted is returned with ok=False and the reason."""
+    law = LAWS[law_name]
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    k = len(law.params)
+    fit = Fit(axis, metric, law_name, False, n=int(x.size))
+    if x.size < k + 1:
+        fit.message = f"needs at least {k + 1} points, has {x.size}"
+        return fit
+    if law_name == "power" and np.any(x <= 0):
+        fit.message = f"power law needs {axis} > 0 (data include {x.min():g})"
+        return fit
+    scale = float(np.max(np.abs(y))) or 1.0
+    ys = y / scale
+    try:
+        p0 = law.guess(x, ys)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p, cov = curve_fit(law.func, x, ys, p0=p0, maxfev=20000)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        fit.message = f"least squares did not converge: {exc}"
+        return fit
+    if not np.all(np.isfinite(p)):
+        fit.message = "least squares gave non-finite parameters"
+        return fit
+    # parameter a (and b, c of polynomials) scale with y; exponents do not
+    scaled = {"linear": (1, 1), "exponential": (1, 0), "power": (1, 0), "quadratic": (1, 1, 1)}
+    p_phys = [pi * scale if s else pi for pi, s in zip(p, scaled[law_name])]
+    se = np.sqrt(np.clip(np.diag(cov), 0, np.inf)) if np.all(np.isfinite(cov)) else \
+        np.full(k, np.nan)
+    se_phys = [si * scale if s else si for si, s in zip(se, scaled[law_name])]
+    resid = y - law.func(x, *p_phys)
+    ssr = float(np.sum(resid**2))
+    sst = float(np.sum((y - y.mean()) ** 2))
+    fit.ok = True
+    fit.params = dict(zip(law.params, map(float, p_phys)))
+    fit.stderr = dict(zip(law.params, map(float, se_phys)))
+    fit.r2 = 1.0 - ssr / sst if sst > 0 else float("nan")
+    fit.rmse = math.sqrt(ssr / x.size)
+    fit.aicc = aicc(ssr, x.size, k)
+    fit.formula = law.formula.format(*[_num(v) for v in p_phys], x=axis)
+    return fit
+
+
+def growth_text(fit: Fit, step: float, axis: str, unit: str) -> str:
+    """Seed 000's way of stating a trend: % per axis step (exponential), slope (linear)."""
+    if not fit.ok:
+        return ""
+    u = f" {unit}" if unit and unit != "-" else ""
+    if fit.law == "exponential":
+        pct = (math.exp(fit.params["b"] * step) - 1.0) * 100.0
+        return f"{_pct(pct)} % per {step:g}{u} of {axis}"
+    if fit.law == "linear":
+        return f"slope {fit.params['b']:.4g} per 1{u} of {axis}"
+    if fit.law == "power":
+        return f"{_pct((2 ** fit.params['b'] - 1) * 100)} % per doubling of {axis}"
+    return ""
+
+
+def _pct(p: float) -> str:
+    return f"{p:+.1f}" if abs(p) >= 0.1 else f"{p:+.2g}"
+
+
+def fit_all(x, y, axis, metric, laws, step, unit) -> list[Fit]:
+    """Fit every law; best = lowest AICc, except that laws within 2 AICc units of the lowest
+    are equally supported by the data, and then the one with fewer parameters is chosen
+    (parsimony: a quadratic never wins over a straight line by noise alone)."""
+    fits = [fit_law(name, x, y, axis, metric) for name in laws]
+    good = sorted((f for f in fits if f.ok and np.isfinite(f.aicc)), key=lambda f: f.aicc)
+    if good:
+        tied = [f for f in good if f.aicc <= good[0].aicc + 2.0]
+        best = min(tied, key=lambda f: (len(LAWS[f.law].params), f.aicc))
+        good.remove(best)
+        good.insert(0, best)
+        best.best = True
+    for rank, f in enumerate(good, start=1):
+        f.rank = rank
+    for f in fits:
+        f.growth = growth_text(f, step, axis, unit)
+    return fits
+
+
+def axis_step(values) -> float:
+    u = np.unique(np.asarray(values, dtype=float))
+    if u.size < 2:
+        return float("nan")
+    return float(np.median(np.diff(u)))
+
+
+def aggregate(df: pd.DataFrame, axis: str, metrics: list[str]) -> pd.DataFrame:
+    """Per axis value: mean, std and 95th percentile over realisations (and rows)."""
+    ok = df[df["status"] == "ok"]
+    g = ok.groupby(axis, sort=True)
+    out = pd.DataFrame({axis: sorted(ok[axis].unique())})
+    for m in metrics:
+        out[m] = g[m].mean().values
+        out[f"{m}_std"] = g[m].std(ddof=1).fillna(0.0).values
+        out[f"{m}_p95"] = g[m].quantile(0.95).values
+    out["n"] = g.size().values
+    return out
+
+
+def relative_table(agg: pd.DataFrame, axis: str, metrics: list[str]) -> pd.DataFrame:
+    """Table-7 style: each metric relative to its value at the first axis value [%]."""
+    out = pd.DataFrame({axis: agg[axis]})
+    for m in metrics:
+        base = agg[m].iloc[0]
+        out[m] = agg[m]
+        out[f"{m}_rel_pct"] = (agg[m] - base) / base * 100.0 if base != 0 else np.nan
+    return out
+
+
+DEFAULT_METRICS = ["max_midspan_displacement", "max_midspan_acceleration",
+                   "max_body_acceleration", "max_tire_force", "max_pavement_deformation",
+                   "daf", "dlc"]
+UNITS = dict(PEAK_UNITS)

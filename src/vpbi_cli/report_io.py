@@ -1,0 +1,343 @@
+"""`vpbi report`: read a results folder, fit the trend laws, write tables, plots, report.md."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+from . import __version__, plots
+from .case import CaseError
+from .report import (DEFAULT_METRICS, LAWS, UNITS, aggregate, axis_step, fit_all,
+                     relative_table)
+from .runner import AXIS_UNITS
+
+HISTORY_RESPONSES = ["midspan_displacement", "body_acceleration", "tire_force",
+                     "pavement_deformation"]
+
+
+def find_studies(path: Path) -> list[Path]:
+    path = Path(path)
+    if not path.exists():
+        raise CaseError(f"{path}: results folder not found")
+    if not path.is_dir():
+        raise CaseError(f"{path}: not a folder (expected a results folder written by vpbi run)")
+    if (path / "summary.parquet").exists():
+        return [path]
+    found = sorted(p.parent for p in path.glob("*/summary.parquet"))
+    if not found:
+        raise CaseError(f"{path}: no summary.parquet here or in its sub-folders; not a vpbi "
+                        f"results folder (run `vpbi run CASE.toml` first, or finish an "
+                        f"interrupted run with --resume)")
+    return found
+
+
+def _axes(manifest: dict, summary: pd.DataFrame) -> dict:
+    """axis name -> summary column used as x."""
+    out = {}
+    for name in manifest.get("grid", {}).get("axes", {}):
+        col = "contact_length" if name == "contact_patch" else name
+        if col in summary.columns and summary[col].nunique() > 1:
+            out[name] = col
+    return out
+
+
+def _parse_at(at: list[str], summary: pd.DataFrame, where: str) -> dict:
+    out = {}
+    for item in at or []:
+        if "=" not in item:
+            raise CaseError(f"--at {item!r}: expected KEY=VALUE, e.g. --at speed_kmh=90")
+        k, v = item.split("=", 1)
+        k = k.strip()
+        if k not in summary.columns:
+            raise CaseError(f"{where}: --at {k}: no such column; axis columns: "
+                            f"{', '.join(c for c in summary.columns if c not in UNITS)}")
+        col = summary[k]
+        if not pd.api.types.is_numeric_dtype(col):
+            out[k] = v.strip()
+        else:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                raise CaseError(f"--at {k}={v}: expected a number") from None
+    return out
+
+
+def _slice(summary, axis_col, fixed: dict, all_axes: dict):
+    """Rows along axis_col with every other axis at the given or baseline (first) value."""
+    df = summary
+    said = []
+    for name, col in all_axes.items():
+        if col == axis_col:
+            continue
+        if col in fixed:
+            val, how = fixed[col], "given"
+        else:
+            val, how = df[col].iloc[0], "baseline: first grid value"
+        if isinstance(val, str) or not pd.api.types.is_numeric_dtype(df[col]):
+            df = df[df[col] == val]
+        else:
+            df = df[np.isclose(df[col].astype(float), float(val), rtol=1e-9, atol=0)]
+        said.append(f"{col} = {val:g} ({how})" if not isinstance(val, str) else
+                    f"{col} = {val} ({how})")
+    return df, said
+
+
+def _fmt(v, digits=4):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if isinstance(v, (int, np.integer)):
+        return str(v)
+    if isinstance(v, (float, np.floating)):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _md_table(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, row in df.iterrows():
+        lines.append("| " + " | ".join(_fmt(row[c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def make_report(results: Path, out: Path | None = None, axis: str | None = None,
+                at: list[str] | None = None, metrics: list[str] | None = None,
+                laws: list[str] | None = None, fmt: str = "md",
+                histories: bool = True) -> dict:
+    results = Path(results)
+    where = str(results)
+    summary_path = results / "summary.parquet"
+    summary = pd.read_parquet(summary_path)
+    if summary.empty:
+        raise CaseError(f"{where}: summary.parquet has no rows; nothing to report")
+    ok = summary[summary["status"] == "ok"]
+    if ok.empty:
+        raise CaseError(f"{where}: every scenario failed (see the status column); nothing to "
+                        f"report")
+    manifest = json.loads((results / "manifest.json").read_text()) \
+        if (results / "manifest.json").exists() else {}
+    hist_path = results / "histories.parquet"
+    if histories and not hist_path.exists():
+        raise CaseError(f"{where}: no histories.parquet (the case had output.histories = "
+                        f"false); run it with histories, or pass --no-histories to report "
+                        f"without time-history plots")
+    laws = laws or list(LAWS)
+    for law in laws:
+        if law not in LAWS:
+            raise CaseError(f"--laws: unknown law {law!r}; allowed: {', '.join(LAWS)}")
+    metrics = metrics or [m for m in DEFAULT_METRICS if m in ok and ok[m].notna().any()]
+    for m in metrics:
+        if m not in summary.columns:
+            raise CaseError(f"--metrics: unknown metric {m!r}; allowed: "
+                            f"{', '.join(c for c in summary.columns if c in UNITS)}")
+    all_axes = _axes(manifest, summary)
+    if axis is not None:
+        col = "contact_length" if axis == "contact_patch" else axis
+        if col not in summary.columns or col in UNITS:
+            raise CaseError(f"--axis {axis}: not an axis of this study; axes: "
+                            f"{', '.join(all_axes) or 'none (a single scenario)'}")
+        chosen = {axis: col}
+        all_axes.setdefault(axis, col)
+    else:
+        chosen = dict(all_axes)
+    if not chosen:
+        raise CaseError(f"{where}: the study has no swept axis with two or more values; "
+                        f"nothing to fit")
+    fixed = _parse_at(at, summary, where)
+    out = Path(out) if out else results / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    units = {**UNITS, **AXIS_UNITS}
+    all_fits, sections, best_rows, files = [], [], [], []
+    for name, col in chosen.items():
+        df, said = _slice(summary, col, fixed, all_axes)
+        df = df[df["status"] == "ok"]
+        if df[col].nunique() < 2:
+            raise CaseError(f"{where}: along {name} the slice ({'; '.join(said)}) has fewer "
+                            f"than two values")
+        agg = aggregate(df, col, metrics)
+        numeric = pd.api.types.is_numeric_dtype(df[col])
+        rel = relative_table(agg, col, metrics)
+        rel.to_csv(out / f"relative_{name}.csv", index=False)
+        agg.to_csv(out / f"table_{name}.csv", index=False)
+        files += [f"relative_{name}.csv", f"table_{name}.csv"]
+        step = axis_step(agg[col]) if numeric else float("nan")
+        sec = {"axis": name, "column": col, "slice": said, "n_points": len(agg),
+               "realizations": int(agg["n"].max()), "plots": [], "fits": [], "agg": agg,
+               "rel": rel}
+        for m in metrics:
+            png = f"{name}__{m}.png"
+            if numeric:
+                fits = fit_all(agg[col], agg[m], col, m, laws, step, units.get(col, "-"))
+                all_fits += fits
+                sec["fits"] += fits
+                plots.trend_plot(out / png, col, m, agg, fits, units.get(col, "-"),
+                                 units.get(m, "-"))
+                ranked = sorted((f for f in fits if f.ok and f.rank), key=lambda f: f.rank)
+                best = ranked[0] if ranked else None
+                best_rows.append({
+                    "axis": name, "metric": m,
+                    "best law": best.formula if best else "no law could be fitted",
+                    "R²": best.r2 if best else float("nan"),
+                    "trend": best.growth if best else "",
+                    "runner-up": ranked[1].law if len(ranked) > 1 else "–"})
+            else:
+                plots.bar_plot(out / png, col, m, agg, units.get(m, "-"))
+            sec["plots"].append(png)
+            files.append(png)
+        if histories:
+            sec["history_plots"] = _history_plots(out, hist_path, df, name, col,
+                                                  units.get(col, "-"))
+            files += sec["history_plots"]
+        sections.append(sec)
+    fits_df = pd.DataFrame([_flat(f) for f in all_fits])
+    fits_df.to_csv(out / "fits.csv", index=False)
+    (out / "fits.json").write_text(json.dumps([f.as_dict() for f in all_fits], indent=2,
+                                              default=_json_default))
+    files += ["fits.csv", "fits.json"]
+    md = _markdown(results, manifest, summary, sections, best_rows, laws)
+    (out / "report.md").write_text(md)
+    files.append("report.md")
+    if fmt == "html":
+        (out / "report.html").write_text(_html(md, out))
+        files.append("report.html")
+    return {"study": manifest.get("resolved_case", {}).get("study", {}).get("name",
+                                                                            results.name),
+            "out_dir": str(out), "files": files, "best": best_rows}
+
+
+def _json_default(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def _flat(f) -> dict:
+    d = {"axis": f.axis, "metric": f.metric, "law": f.law, "ok": f.ok, "message": f.message,
+         "formula": f.formula, "r2": f.r2, "rmse": f.rmse, "aicc": f.aicc, "n": f.n,
+         "best": f.best, "rank": f.rank, "growth": f.growth}
+    for k, v in f.params.items():
+        d[f"param_{k}"] = v
+        d[f"stderr_{k}"] = f.stderr.get(k, float("nan"))
+    return d
+
+
+def _history_plots(out, hist_path, df, name, col, unit):
+    vals = sorted(df[col].unique(), key=lambda v: (isinstance(v, str), v))
+    pick = [vals[0], vals[len(vals) // 2], vals[-1]] if len(vals) >= 3 else vals
+    pick = list(dict.fromkeys(pick))
+    rows = df[df["realization"] == df["realization"].min()]
+    ids = {v: int(rows[rows[col] == v]["case_id"].iloc[0]) for v in pick}
+    table = pq.read_table(hist_path, filters=[("case_id", "in", list(ids.values()))],
+                          columns=["case_id", "t"] + HISTORY_RESPONSES).to_pandas()
+    files = []
+    for resp in HISTORY_RESPONSES:
+        curves = []
+        for v, cid in ids.items():
+            h = table[table["case_id"] == cid]
+            if h[resp].notna().any():
+                curves.append((v, h["t"].to_numpy(), h[resp].to_numpy()))
+        if not curves:
+            continue
+        png = f"history_{name}__{resp}.png"
+        plots.history_plot(out / png, resp, curves, col, unit)
+        files.append(png)
+    return files
+
+
+def _markdown(results, manifest, summary, sections, best_rows, laws) -> str:
+    case = manifest.get("resolved_case", {})
+    study = case.get("study", {})
+    grid = manifest.get("grid", {})
+    lines = [f"# vpbi report — {study.get('name', results.name)}", ""]
+    if study.get("description"):
+        lines += [study["description"], ""]
+    lines += [
+        "| fact | value |", "|---|---|",
+        f"| results | `{results}` |",
+        f"| tool version (run / report) | {manifest.get('version', '?')} / {__version__} |",
+        f"| case file | `{manifest.get('case_file', '?')}` |",
+        f"| case SHA-256 | `{manifest.get('case_sha256', '?')}` |",
+        f"| grid | {grid.get('points', '?')} points × {grid.get('realizations', 1)} "
+        f"realisations = {grid.get('scenarios', len(summary))} scenarios "
+        f"({grid.get('combine', '')}) |",
+        f"| scenarios ok / failed | {(summary['status'] == 'ok').sum()} / "
+        f"{(summary['status'] != 'ok').sum()} |",
+        f"| run finished | {manifest.get('finished', '?')} |",
+        f"| report made | {time.strftime('%Y-%m-%d %H:%M:%S')} |",
+        f"| laws tried | {', '.join(laws)} (best = lowest AICc; within 2 units the law with fewer parameters) |", ""]
+    if best_rows:
+        lines += ["## Best laws", "", _md_table(pd.DataFrame(best_rows)), ""]
+    for sec in sections:
+        lines += [f"## Along {sec['axis']}", ""]
+        if sec["slice"]:
+            lines += ["Slice: " + "; ".join(sec["slice"]) + ".", ""]
+        if sec["realizations"] > 1:
+            lines += [f"Each point is the mean of {sec['realizations']} roughness realisations "
+                      f"(standard deviation and 95th percentile in `table_{sec['axis']}.csv`); "
+                      f"laws are fitted to the means.", ""]
+        rel = sec["rel"]
+        cols = [sec["column"]] + [c for c in rel.columns if c.endswith("_rel_pct")]
+        lines += ["### Relative differences against the first value [%]", "",
+                  _md_table(rel[cols].rename(columns=lambda c: c.replace("_rel_pct", ""))), ""]
+        if sec["fits"]:
+            ft = pd.DataFrame([{"metric": f.metric, "law": f.law,
+                                "formula": f.formula if f.ok else f"not fitted: {f.message}",
+                                "R²": f.r2, "RMSE": f.rmse, "AICc": f.aicc,
+                                "best": "yes" if f.best else "", "trend": f.growth}
+                               for f in sec["fits"]])
+            lines += ["### All fits", "", _md_table(ft), ""]
+        lines += ["### Plots", ""]
+        for png in sec["plots"] + sec.get("history_plots", []):
+            lines += [f"![{png}]({png})", ""]
+    return "\n".join(lines)
+
+
+def _html(md: str, out: Path) -> str:
+    """A self-contained HTML page from the report's markdown (tables, headings, images)."""
+    body, in_table = [], False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if all(re.fullmatch(r"-+", c) for c in cells):
+                continue
+            tag = "th" if not in_table else "td"
+            if not in_table:
+                body.append("<table>")
+                in_table = True
+            body.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells)
+                        + "</tr>")
+            continue
+        if in_table:
+            body.append("</table>")
+            in_table = False
+        m = re.fullmatch(r"!\[(.*)\]\((.*)\)", line)
+        if m:
+            data = base64.b64encode((out / m.group(2)).read_bytes()).decode()
+            body.append(f'<p><img alt="{m.group(1)}" src="data:image/png;base64,{data}"></p>')
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{_inline(line.lstrip('#').strip())}</h{level}>")
+        elif line.strip():
+            body.append(f"<p>{_inline(line)}</p>")
+    if in_table:
+        body.append("</table>")
+    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
+             "padding:.25em .5em;font-size:.9em}th{background:#eee}img{max-width:100%}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>vpbi report</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>")
+
+
+def _inline(text: str) -> str:
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return re.sub(r"`([^`]*)`", r"<code>\1</code>", text)

@@ -1,0 +1,153 @@
+"""vpbi report: trend-law fitting, model choice, tables, plots and messages."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.image import imread
+from typer.testing import CliRunner
+
+from vpbi_cli.cli import app
+from vpbi_cli.report import fit_all, fit_law, growth_text
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+LAWS = ["linear", "exponential", "power", "quadratic"]
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+TRUE = {
+    # law: (x grid, params)
+    "linear": (np.linspace(1, 20, 15), {"a": 3.0, "b": 0.8}),
+    "exponential": (np.linspace(0, 20, 15), {"a": 1.2e-4, "b": 0.3}),  # y over 5 decades
+    "power": (np.linspace(1, 40, 15), {"a": 2.8e-8, "b": 3.0}),
+    "quadratic": (np.linspace(-10, 10, 15), {"a": 5.0, "b": 1.0, "c": 0.4}),
+}
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_synthetic_law_recovered_and_chosen(law):
+    x, p = TRUE[law]
+    from vpbi_cli.report import LAWS as REG
+
+    y_true = REG[law].func(x, *p.values())
+    rng = np.random.default_rng(42)
+    y = y_true * (1 + 0.003 * rng.standard_normal(x.size))  # 0.3 % multiplicative noise
+    fits = fit_all(x, y, "x", "y", LAWS, 1.0, "m")
+    best = [f for f in fits if f.best][0]
+    assert best.law == law, [(f.law, f.aicc) for f in fits]
+    for k, v in p.items():
+        assert abs(best.params[k] - v) <= max(4 * best.stderr[k], 0.02 * abs(v)), (k, best)
+    assert best.r2 > 0.999
+
+
+def test_exponential_not_fitted_by_log_transform_only():
+    # additive noise that is large for the small values: a pure log-linear fit would be
+    # dragged by them; the least-squares fit on y recovers b within its standard error
+    x = np.linspace(0, 10, 21)
+    rng = np.random.default_rng(1)
+    y = 2.0 * np.exp(0.4 * x) + rng.normal(0, 0.5, x.size)
+    f = fit_law("exponential", x, np.abs(y))
+    assert f.ok and abs(f.params["b"] - 0.4) < 3 * f.stderr["b"] + 0.01
+
+
+def test_unfittable_law_is_reported():
+    f = fit_law("power", np.array([0.0, 1, 2, 3]), np.array([1.0, 2, 3, 4]), "x")
+    assert not f.ok and "power law needs x > 0" in f.message
+    f = fit_law("quadratic", np.array([1.0, 2, 3]), np.array([1.0, 2, 3]))
+    assert not f.ok and "at least 4 points" in f.message
+
+
+def test_growth_wording():
+    f = fit_law("exponential", np.array([20.0, 25, 30, 35, 40]),
+                0.1 * np.exp(0.0152 * np.array([20.0, 25, 30, 35, 40])), "span")
+    # exp(0.0152·5) - 1 = 7.9 %: the seed's "+7.9 % per 5 m of span"
+    assert growth_text(f, 5.0, "span", "m") == "+7.9 % per 5 m of span"
+    g = fit_law("linear", np.array([1.0, 2, 3]), np.array([2.0, 4, 6]), "speed")
+    assert growth_text(g, 1.0, "speed", "m/s").startswith("slope 2 per 1 m/s")
+
+
+@pytest.fixture(scope="module")
+def span_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("res") / "span_sweep"
+    r = invoke("run", ROOT / "cases" / "span_sweep.toml", "--out", out, "-q")
+    assert r.exit_code == 0, r.stderr
+    return out
+
+
+def test_span_sweep_report(span_results, tmp_path):
+    rep = tmp_path / "rep"
+    r = invoke("report", span_results, "--out", rep, "--format", "html", "--json")
+    assert r.exit_code == 0, r.stderr
+    info = json.loads(r.stdout)
+    fits = pd.read_csv(rep / "fits.csv")
+    disp = fits[(fits.metric == "max_midspan_displacement") & fits.best]
+    assert disp.law.iloc[0] in ("exponential", "power")
+    assert disp.r2.iloc[0] > 0.98
+    j = json.loads((rep / "fits.json").read_text())
+    assert {"params", "stderr", "r2", "rmse", "aicc", "formula", "best"} <= set(j[0])
+    rel = pd.read_csv(rep / "relative_span.csv")
+    assert rel["max_midspan_displacement_rel_pct"].iloc[0] == 0.0
+    table = pd.read_csv(rep / "table_span.csv")
+    assert {"max_tire_force_std", "max_tire_force_p95"} <= set(table.columns)
+    assert (table["n"] == 10).all()  # 10 realisations per span, means are fitted
+    md = (rep / "report.md").read_text()
+    assert "case SHA-256" in md and "Best laws" in md and "mean of 10 roughness" in md
+    html = (rep / "report.html").read_text()
+    assert html.count("data:image/png;base64") == len([f for f in info["files"]
+                                                       if f.endswith(".png")])
+    pngs = sorted(rep.glob("*.png"))
+    assert len(pngs) == 7 + 4  # 7 trend plots, 4 history plots
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = imread(p)
+        assert img.shape[0] >= 300 and img.shape[1] >= 500
+
+
+def test_terminal_table(span_results, tmp_path):
+    r = invoke("report", span_results, "--out", tmp_path / "r")
+    assert r.exit_code == 0
+    assert "max_midspan_displacement" in r.stdout and "R²" in r.stdout
+
+
+def test_multi_axis_slice_and_at(tmp_path):
+    case = tmp_path / "grid.toml"
+    case.write_text('[study]\nname = "grid"\n[vehicle]\nspeed_kmh = 60.0\n'
+                    '[bridge]\nmodes = 4\n[solver]\ndt = 0.001\n'
+                    '[sweep]\nspan = [15.0, 20.0, 25.0, 30.0]\nspeed_kmh = [40.0, 80.0]\n')
+    out = tmp_path / "res"
+    assert invoke("run", case, "--out", out, "-q").exit_code == 0
+    r = invoke("report", out, "--axis", "span", "--at", "speed_kmh=80", "--json")
+    assert r.exit_code == 0, r.stderr
+    md = (out / "report" / "report.md").read_text()
+    assert "speed_kmh = 80 (given)" in md
+    r = invoke("report", out, "--no-histories")
+    assert r.exit_code == 0
+    md = (out / "report" / "report.md").read_text()
+    assert "baseline: first grid value" in md and "Along speed_kmh" in md
+    r = invoke("report", out, "--axis", "colour")
+    assert r.exit_code == 2 and "not an axis" in r.stderr
+
+
+def test_report_messages_exit_2(tmp_path):
+    r = invoke("report", tmp_path / "missing")
+    assert r.exit_code == 2 and "not found" in r.stderr
+    (tmp_path / "empty").mkdir()
+    r = invoke("report", tmp_path / "empty")
+    assert r.exit_code == 2 and "no summary.parquet" in r.stderr
+    case = tmp_path / "nohist.toml"
+    case.write_text('[vehicle]\nspeed_kmh = 60.0\n[bridge]\nmodes = 4\n[solver]\ndt = 0.001\n'
+                    '[output]\nhistories = false\n[sweep]\nspan = [15.0, 20.0, 25.0]\n')
+    out = tmp_path / "nh"
+    assert invoke("run", case, "--out", out, "-q").exit_code == 0
+    r = invoke("report", out)
+    assert r.exit_code == 2 and "no histories.parquet" in r.stderr and "--no-histories" in r.stderr
+    assert invoke("report", out, "--no-histories").exit_code == 0
+    r = invoke("report", out, "--laws", "cubic", "--no-histories")
+    assert r.exit_code == 2 and "unknown law" in r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
