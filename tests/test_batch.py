@@ -101,3 +101,69 @@ def test_generic_modal_model_route_equals_closed_form():
     for r1, r2 in zip(solve(batch), solve(tabled + batch[:1])):
         for k, v in r1.peaks.items():
             assert (np.isnan(v) and np.isnan(r2.peaks[k])) or abs(r2.peaks[k] - v) <= 1e-9 * abs(v)
+
+
+def two_axle(v1, v2, spacing):
+    """Two independent vehicles in one Vehicle: block-diagonal matrices, two contacts."""
+    from vpbi_cli.core.vehicles import Contact, Vehicle
+
+    n1, n2 = v1.n_dof, v2.n_dof
+    n = n1 + n2
+    blk = lambda a, b: np.block([[a, np.zeros((a.shape[0], b.shape[1]))],
+                                 [np.zeros((b.shape[0], a.shape[1])), b]])
+    c1 = v1.contacts[0]
+    c2 = v2.contacts[0]
+    c2 = Contact(**{**c2.__dict__, "dof": (c2.dof + n1) if c2.dof >= 0 else -1,
+                    "offset": spacing})
+    return Vehicle("two", blk(v1.mass, v2.mass), blk(v1.damping, v2.damping),
+                   blk(v1.stiffness, v2.stiffness),
+                   np.concatenate([v1.gravity_load, v2.gravity_load]), (c1, c2),
+                   {"body_displacement": np.eye(1, 3 * n + 6, 0)[0],
+                    "body_acceleration": np.eye(1, 3 * n + 6, 2 * n)[0],
+                    "tire_force_0": np.eye(1, 3 * n + 6, 3 * n)[0],
+                    "tire_force_1": np.eye(1, 3 * n + 6, 3 * n + 1)[0]}, "mixed")
+
+
+def test_two_moving_forces_superpose():
+    br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=8)
+    f1, f2 = moving_force(3000.0), moving_force(8000.0)
+    both = two_axle(f1, f2, 4.0)
+    r_both, r1, r2 = solve([Scenario(br, both, 20.0, dt=1e-3),
+                            Scenario(br, f1, 20.0, dt=1e-3),
+                            Scenario(br, f2, 20.0, dt=1e-3, approach_length=4.0)])
+    n = min(r.history["t"].size for r in (r_both, r1, r2))  # until the first load leaves
+    w = r1.history["midspan_displacement"][:n] + r2.history["midspan_displacement"][:n]
+    np.testing.assert_allclose(r_both.history["midspan_displacement"][:n], w, rtol=0,
+                               atol=1e-12 * np.max(w))
+    # static reference of two loads 4 m apart: brute-force maximum of the superposed exact
+    # influence lines P1 δ(L/2, x) + P2 δ(L/2, x - 4) over a 0.1 mm grid of positions x
+    x = np.arange(0.0, 34.0, 1e-4)
+    P1, P2 = 3000 * 9.81, 8000 * 9.81
+    ref = np.max(P1 * br.static_deflection(15.0, x) + P2 * br.static_deflection(15.0, x - 4))
+    assert abs(r_both.peaks["static_midspan_displacement"] - ref) < 1e-9 * ref
+
+
+def test_two_coupled_axles_equal_dense_newmark():
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    prof = iso8608_profile("C", 5, -10.0, 40.0)
+    veh = two_axle(qcar(), moving_mass(2000.0), 3.5)
+    sc = Scenario(br, veh, 18.0, prof, dt=1e-3)
+    res = solve([sc])[0]
+    dense = integrate_dense(sc)
+    nv = dense["nv"]
+    w = dense["u"][:, nv:] @ br.shape([12.5])[0]
+    np.testing.assert_allclose(res.history["midspan_displacement"], w, rtol=0,
+                               atol=1e-9 * w.max())
+    np.testing.assert_allclose(res.history["body_displacement"], dense["u"][:, 0], rtol=1e-10)
+
+
+def test_dieckmann_index_and_dominant_frequency():
+    from vpbi_cli.core.responses import dieckmann_index, dominant_frequency
+
+    # K = D f² below 5 Hz, D f from 5 to 40 Hz, 200 D above (D in mm)
+    assert dieckmann_index(4.0, 0.5) == 0.5 * 16.0
+    assert dieckmann_index(10.0, 0.5) == 5.0
+    assert dieckmann_index(50.0, 0.5) == 100.0
+    t = np.arange(0, 4, 1e-3)
+    f, amp = dominant_frequency(t, 1e-3 * np.sin(2 * np.pi * 4.1 * t) + 2e-3)
+    assert abs(f - 4.1) < 0.26 and abs(amp - 1e-3) < 3e-5  # resolution 1/T = 0.25 Hz

@@ -33,16 +33,31 @@ PEAK_UNITS = {
 def static_reference(bridge, contacts, x_obs, x_lead_min, x_lead_max, n=801) -> float:
     """Max over leading-contact positions of Σ_i P_i δ(x_obs, x_lead - offset_i) [m].
 
-    The grid of positions is refined with the positions that put each load exactly at x_obs
-    (for a simply supported beam the maximum has one load at x_obs; the grid is a safety net
-    for other influence lines).
+    Grid search (plus the positions that put each load exactly at x_obs, where influence
+    lines of other quantities have kinks), refined by a bounded scalar maximisation around the
+    best grid point: the deflection influence line is smooth, so its maximum under several
+    loads is in general not with a load at x_obs.
     """
+    from scipy.optimize import minimize_scalar
+
     offs = np.array([c.offset for c in contacts])
     loads = np.array([c.static_load for c in contacts])
-    lead = np.concatenate([np.linspace(x_lead_min, x_lead_max, n), x_obs + offs])
-    pos = lead[:, None] - offs[None, :]
-    w = (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
-    return float(w.max())
+
+    def total(lead):
+        pos = np.atleast_1d(lead)[:, None] - offs[None, :]
+        return (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
+
+    grid = np.linspace(x_lead_min, x_lead_max, n)
+    lead = np.concatenate([grid, x_obs + offs])
+    w = total(lead)
+    k = int(np.argmax(w))
+    best = float(w[k])
+    if len(contacts) > 1:
+        h = grid[1] - grid[0]
+        res = minimize_scalar(lambda z: -total(z)[0], bounds=(lead[k] - h, lead[k] + h),
+                              method="bounded", options={"xatol": 1e-9})
+        best = max(best, -float(res.fun))
+    return best
 
 
 def _absmax(st):
