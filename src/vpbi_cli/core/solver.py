@@ -82,6 +82,9 @@ class Scenario:
         if pts is None:
             pts = tuple(float(p) for p in self.bridge.default_output_points())
         labels = self.output_labels
+        if labels is None and self.output_points is None and hasattr(self.bridge,
+                                                                      "output_labels"):
+            labels = tuple(self.bridge.output_labels())
         if labels is None:
             L = self.bridge.length
             labels = tuple("midspan" if abs(p - 0.5 * L) < 1e-9 * L else f"x{p:g}" for p in pts)

@@ -1,0 +1,219 @@
+"""Continuous Euler-Bernoulli beams by finite elements (Hermite cubics), as a modal model.
+
+Same contract as ``modes.SimplySupportedBeam`` (see its module docstring). DOFs per node:
+deflection w (downward +) and rotation θ = dw/dx. Supports: pinned (w = 0) at every span end,
+or elastic vertical springs [N/m] at the intermediate supports. Modes come from
+scipy.linalg.eigh(K, M) (mass-normalised, so M_n = 1 kg·m... in modal units: φᵀMφ = 1) and
+are interpolated with the element shape functions; their patch averages are integrated exactly
+(Gauss-Legendre, exact for the cubic shape functions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import eigh
+
+
+def _hermite(xi, h):
+    """Shape functions N (4,) and their first/second x-derivatives at ξ in [0, 1]."""
+    N = np.array([1 - 3 * xi**2 + 2 * xi**3, h * (xi - 2 * xi**2 + xi**3),
+                  3 * xi**2 - 2 * xi**3, h * (-xi**2 + xi**3)])
+    dN = np.array([-6 * xi + 6 * xi**2, h * (1 - 4 * xi + 3 * xi**2),
+                   6 * xi - 6 * xi**2, h * (-2 * xi + 3 * xi**2)]) / h
+    d2N = np.array([-6 + 12 * xi, h * (-4 + 6 * xi), 6 - 12 * xi, h * (-2 + 6 * xi)]) / h**2
+    return N, dN, d2N
+
+
+class ContinuousBeam:
+    """Continuous beam over ``spans`` [m] with uniform EI [N m²] and m̄ [kg/m].
+
+    support_stiffness: None (all supports pinned) or a list of vertical spring stiffnesses
+    [N/m] for the intermediate supports (None entries stay pinned). The two end supports are
+    always pinned.
+    """
+
+    def __init__(self, spans, flexural_rigidity, mass_per_length, n_modes=10,
+                 damping_ratio=0.02, elements_per_span=24, support_stiffness=None):
+        spans = [float(s) for s in spans]
+        if not spans or min(spans) <= 0:
+            raise ValueError("spans must be positive")
+        if flexural_rigidity <= 0 or mass_per_length <= 0:
+            raise ValueError("flexural_rigidity and mass_per_length must be positive")
+        self.spans = spans
+        self.EI = float(flexural_rigidity)
+        self.m = float(mass_per_length)
+        self.damping_ratio = float(damping_ratio)
+        self.support_x = np.concatenate([[0.0], np.cumsum(spans)])
+        nodes = [0.0]
+        for i, L in enumerate(spans):
+            nodes += list(self.support_x[i] + np.linspace(0, L, elements_per_span + 1)[1:])
+        self.nodes = np.array(nodes)
+        K, M = self._assemble()
+        fixed = []
+        springs = list(support_stiffness or [None] * (len(spans) - 1))
+        if len(springs) != len(spans) - 1:
+            raise ValueError("support_stiffness needs one entry per intermediate support")
+        for j, xs in enumerate(self.support_x):
+            node = int(np.argmin(np.abs(self.nodes - xs)))
+            k = None if j in (0, len(spans)) else springs[j - 1]
+            if k is None:
+                fixed.append(2 * node)
+            else:
+                if k <= 0:
+                    raise ValueError("support stiffness must be positive")
+                K[2 * node, 2 * node] += k
+        self.free = np.setdiff1d(np.arange(K.shape[0]), fixed)
+        self.K_full, self.M_full = K, M
+        Kf, Mf = K[np.ix_(self.free, self.free)], M[np.ix_(self.free, self.free)]
+        n_modes = int(n_modes)
+        if not 1 <= n_modes <= len(self.free):
+            raise ValueError(f"n_modes must be between 1 and {len(self.free)}")
+        w2, vec = eigh(Kf, Mf, subset_by_index=[0, n_modes - 1])
+        self.n_modes = n_modes
+        self._omega = np.sqrt(np.maximum(w2, 0.0))
+        full = np.zeros((K.shape[0], n_modes))
+        full[self.free] = vec
+        # sign convention as sin(nπx/L): each mode starts into positive (downward)
+        # deflection from the entry support, i.e. its first non-negligible DOF is positive
+        sign = np.ones(n_modes)
+        for k in range(n_modes):
+            col = full[:, k]
+            first = np.flatnonzero(np.abs(col) > 1e-6 * np.abs(col).max())[0]
+            sign[k] = np.sign(col[first])
+        self.modes = full * sign[None, :]
+
+    def _assemble(self):
+        n = self.nodes.size
+        K = np.zeros((2 * n, 2 * n))
+        M = np.zeros((2 * n, 2 * n))
+        for e in range(n - 1):
+            h = self.nodes[e + 1] - self.nodes[e]
+            ke = self.EI / h**3 * np.array([[12, 6 * h, -12, 6 * h],
+                                            [6 * h, 4 * h * h, -6 * h, 2 * h * h],
+                                            [-12, -6 * h, 12, -6 * h],
+                                            [6 * h, 2 * h * h, -6 * h, 4 * h * h]])
+            me = self.m * h / 420 * np.array([[156, 22 * h, 54, -13 * h],
+                                              [22 * h, 4 * h * h, 13 * h, -3 * h * h],
+                                              [54, 13 * h, 156, -22 * h],
+                                              [-13 * h, -3 * h * h, -22 * h, 4 * h * h]])
+            idx = np.arange(2 * e, 2 * e + 4)
+            K[np.ix_(idx, idx)] += ke
+            M[np.ix_(idx, idx)] += me
+        return K, M
+
+    # -- modal contract ------------------------------------------------------------------
+    @property
+    def length(self) -> float:
+        return float(self.support_x[-1])
+
+    @property
+    def omega(self):
+        return self._omega
+
+    @property
+    def modal_mass(self):
+        return np.ones(self.n_modes)  # mass-normalised eigenvectors
+
+    @property
+    def damping_ratios(self):
+        return np.full(self.n_modes, self.damping_ratio)
+
+    def _element(self, x):
+        x = np.clip(np.asarray(x, dtype=float), 0.0, self.length)
+        e = np.clip(np.searchsorted(self.nodes, x, side="right") - 1, 0, self.nodes.size - 2)
+        h = self.nodes[e + 1] - self.nodes[e]
+        return e, (x - self.nodes[e]) / h, h
+
+    def _eval(self, x, deriv):
+        """(P, N) mode values (deriv 0), slopes (1) or curvatures (2) at x; 0 off the deck."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        e, xi, h = self._element(x)
+        N = _hermite(xi, h)[deriv]  # (4, P)
+        out = np.zeros((x.size, self.n_modes))
+        for j in range(4):
+            out += N[j][:, None] * self.modes[2 * e + j]
+        inside = (x >= 0) & (x <= self.length)
+        return out * inside[:, None]
+
+    def shape(self, x):
+        return self._eval(x, 0)
+
+    def moment_shape(self, x):
+        return -self.EI * self._eval(x, 2)  # M = -EI w'' (sagging +, w downward)
+
+    def _integral(self, x):
+        """∫_0^x φ_n dξ (P, N), exact (Gauss-Legendre, 3 points per element part)."""
+        x = np.atleast_1d(np.clip(np.asarray(x, dtype=float), 0.0, self.length))
+        if not hasattr(self, "_cum"):
+            g, w = np.polynomial.legendre.leggauss(3)
+            cum = np.zeros((self.nodes.size, self.n_modes))
+            for e in range(self.nodes.size - 1):
+                a, b = self.nodes[e], self.nodes[e + 1]
+                xs = 0.5 * (a + b) + 0.5 * (b - a) * g
+                cum[e + 1] = cum[e] + 0.5 * (b - a) * (w[:, None] * self._eval(xs, 0)).sum(0)
+            self._cum = cum
+            self._gauss = (g, w)
+        g, w = self._gauss
+        e, _, _ = self._element(x)
+        a = self.nodes[e]
+        out = self._cum[e].copy()
+        for q in range(3):
+            xs = 0.5 * (a + x) + 0.5 * (x - a) * g[q]
+            out += (0.5 * (x - a) * w[q])[:, None] * self._eval(xs, 0)
+        return out
+
+    def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):
+        xc = np.asarray(xc, dtype=float)
+        L = self.length
+        if a <= 0:
+            phi[:] = self._eval(xc, 0)
+            dphi[:] = scale1 * self._eval(xc, 1)
+            d2phi[:] = scale2 * self._eval(xc, 2)
+            return
+        x1, x2 = xc - 0.5 * a, xc + 0.5 * a
+        lo, hi = np.clip(x1, 0, L), np.clip(x2, 0, L)
+        on = (hi > lo)[:, None]
+        phi[:] = np.where(on, (self._integral(hi) - self._integral(lo)) / a, 0.0)
+        # clipped ends do not move with xc; φ = 0 at the pinned deck ends anyway
+        in_lo = ((x1 > 0) & (x1 < L))[:, None]
+        in_hi = ((x2 > 0) & (x2 < L))[:, None]
+        dphi[:] = scale1 * np.where(on, (in_hi * self._eval(x2, 0) - in_lo * self._eval(x1, 0))
+                                    / a, 0.0)
+        d2phi[:] = scale2 * np.where(on, (in_hi * self._eval(x2, 1) - in_lo * self._eval(x1, 1))
+                                     / a, 0.0)
+
+    def patch_average(self, xc, a):
+        xc = np.atleast_1d(np.asarray(xc, dtype=float))
+        out = [np.empty((xc.size, self.n_modes)) for _ in range(3)]
+        self.patch_average_into(xc, a, *out)
+        return tuple(out)
+
+    def static_deflection(self, x_obs, x_load):
+        """Deflection at x_obs per unit point load at x_load [m/N] from the FE stiffness
+        (consistent nodal load; exact at the nodes for Euler-Bernoulli beams)."""
+        xo = np.asarray(x_obs, dtype=float)
+        xl = np.asarray(x_load, dtype=float)
+        b = np.broadcast(xo, xl)
+        xo_b, xl_b = np.broadcast_arrays(xo, xl)
+        flat_l = xl_b.ravel()
+        n = self.K_full.shape[0]
+        F = np.zeros((n, flat_l.size))
+        e, xi, h = self._element(flat_l)
+        N = _hermite(xi, h)[0]
+        for j in range(4):
+            np.add.at(F, (2 * e + j, np.arange(flat_l.size)), N[j])
+        Kf = self.K_full[np.ix_(self.free, self.free)]
+        U = np.zeros((n, flat_l.size))
+        U[self.free] = np.linalg.solve(Kf, F[self.free])
+        eo, xio, ho = self._element(xo_b.ravel())
+        No = _hermite(xio, ho)[0]
+        w = sum(No[j] * U[2 * eo + j, np.arange(flat_l.size)] for j in range(4))
+        on = (flat_l >= 0) & (flat_l <= self.length)
+        return np.where(on, w, 0.0).reshape(b.shape)
+
+    def default_output_points(self):
+        return 0.5 * (self.support_x[:-1] + self.support_x[1:])
+
+    def output_labels(self):
+        """'midspan' is the middle of the first span; then span2_mid, span3_mid, ..."""
+        return ["midspan"] + [f"span{i + 1}_mid" for i in range(1, len(self.spans))]

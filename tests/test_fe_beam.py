@@ -1,0 +1,71 @@
+"""FE continuous beam against closed forms and the closed-form simply supported model."""
+
+import numpy as np
+
+from conftest import EI, MBAR
+from vpbi_cli.core.fe_beam import ContinuousBeam
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.solver import Scenario, solve
+from vpbi_cli.core.vehicles import moving_force
+
+
+def test_single_span_reproduces_closed_form_modes():
+    fe = ContinuousBeam([25.0], EI, MBAR, n_modes=6, elements_per_span=30)
+    ss = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    # ω_n = (nπ/L)² √(EI/m̄): 25.72, 102.88, 231.48 ... rad/s
+    np.testing.assert_allclose(fe.omega, ss.omega, rtol=2e-4)  # FE error ~ (n h/L)^4
+    # mass-normalised shapes: φ_FE = sin(nπx/L) / √(m̄ L / 2)
+    x = np.linspace(0, 25, 11)
+    np.testing.assert_allclose(fe.shape(x) * np.sqrt(MBAR * 25 / 2), ss.shape(x), atol=3e-4)
+    # exact patch averages in all three phases vs the closed form
+    xc = np.array([-0.05, 0.1, 7.3, 24.95])
+    p_fe = fe.patch_average(xc, 0.3)[0] * np.sqrt(MBAR * 25 / 2)
+    p_ss = ss.patch_average(xc, 0.3)[0]
+    np.testing.assert_allclose(p_fe, p_ss, atol=1e-4)
+
+
+def test_two_equal_spans_frequencies():
+    L = 30.0
+    fe = ContinuousBeam([L, L], EI, MBAR, n_modes=2, elements_per_span=30)
+    w_ss = (np.pi / L) ** 2 * np.sqrt(EI / MBAR)
+    # first mode: antisymmetric, each span a simply supported sine: ω1 = ω_SS
+    assert abs(fe.omega[0] / w_ss - 1) < 1e-5
+    # second: symmetric, clamped-pinned span, λL = 3.9266: ω2 = (3.9266/π)² ω_SS = 1.5622 ω_SS
+    assert abs(fe.omega[1] / w_ss - (3.9266 / np.pi) ** 2) < 1e-4
+
+
+def test_static_point_load_on_two_span_beam_force_method():
+    L, P, a = 20.0, 1.0e5, 8.0
+    fe = ContinuousBeam([L, L], EI, MBAR, n_modes=4, elements_per_span=20)
+
+    def ss(x, load_at, span):  # simply supported beam of `span`, unit load at load_at
+        lo, hi = np.minimum(x, load_at), np.maximum(x, load_at)
+        return lo * (span - hi) * (2 * span * hi - hi**2 - lo**2) / (6 * EI * span)
+
+    # force method: release the middle support of the 2L beam, R from w(L) = 0
+    R = P * ss(L, a, 2 * L) / ss(L, L, 2 * L)
+    for x in (4.0, 8.0, 13.0, 27.0, 35.0):
+        ref = P * ss(x, a, 2 * L) - R * ss(x, L, 2 * L)
+        assert abs(P * fe.static_deflection(x, a) - ref) < 1e-6 * abs(P * ss(a, a, 2 * L))
+
+
+def test_fe_modes_drive_the_integrator_like_closed_form():
+    fe = ContinuousBeam([25.0], EI, MBAR, n_modes=8, elements_per_span=30)
+    ss = SimplySupportedBeam(25.0, EI, MBAR, n_modes=8)
+    r_fe, r_ss = solve([Scenario(fe, moving_force(5150.0), 25.0, dt=1e-3),
+                        Scenario(ss, moving_force(5150.0), 25.0, dt=1e-3)])
+    w_fe, w_ss = r_fe.history["midspan_displacement"], r_ss.history["midspan_displacement"]
+    assert np.max(np.abs(w_fe - w_ss)) < 1e-3 * np.max(w_ss)
+    assert abs(r_fe.peaks["static_midspan_displacement"] /
+               r_ss.peaks["static_midspan_displacement"] - 1) < 1e-6
+
+
+def test_three_span_mode_count_convergence_and_outputs():
+    peaks = []
+    for n in (3, 6, 12, 24):
+        br = ContinuousBeam([30.0, 30.0, 30.0], EI, MBAR, n_modes=n)
+        res = solve([Scenario(br, moving_force(30000.0), 20.0, dt=1e-3)])[0]
+        peaks.append(res.peaks["max_midspan_displacement"])
+        assert {"span2_mid_displacement", "span3_mid_displacement"} <= set(res.channels)
+    d = np.abs(np.array(peaks[:-1]) - peaks[-1]) / peaks[-1]
+    assert d[-1] < 5e-3 and d[-1] < d[0]  # 12 vs 24 modes within 0.5 %
