@@ -214,7 +214,7 @@ def _stat(stats, s, c, val, t, hist, hrow, write, use):
 def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
-                   ckind, cdof, ck, cc, cm, cw, clen, coff, x0, speed,
+                   ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
                    shape_kind, span, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, a0, obs_w, obs_m, Lout, record,
@@ -225,7 +225,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
     span[s] in the kernel; shape_kind[s] = 1 reads the ragged per-step tables PHI, DPHI,
     D2PHI (n_steps+1 rows per scenario from step_off[s]; already scaled by v and v²), the
     route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
-    (prof_start < 0: smooth). Contact i is at x0[s] + speed[s]·t - coff[s, i].
+    (prof_start < 0: smooth). Contact i is at cx0[s, i] + cvel[s, i]·t (cvel signed:
+    vehicles may travel in -x).
     Per-scenario padded inputs are sliced to that scenario's sizes.
     Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step (vehicle and contact
     channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
@@ -272,7 +273,6 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         jj = np.full((nc, 2), -1, dtype=np.int64)
         pa = prof_start[s]
         pb = prof_end[s]
-        vel = speed[s]
         V = np.zeros((nc, nb))
         Ft = np.zeros(nc)
         alpha = np.zeros(nc)
@@ -284,8 +284,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         x = np.zeros(n_small)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
-            rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, x0[s] - coff[s, i],
-                                      clen[s, i], vel, jj, i)
+            rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
+                                      clen[s, i], cvel[s, i], jj, i)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
                 d[i] = u_v[j] + rr
@@ -301,7 +301,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         hbase = hist_off[s]
         on0 = False
         for i in range(nc):
-            xi = x0[s] - coff[s, i]
+            xi = cx0[s, i]
             if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                 on0 = True
         _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
@@ -329,7 +329,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
             on_deck = False
             for i in range(nc):
                 need2 = ckind[s, i] == 1
-                xi = x0[s] + vel * tk - coff[s, i]
+                vel = cvel[s, i]
+                xi = cx0[s, i] + vel * tk
                 if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                     on_deck = True
                 if shape_kind[s] == 0:

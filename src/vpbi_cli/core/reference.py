@@ -34,8 +34,8 @@ def assemble(sc: Scenario, t: float):
     M[b, b] += np.diag(mn)
     C[b, b] += np.diag(2 * br.damping_ratios * om * mn)
     K[b, b] += np.diag(om**2 * mn)
-    v = sc.speed
     for i, c in enumerate(veh.contacts):
+        v = sc.speeds[i]
         p, dp, d2p = (arr[0] for arr in br.patch_average(np.array([xs[i]]), c.length))
         Phi, Phi1, Phi2 = p, v * dp, v * v * d2p
         if sc.profile is not None:
@@ -107,7 +107,7 @@ def initial_vehicle_state(sc: Scenario, with_acceleration=False):
         if sc.profile is not None:
             r, dr, _ = sc.profile.patch_average(np.array([xs0[i]]), c.length)
             rb0.append(float(np.atleast_1d(r)[0]))
-            drb0.append(sc.speed * float(np.atleast_1d(dr)[0]))
+            drb0.append(sc.speeds[i] * float(np.atleast_1d(dr)[0]))
         else:
             rb0.append(0.0)
             drb0.append(0.0)

@@ -30,32 +30,37 @@ PEAK_UNITS = {
 }
 
 
-def static_reference(bridge, contacts, x_obs, x_lead_min, x_lead_max, n=801) -> float:
-    """Max over leading-contact positions of Σ_i P_i δ(x_obs, x_lead - offset_i) [m].
+def static_reference(scenario, x_obs, n=4001) -> float:
+    """Max over the run of the quasi-static deflection Σ_i P_i δ(x_obs, x_i(t)) [m].
 
-    Grid search (plus the positions that put each load exactly at x_obs, where influence
-    lines of other quantities have kinks), refined by a bounded scalar maximisation around the
-    best grid point: the deflection influence line is smooth, so its maximum under several
-    loads is in general not with a load at x_obs.
+    P_i are the contacts' static loads at their actual positions x_i(t) (so traffic with
+    several vehicles, directions and entry times is covered); δ is the bridge's exact static
+    influence function. The time grid is refined with the instants at which each load is at
+    x_obs and by a bounded scalar maximisation around the best grid point (the deflection
+    influence line is smooth, so under several loads its maximum is in general not with a
+    load at x_obs). For one vehicle at any speed this is the crawl-speed static maximum.
     """
     from scipy.optimize import minimize_scalar
 
-    offs = np.array([c.offset for c in contacts])
+    contacts = scenario.vehicle.contacts
     loads = np.array([c.static_load for c in contacts])
+    x0s, vs = scenario.x0s, scenario.speeds
+    T = scenario.exit_time
 
-    def total(lead):
-        pos = np.atleast_1d(lead)[:, None] - offs[None, :]
-        return (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
+    def total(t):
+        pos = x0s[None, :] + np.atleast_1d(t)[:, None] * vs[None, :]
+        return (scenario.bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
 
-    grid = np.linspace(x_lead_min, x_lead_max, n)
-    lead = np.concatenate([grid, x_obs + offs])
-    w = total(lead)
+    grid = np.linspace(0.0, T, n)
+    t_at = (x_obs - x0s) / vs
+    ts = np.concatenate([grid, t_at[(t_at >= 0) & (t_at <= T)]])
+    w = total(ts)
     k = int(np.argmax(w))
     best = float(w[k])
     if len(contacts) > 1:
         h = grid[1] - grid[0]
-        res = minimize_scalar(lambda z: -total(z)[0], bounds=(lead[k] - h, lead[k] + h),
-                              method="bounded", options={"xatol": 1e-9})
+        res = minimize_scalar(lambda z: -total(z)[0], bounds=(max(ts[k] - h, 0), ts[k] + h),
+                              method="bounded", options={"xatol": 1e-10 * max(T, 1.0)})
         best = max(best, -float(res.fun))
     return best
 
@@ -70,9 +75,7 @@ def add_peaks(scenario, result) -> None:
     veh = scenario.vehicle
     xp, labels = scenario.points()
     lab0 = labels[0]
-    L = scenario.bridge.length
-    peaks["static_midspan_displacement"] = static_reference(
-        scenario.bridge, veh.contacts, float(xp[0]), 0.0, L + veh.length)
+    peaks["static_midspan_displacement"] = static_reference(scenario, float(xp[0]))
     result.peaks = peaks
     if not result.ok:
         return

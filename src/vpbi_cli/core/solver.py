@@ -37,6 +37,8 @@ class Scenario:
     output_labels: tuple | None = None
     record_history: bool = True
     decimate: int = 1
+    contact_x0: tuple | None = None  # m, per-contact centre at t = 0 (traffic); else derived
+    contact_speed: tuple | None = None  # m/s, per-contact signed speed (traffic)
 
     def __post_init__(self):
         if not (self.speed > 0 and math.isfinite(self.speed)):
@@ -54,11 +56,27 @@ class Scenario:
         return -self.approach_length - 0.5 * a0
 
     @property
+    def x0s(self) -> np.ndarray:
+        """(nc,) patch centres at t = 0 [m]."""
+        if self.contact_x0 is not None:
+            return np.asarray(self.contact_x0, dtype=float)
+        return np.array([self.x0 - c.offset for c in self.vehicle.contacts])
+
+    @property
+    def speeds(self) -> np.ndarray:
+        """(nc,) signed contact speeds [m/s] (+ along +x)."""
+        if self.contact_speed is not None:
+            return np.asarray(self.contact_speed, dtype=float)
+        return np.full(self.vehicle.n_contacts, float(self.speed))
+
+    @property
     def exit_time(self) -> float:
-        """Time at which the rear of the last patch leaves the deck [s]."""
+        """Time at which the last patch has wholly left the deck [s]."""
         L = self.bridge.length
-        return max((L + 0.5 * c.length + c.offset - self.x0) / self.speed
-                   for c in self.vehicle.contacts)
+        t = 0.0
+        for c, x0, v in zip(self.vehicle.contacts, self.x0s, self.speeds):
+            t = max(t, (L + 0.5 * c.length - x0) / v if v > 0 else (x0 + 0.5 * c.length) / -v)
+        return t
 
     @property
     def n_steps(self) -> int:
@@ -67,15 +85,14 @@ class Scenario:
 
     def contact_positions(self, t) -> np.ndarray:
         """(T, nc) centre of each contact patch at times t [m]."""
-        offs = np.array([c.offset for c in self.vehicle.contacts])
-        return self.x0 + self.speed * np.asarray(t)[:, None] - offs[None, :]
+        return self.x0s[None, :] + np.asarray(t, dtype=float)[:, None] * self.speeds[None, :]
 
     def x_range(self) -> tuple[float, float]:
         """Span of x that any patch touches during the run (for generating profiles)."""
         t_end = self.n_steps * self.dt
-        lo = min(self.x0 - c.offset - 0.5 * c.length for c in self.vehicle.contacts)
-        hi = self.x0 + self.speed * t_end + 0.5 * self.vehicle.contacts[0].length
-        return lo, hi
+        ends = self.contact_positions(np.array([0.0, t_end]))
+        half = np.array([0.5 * c.length for c in self.vehicle.contacts])
+        return float((ends - half).min()), float((ends + half).max())
 
     def points(self):
         pts = self.output_points
@@ -192,9 +209,8 @@ def solve(scenarios):
     DPHI = np.zeros((T_tab, NC, NB))
     D2PHI = np.zeros((T_tab if any_rigid else 1, NC, NB))
     clen = np.zeros((S, NC))
-    coff = np.zeros((S, NC))
-    x0 = np.array([sc.x0 for sc in scenarios])
-    speed = np.array([sc.speed for sc in scenarios])
+    cx0 = np.zeros((S, NC))
+    cvel = np.zeros((S, NC))
     # road profiles: each distinct Profile object is stored once
     prof_start = np.full(S, -1, dtype=np.int64)
     prof_end = np.full(S, -1, dtype=np.int64)
@@ -236,9 +252,10 @@ def solve(scenarios):
         Kb[s, :b_] = om**2 * mn
         sl = slice(step_off[s], step_off[s + 1])
         xs = sc.contact_positions(np.arange(steps[s] + 1) * h) if tabled[s] else None
+        cx0[s, :c_] = sc.x0s
+        cvel[s, :c_] = sc.speeds
         for i, con in enumerate(veh.contacts):
             clen[s, i] = con.length
-            coff[s, i] = con.offset
             ckind[s, i] = con.kind
             cdof[s, i] = max(con.dof, 0)
             ck[s, i] = con.stiffness
@@ -251,8 +268,9 @@ def solve(scenarios):
                 S_vv[con.dof, con.dof] += alpha
             if tabled[s]:
                 d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
+                vi = sc.speeds[i]
                 br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
-                                      DPHI[sl, i, :b_], d2_view, sc.speed, sc.speed**2)
+                                      DPHI[sl, i, :b_], d2_view, vi, vi * vi)
         Svv[s, :v_, :v_] = S_vv
         rb0 = np.zeros(c_)
         drb0 = np.zeros(c_)
@@ -260,7 +278,7 @@ def solve(scenarios):
             xs0 = sc.contact_positions(np.array([0.0]))[0]
             for i, con in enumerate(veh.contacts):
                 r_, d_, _ = sc.profile.patch_average(xs0[i:i + 1], con.length)
-                rb0[i], drb0[i] = r_[0], sc.speed * d_[0]
+                rb0[i], drb0[i] = r_[0], sc.speeds[i] * d_[0]
         u0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
         xp, _ = pts[s]
         obs_w[s, :no[s], :b_] = br.shape(xp)
@@ -280,7 +298,7 @@ def solve(scenarios):
     last = np.zeros(S, dtype=np.int64)
     nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
-                      clen, coff, x0, speed, shape_kind, span, PHI, DPHI, D2PHI,
+                      clen, cx0, cvel, shape_kind, span, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
                       u0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
     del PHI, DPHI, D2PHI
@@ -309,7 +327,7 @@ def solve(scenarios):
             rows = hist[hist_off[s]:hist_off[s + 1]][:, idx]
             k = np.arange(rows.shape[0]) * sc.decimate
             tt = k * sc.dt
-            hd = {"t": tt, "x": sc.x0 + sc.speed * tt}
+            hd = {"t": tt, "x": sc.x0s[0] + sc.speeds[0] * tt}
             for j, name in enumerate(names):
                 hd[name] = rows[:, j].copy()
             res.history = hd
