@@ -167,13 +167,20 @@ class ResultStore:
         os.close(fd)
         rows = 0
         try:
-            writer = None
-            schema = None
+            # union of the parts' columns (a batch whose scenarios all failed may lack some)
+            fields = {}
+            for f in files:
+                for fld in pq.read_schema(f):
+                    if fld.name not in fields or pa.types.is_null(fields[fld.name].type):
+                        fields[fld.name] = fld
+            schema = pa.schema(list(fields.values()),
+                               metadata=pq.read_schema(files[0]).metadata)
+            writer = pq.ParquetWriter(tmp, schema)
             for f in files:
                 t = pq.read_table(f)
-                if schema is None:
-                    schema = t.schema
-                    writer = pq.ParquetWriter(tmp, schema)
+                for fld in schema:
+                    if fld.name not in t.column_names:
+                        t = t.append_column(fld, pa.nulls(t.num_rows, fld.type))
                 t = t.select(schema.names).cast(schema)
                 writer.write_table(t)
                 rows += t.num_rows

@@ -76,6 +76,13 @@ def add_peaks(scenario, result) -> None:
     xp, labels = scenario.points()
     lab0 = labels[0]
     peaks["static_midspan_displacement"] = static_reference(scenario, float(xp[0]))
+    groups = veh.groups or ((1, tuple(range(veh.n_contacts))),)
+    for k, _ in groups[1:]:  # same columns for failed scenarios (NaN)
+        for base in ("max_body_displacement", "max_body_acceleration", "max_tire_force",
+                     "min_tire_force", "max_pavement_force", "max_pavement_deformation", "dlc"):
+            peaks[f"{base}_v{k}"] = float("nan")
+    for lab in labels[1:]:
+        peaks[f"max_{lab}_displacement"] = peaks[f"max_{lab}_acceleration"] = float("nan")
     result.peaks = peaks
     if not result.ok:
         return
@@ -84,25 +91,36 @@ def add_peaks(scenario, result) -> None:
     peaks["t_max_midspan_displacement"] = float(d[2])
     peaks["max_midspan_acceleration"] = _absmax(result.stat(f"{lab0}_acceleration"))
     peaks["max_midspan_moment"] = float(result.stat(f"{lab0}_moment")[0])
-    peaks["max_body_displacement"] = float(result.stat("body_displacement")[0])
-    peaks["max_body_acceleration"] = _absmax(result.stat("body_acceleration"))
-    tf = [n for n in result.channels if n.startswith("tire_force_")]
-    peaks["max_tire_force"] = max(float(result.stat(n)[0]) for n in tf)
-    peaks["min_tire_force"] = min(float(result.stat(n)[1]) for n in tf)
-    peaks["max_pavement_force"] = max(
-        float(result.stat(f"contact_force_{i}")[0]) for i in range(veh.n_contacts))
-    pd = [n for n in result.channels if n.startswith("pavement_deformation_")]
-    if pd:
-        peaks["max_pavement_deformation"] = max(float(result.stat(n)[0]) for n in pd)
+    for k, idx in groups:
+        _vehicle_peaks(peaks, result, veh, k, idx)
     stat = peaks["static_midspan_displacement"]
     peaks["daf"] = peaks["max_midspan_displacement"] / stat if stat > 0 else float("nan")
     peaks["im"] = peaks["daf"] - 1.0
+    for lab in labels[1:]:  # further output points (other spans' middles)
+        peaks[f"max_{lab}_displacement"] = float(result.stat(f"{lab}_displacement")[0])
+        peaks[f"max_{lab}_acceleration"] = _absmax(result.stat(f"{lab}_acceleration"))
+
+
+def _vehicle_peaks(peaks, result, veh, k, idx):
+    """Peaks of vehicle k (contacts idx); vehicle 1 unsuffixed, others with _v{k}."""
+    sfx = "" if k == 1 else f"_v{k}"
+    ch = result.channels
+    peaks[f"max_body_displacement{sfx}"] = float(result.stat(f"body_displacement{sfx}")[0])
+    peaks[f"max_body_acceleration{sfx}"] = _absmax(result.stat(f"body_acceleration{sfx}"))
+    tf = [f"tire_force_{i}" for i in idx if f"tire_force_{i}" in ch]
+    peaks[f"max_tire_force{sfx}"] = max(float(result.stat(n)[0]) for n in tf)
+    peaks[f"min_tire_force{sfx}"] = min(float(result.stat(n)[1]) for n in tf)
+    peaks[f"max_pavement_force{sfx}"] = max(float(result.stat(f"contact_force_{i}")[0])
+                                            for i in idx)
+    pd = [f"pavement_deformation_{i}" for i in idx if f"pavement_deformation_{i}" in ch]
+    peaks[f"max_pavement_deformation{sfx}"] = (max(float(result.stat(n)[0]) for n in pd)
+                                               if pd else float("nan"))
     dlc = []
-    for i, c in enumerate(veh.contacts):
-        ps = c.static_tire_load
-        if ps > 0 and f"tire_force_{i}" in result.channels:
+    for i in idx:
+        ps = veh.contacts[i].static_tire_load
+        if ps > 0 and f"tire_force_{i}" in ch:
             dlc.append((float(result.stat(f"tire_force_{i}")[0]) - ps) / ps)
-    peaks["dlc"] = max(dlc) if dlc else float("nan")
+    peaks[f"dlc{sfx}"] = max(dlc) if dlc else float("nan")
 
 
 def dieckmann_index(freq_hz: float, amplitude_mm: float) -> float:

@@ -57,6 +57,8 @@ class Vehicle:
     contacts: tuple
     outputs: dict = field(default_factory=dict)
     pavement: str = "rigid"
+    # traffic: ((vehicle number, contact indices), ...); empty for a single vehicle
+    groups: tuple = ()
 
     @property
     def n_dof(self) -> int:

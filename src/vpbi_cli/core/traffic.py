@@ -1,0 +1,90 @@
+"""Several vehicles in one scenario (traffic).
+
+Each vehicle keeps its own DOFs (the combined matrices are block-diagonal) and contacts; the
+contacts carry their own start positions and signed speeds, which the kernel uses directly.
+Vehicle 1 keeps the output names of a single vehicle (body_displacement, body_acceleration,
+tire_force_i ...); vehicle k >= 2 gets the suffix ``_v{k}`` on its body outputs, and tyre /
+pavement outputs use the global contact index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.linalg import block_diag
+
+from .solver import Scenario
+from .vehicles import Vehicle
+
+
+@dataclass(frozen=True)
+class TrafficVehicle:
+    """vehicle, speed [m/s] > 0, direction +1 (enters at x = 0) or -1 (enters at x = L),
+    entry_time [s]: when the front of its leading patch reaches its entry support (after the
+    common approach run-up of the scenario)."""
+
+    vehicle: Vehicle
+    speed: float
+    direction: int = 1
+    entry_time: float = 0.0
+
+    def __post_init__(self):
+        if self.direction not in (1, -1):
+            raise ValueError("direction must be +1 or -1")
+        if not self.speed > 0:
+            raise ValueError("speed must be positive")
+        if self.entry_time < 0:
+            raise ValueError("entry_time must be >= 0")
+
+
+def combine(items, bridge_length: float, approach_length: float = 0.0):
+    """(Vehicle, contact_x0 tuple, contact_speed tuple) for a list of TrafficVehicle."""
+    if not items:
+        raise ValueError("traffic needs at least one vehicle")
+    Ms, Cs, Ks, fs, contacts, outputs, groups, x0s, vs = [], [], [], [], [], {}, [], [], []
+    nv_tot = sum(it.vehicle.n_dof for it in items)
+    nc_tot = sum(it.vehicle.n_contacts for it in items)
+    dof0 = c0 = 0
+    for k, it in enumerate(items):
+        veh = it.vehicle
+        nv, nc = veh.n_dof, veh.n_contacts
+        Ms.append(veh.mass)
+        Cs.append(veh.damping)
+        Ks.append(veh.stiffness)
+        fs.append(veh.gravity_load)
+        a0 = veh.contacts[0].length
+        run_up = approach_length + it.speed * it.entry_time
+        lead = -run_up - 0.5 * a0 if it.direction > 0 else bridge_length + run_up + 0.5 * a0
+        for c in veh.contacts:
+            contacts.append(replace(c, dof=c.dof + dof0 if c.dof >= 0 else -1))
+            x0s.append(lead - it.direction * c.offset)
+            vs.append(it.direction * it.speed)
+        for name, row in veh.outputs.items():
+            new = np.zeros(3 * nv_tot + 3 * nc_tot)
+            for blk in range(3):  # u, u̇, ü blocks
+                new[blk * nv_tot + dof0: blk * nv_tot + dof0 + nv] = row[blk * nv:(blk + 1) * nv]
+            for blk in range(3):  # F, d, d̈ blocks
+                src = row[3 * nv + blk * nc: 3 * nv + (blk + 1) * nc]
+                new[3 * nv_tot + blk * nc_tot + c0: 3 * nv_tot + blk * nc_tot + c0 + nc] = src
+            outputs[_rename(name, k, c0)] = new
+        groups.append((k + 1, tuple(range(c0, c0 + nc))))
+        dof0 += nv
+        c0 += nc
+    mats = [block_diag(*m) if nv_tot else np.zeros((0, 0)) for m in (Ms, Cs, Ks)]
+    veh = Vehicle("traffic", mats[0], mats[1], mats[2], np.concatenate(fs), tuple(contacts),
+                  outputs, items[0].vehicle.pavement, tuple(groups))
+    return veh, tuple(x0s), tuple(vs)
+
+
+def _rename(name: str, k: int, c0: int) -> str:
+    for base in ("tire_force_", "pavement_deformation_"):
+        if name.startswith(base):
+            return f"{base}{int(name[len(base):]) + c0}"
+    return name if k == 0 else f"{name}_v{k + 1}"
+
+
+def traffic_scenario(bridge, items, **kw) -> Scenario:
+    """A Scenario with several vehicles; kw as Scenario (dt, profile, approach_length ...)."""
+    veh, x0s, vs = combine(items, bridge.length, kw.get("approach_length", 0.0))
+    return Scenario(bridge, veh, items[0].speed, contact_x0=x0s, contact_speed=vs, **kw)

@@ -1,0 +1,69 @@
+"""Several vehicles in one scenario: superposition, direction symmetry, opposite entries."""
+
+import numpy as np
+
+from conftest import EI, MBAR, qcar
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.reference import integrate_dense
+from vpbi_cli.core.roughness import smooth_profile
+from vpbi_cli.core.solver import Scenario, solve
+from vpbi_cli.core.traffic import TrafficVehicle, traffic_scenario
+from vpbi_cli.core.vehicles import moving_force
+
+
+def test_two_moving_forces_equal_sum_of_single_runs():
+    br = SimplySupportedBeam(40.0, EI, MBAR, n_modes=10)
+    a, b = moving_force(20000.0), moving_force(12000.0)
+    items = [TrafficVehicle(a, 22.0, 1), TrafficVehicle(b, 15.0, -1, entry_time=0.4)]
+    both = traffic_scenario(br, items, dt=1e-3)
+    one = traffic_scenario(br, items[:1], dt=1e-3)
+    two = traffic_scenario(br, items[1:], dt=1e-3)
+    rb, r1, r2 = solve([both, one, two])
+    n = min(r.history["t"].size for r in (rb, r1, r2))
+    w = r1.history["midspan_displacement"][:n] + r2.history["midspan_displacement"][:n]
+    np.testing.assert_allclose(rb.history["midspan_displacement"][:n], w, rtol=0,
+                               atol=1e-12 * np.abs(w).max())
+    assert rb.steps == max(r1.steps, r2.steps)  # runs until the last vehicle has left
+    assert "max_tire_force_v2" in rb.peaks
+
+
+def test_minus_x_over_symmetric_bridge_gives_same_midspan_history():
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=10)
+    veh = qcar()
+    fwd = solve([traffic_scenario(br, [TrafficVehicle(veh, 25.0, 1)], dt=1e-3)])[0]
+    back = solve([traffic_scenario(br, [TrafficVehicle(veh, 25.0, -1)], dt=1e-3)])[0]
+    np.testing.assert_allclose(back.history["midspan_displacement"],
+                               fwd.history["midspan_displacement"], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(back.history["tire_force_0"], fwd.history["tire_force_0"],
+                               rtol=1e-9)
+    # and the plain single-vehicle scenario is the +x traffic case
+    plain = solve([Scenario(br, veh, 25.0, dt=1e-3)])[0]
+    np.testing.assert_allclose(plain.history["midspan_displacement"],
+                               fwd.history["midspan_displacement"], rtol=1e-12, atol=0)
+
+
+def test_identical_vehicles_from_opposite_ends_have_identical_tyre_forces():
+    br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=10)
+    veh = qcar()
+    sc = traffic_scenario(br, [TrafficVehicle(veh, 20.0, 1), TrafficVehicle(veh, 20.0, -1)],
+                          dt=1e-3, profile=smooth_profile(-5, 40))
+    r = solve([sc])[0]
+    np.testing.assert_allclose(r.history["tire_force_0"], r.history["tire_force_1"],
+                               rtol=1e-9)
+    assert abs(r.peaks["max_tire_force"] - r.peaks["max_tire_force_v2"]) < 1e-6
+    # the structured solve of the two-vehicle system equals dense Newmark
+    dense = integrate_dense(sc)
+    w = dense["u"][:, dense["nv"]:] @ br.shape([15.0])[0]
+    np.testing.assert_allclose(r.history["midspan_displacement"], w, rtol=0,
+                               atol=1e-9 * w.max())
+
+
+def test_static_reference_of_two_vehicles_meeting():
+    br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=6)
+    P = 10000.0 * 9.81
+    items = [TrafficVehicle(moving_force(10000.0), 10.0, 1),
+             TrafficVehicle(moving_force(10000.0), 10.0, -1)]
+    r = solve([traffic_scenario(br, items, dt=1e-3)])[0]
+    # both reach mid-span together: static = 2 P L³/(48 EI)
+    ref = 2 * P * 30.0**3 / (48 * EI)
+    assert abs(r.peaks["static_midspan_displacement"] / ref - 1) < 1e-9
