@@ -238,3 +238,17 @@ def test_bad_input_clear_message_exit_2(name, text, expect, tmp_path):
         assert str(p) in r.stderr  # names the file
         assert "Traceback" not in r.stderr + r.stdout
     assert not (tmp_path / "o").exists()  # nothing written for bad input
+
+
+def test_continuous_spans_and_preset_from_case(tmp_path):
+    p = write(tmp_path, '[vehicle]\npreset = "three_axle"\nspeed_kmh = 60.0\n'
+              '[bridge]\nspans = [20.0, 20.0]\nmodes = 4\n[solver]\ndt = 0.001\n')
+    r = invoke("run", p, "--out", tmp_path / "o", "-q")
+    assert r.exit_code == 0, r.stderr
+    s = pd.read_parquet(tmp_path / "o" / "summary.parquet")
+    assert {"max_span2_mid_displacement", "max_span2_mid_acceleration"} <= set(s.columns)
+    assert s["span"].iloc[0] == 40.0  # total deck length
+    r = invoke("validate", write(tmp_path, '[vehicle]\nspeed = 10.0\n[bridge]\n'
+                                 'spans = [20.0, 20.0]\nsupport_stiffness = [1e9, 1e9]\n',
+                                 "bad.toml"))
+    assert r.exit_code == 2 and "support_stiffness needs 1 positive" in r.stderr

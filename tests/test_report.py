@@ -151,3 +151,10 @@ def test_report_messages_exit_2(tmp_path):
     r = invoke("report", out, "--laws", "cubic", "--no-histories")
     assert r.exit_code == 2 and "unknown law" in r.stderr
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_three_points_fall_back_to_aic():
+    x = np.array([50.0, 60.0, 80.0])
+    fits = fit_all(x, 2.0 + 0.01 * x, "speed_kmh", "y", LAWS, 10.0, "km/h")
+    best = [f for f in fits if f.best]
+    assert len(best) == 1 and best[0].law == "linear" and np.isnan(best[0].aicc)

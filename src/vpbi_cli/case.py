@@ -49,6 +49,11 @@ VehicleModel = Literal["moving_force", "moving_mass", "sprung_mass", "quarter_ca
 
 class VehicleCfg(_Model):
     model: VehicleModel = "quarter_car"
+    preset: Optional[Literal["hs20", "three_axle", "quarter_truck"]] = Field(
+        default=None,
+        description="hs20 (seed 002 Table 2), three_axle (seed 001 Table 2) or quarter_truck "
+                    "(seed 004 Table 3, the quarter_car defaults); hs20 and three_axle are "
+                    "planar multi-axle models and ignore the quarter-car keys")
     speed: Optional[float] = Field(default=None, gt=0, description="m/s")
     speed_kmh: Optional[float] = Field(default=None, gt=0, description="km/h")
     body_mass: Optional[float] = Field(
@@ -95,6 +100,13 @@ class PavementCfg(_Model):
 
 class BridgeCfg(_Model):
     span: float = Field(default=25.0, gt=0, description="m")
+    spans: Optional[list[float]] = Field(
+        default=None, description="m; continuous beam over these spans (FE modes); "
+                                  "replaces span")
+    support_stiffness: Optional[list[float]] = Field(
+        default=None, description="N/m; elastic intermediate supports (one per support)")
+    elements_per_span: int = Field(default=24, ge=4, le=400,
+                                   description="FE elements per span (continuous beams)")
     flexural_rigidity: Optional[float] = Field(default=None, gt=0,
                                                description="EI, N m^2 (default 4.87e10)")
     elastic_modulus: Optional[float] = Field(default=None, gt=0, description="E, Pa")
@@ -105,6 +117,16 @@ class BridgeCfg(_Model):
 
     @model_validator(mode="after")
     def _one_rigidity(self):
+        if self.spans is not None:
+            if not self.spans or min(self.spans) <= 0:
+                raise ValueError("spans must be a non-empty list of positive lengths")
+            if self.support_stiffness is not None and (
+                    len(self.support_stiffness) != len(self.spans) - 1
+                    or min(self.support_stiffness, default=1) <= 0):
+                raise ValueError(f"support_stiffness needs {len(self.spans) - 1} positive "
+                                 f"values, one per intermediate support")
+        elif self.support_stiffness is not None:
+            raise ValueError("support_stiffness needs spans (a continuous beam)")
         has_ei = self.flexural_rigidity is not None
         has_e, has_i = self.elastic_modulus is not None, self.second_moment is not None
         if has_ei and (has_e or has_i):

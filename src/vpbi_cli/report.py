@@ -96,6 +96,7 @@ class Fit:
     r2: float = float("nan")
     rmse: float = float("nan")
     aicc: float = float("nan")
+    aic: float = float("nan")
     n: int = 0
     formula: str = ""
     best: bool = False
@@ -108,7 +109,8 @@ class Fit:
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("axis", "metric", "law", "ok", "message",
-                                              "params", "stderr", "r2", "rmse", "aicc", "n",
+                                              "params", "stderr", "r2", "rmse", "aicc", "aic",
+                                              "n",
                                               "formula", "best", "rank", "growth")}
 
 
@@ -167,6 +169,7 @@ def fit_law(law_name: str, x, y, axis: str = "x", metric: str = "y") -> Fit:
     fit.r2 = 1.0 - ssr / sst if sst > 0 else float("nan")
     fit.rmse = math.sqrt(ssr / x.size)
     fit.aicc = aicc(ssr, x.size, k)
+    fit.aic = x.size * math.log(max(ssr, 1e-300) / x.size) + 2 * k
     fit.formula = law.formula.format(*[_num(v) for v in p_phys], x=axis)
     return fit
 
@@ -193,12 +196,17 @@ def _pct(p: float) -> str:
 def fit_all(x, y, axis, metric, laws, step, unit) -> list[Fit]:
     """Fit every law; best = lowest AICc, except that laws within 2 AICc units of the lowest
     are equally supported by the data, and then the one with fewer parameters is chosen
-    (parsimony: a quadratic never wins over a straight line by noise alone)."""
+    (parsimony: a quadratic never wins over a straight line by noise alone). With too few
+    points for AICc (n <= k + 1 for every law) the plain AIC ranks them instead."""
     fits = [fit_law(name, x, y, axis, metric) for name in laws]
-    good = sorted((f for f in fits if f.ok and np.isfinite(f.aicc)), key=lambda f: f.aicc)
+    crit = "aicc"
+    if not any(f.ok and np.isfinite(f.aicc) for f in fits):
+        crit = "aic"  # too few points for the small-sample correction: plain AIC
+    key = lambda f: getattr(f, crit)  # noqa: E731
+    good = sorted((f for f in fits if f.ok and np.isfinite(key(f))), key=key)
     if good:
-        tied = [f for f in good if f.aicc <= good[0].aicc + 2.0]
-        best = min(tied, key=lambda f: (len(LAWS[f.law].params), f.aicc))
+        tied = [f for f in good if key(f) <= key(good[0]) + 2.0]
+        best = min(tied, key=lambda f: (len(LAWS[f.law].params), key(f)))
         good.remove(best)
         good.insert(0, best)
         best.best = True

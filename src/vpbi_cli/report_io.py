@@ -223,7 +223,8 @@ def _json_default(o):
 
 def _flat(f) -> dict:
     d = {"axis": f.axis, "metric": f.metric, "law": f.law, "ok": f.ok, "message": f.message,
-         "formula": f.formula, "r2": f.r2, "rmse": f.rmse, "aicc": f.aicc, "n": f.n,
+         "formula": f.formula, "r2": f.r2, "rmse": f.rmse, "aicc": f.aicc, "aic": f.aic,
+         "n": f.n,
          "best": f.best, "rank": f.rank, "growth": f.growth}
     for k, v in f.params.items():
         d[f"param_{k}"] = v

@@ -17,7 +17,9 @@ import pyarrow as pa
 
 from . import __version__
 from .case import Case, CaseError, LoadedCase, validate_dict
+from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
+from .core.planar import PRESETS, planar_vehicle
 from .core.responses import PEAK_UNITS
 from .core.roughness import Profile, iso8608_profile
 from .core.solver import Scenario, solve
@@ -89,19 +91,20 @@ def make_plan(loaded: LoadedCase) -> Plan:
     plan = Plan(loaded, grid, case.roughness.realizations, base)
     warns = {}
     label = {}
+    bridges: dict = {}
     for g, (cols, sets) in enumerate(grid.points()):
         where = f"{file}: sweep point {g} ({_fmt_cols(cols)})" if cols else file
         try:
             pc = point_case(base, sets, where)
         except CaseError as exc:
             raise CaseError(str(exc)) from None
-        errs, w = physics_checks(pc, where)
+        errs, w = physics_checks(pc, where, bridges)
         if errs:
             raise CaseError("\n".join(errs))
         for key, msg in w:
             warns.setdefault(key, msg)
             label[key] = label.get(key, 0) + 1
-        sc = build_scenario(pc, 0, loaded.base_dir, {}, with_profile=False)
+        sc = build_scenario(pc, 0, loaded.base_dir, bridges, with_profile=False)
         plan.total_steps += sc.n_steps * plan.realizations
     _check_profile_file(case, loaded.base_dir, file)
     if plan.realizations > 1 and case.roughness.class_ == "smooth" and \
@@ -119,12 +122,23 @@ def _fmt_cols(cols: dict) -> str:
                      for k, v in cols.items())
 
 
-def physics_checks(case: Case, where: str):
+def bridge_from(case: Case):
+    b = case.bridge
+    if b.spans is not None:
+        return ContinuousBeam(b.spans, b.ei(), b.mass_per_length, b.modes, b.damping_ratio,
+                              b.elements_per_span, b.support_stiffness)
+    return SimplySupportedBeam(b.span, b.ei(), b.mass_per_length, b.modes, b.damping_ratio)
+
+
+def physics_checks(case: Case, where: str, cache: dict | None = None):
     """Errors and (key, warning) pairs that no schema can express."""
     errors, warns = [], []
     b, s = case.bridge, case.solver
-    N, L = b.modes, b.span
-    omega_max = (N * math.pi / L) ** 2 * math.sqrt(b.ei() / b.mass_per_length)
+    N, L = b.modes, (b.span if b.spans is None else min(b.spans))
+    try:
+        omega_max = float(bridge_cached(case, {} if cache is None else cache).omega.max())
+    except ValueError as exc:
+        return [f"{where}: bridge: {exc}"], warns
     T = 2 * math.pi / omega_max
     if s.dt > T / 2:
         errors.append(
@@ -145,14 +159,13 @@ def physics_checks(case: Case, where: str):
         for c in veh.contacts:
             if c.kind == 0:
                 K[c.dof, c.dof] += c.stiffness
-        m = np.diag(veh.mass)
-        live = m > 0
+        live = np.diag(veh.mass) > 0
         if live.any():
             # massless DOFs condensed out statically
             Kaa, Kab = K[np.ix_(live, live)], K[np.ix_(live, ~live)]
             Kbb = K[np.ix_(~live, ~live)]
             Kc = Kaa - Kab @ np.linalg.solve(Kbb, Kab.T) if (~live).any() else Kaa
-            w2 = np.linalg.eigvals(np.linalg.solve(np.diag(m[live]), Kc)).real
+            w2 = np.linalg.eigvals(np.linalg.solve(veh.mass[np.ix_(live, live)], Kc)).real
             f_max = math.sqrt(max(w2.max(), 0.0)) / (2 * math.pi)
             if f_max > 0 and s.dt > 1 / (10 * f_max):
                 warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
@@ -198,6 +211,8 @@ def vehicle_from(case: Case):
     pav = dict(pavement=p.model, pavement_stiffness=p.stiffness, pavement_damping=p.damping,
                contact_length=p.contact_length, contact_width=p.contact_width,
                contact_mass=p.resolved_contact_mass(), contact_area=p.area())
+    if v.preset in PRESETS:
+        return planar_vehicle(*PRESETS[v.preset](), name=v.preset, **pav)
     if v.model == "quarter_car":
         return quarter_car(body, v.axle_mass, v.suspension_stiffness, v.suspension_damping,
                            v.tire_stiffness, v.tire_damping, **pav)
@@ -210,8 +225,8 @@ def vehicle_from(case: Case):
 
 def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
-    b, s, o = case.bridge, case.solver, case.output
-    bridge = SimplySupportedBeam(b.span, b.ei(), b.mass_per_length, b.modes, b.damping_ratio)
+    s, o = case.solver, case.output
+    bridge = bridge_cached(case, cache)
     sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
                   s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
                   record_history=o.histories, decimate=o.decimate)
@@ -237,6 +252,18 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
         cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo2, hi2,
                                      rough.n_min, rough.n_max)
     return replace(sc, profile=cache[key])
+
+
+def bridge_cached(case: Case, cache: dict):
+    """FE models cost an eigen-solve: reuse them between scenarios of a batch."""
+    b = case.bridge
+    if b.spans is None:
+        return bridge_from(case)
+    key = ("bridge", tuple(b.spans), b.ei(), b.mass_per_length, b.modes, b.damping_ratio,
+           b.elements_per_span, tuple(b.support_stiffness or ()))
+    if key not in cache:
+        cache[key] = bridge_from(case)
+    return cache[key]
 
 
 def _history_frame(case_id: int, res) -> pd.DataFrame:
