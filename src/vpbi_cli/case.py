@@ -75,6 +75,16 @@ class VehicleCfg(_Model):
         return self.speed if self.speed is not None else self.speed_kmh / 3.6
 
 
+class TrafficCfg(VehicleCfg):
+    """One vehicle of [[traffic]]: the [vehicle] keys plus its direction and entry time."""
+
+    direction: Literal["+x", "-x"] = Field(
+        default="+x", description="+x enters at x = 0, -x enters at the far end")
+    entry_time: float = Field(default=0.0, ge=0,
+                              description="s after the common run-up at which its front "
+                                          "patch reaches its entry support")
+
+
 class PavementCfg(_Model):
     model: Literal["spring_damper", "rigid"] = "spring_damper"
     stiffness: float = Field(default=1.27e10, gt=0, description="K_p, N/m^3")
@@ -187,6 +197,9 @@ class Case(_Model):
     roughness: RoughnessCfg = RoughnessCfg()
     solver: SolverCfg = SolverCfg()
     output: OutputCfg = OutputCfg()
+    traffic: Optional[list[TrafficCfg]] = Field(
+        default=None, description="several vehicles in one scenario (replaces [vehicle]); "
+                                  "sweep their keys as \"traffic[0].speed_kmh\" (0-based)")
     sweep: dict[str, Union[list, dict, str]] = Field(
         default_factory=dict,
         description="axes: span, speed, speed_kmh, contact_patch, Kp, Cp or any numeric "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,8 +73,21 @@ class Grid:
         return [c for a in self.axes for c in a.columns]
 
 
-def _path_kind(path: str):
+def _path_kind(path: str, case: Case | None = None):
     """'number', 'choice' (a Literal such as pavement.model) or None if not sweepable."""
+    m = re.fullmatch(r"traffic\[(\d+)\]\.(\w+)", path)
+    if m:
+        from .case import TrafficCfg
+
+        if case is None or case.traffic is None or int(m.group(1)) >= len(case.traffic):
+            return None
+        field = TrafficCfg.model_fields.get(m.group(2))
+        if field is None:
+            return None
+        ann = str(field.annotation)
+        if "Literal" in ann:
+            return "choice"
+        return "number" if ("float" in ann or "int" in ann) else None
     parts = path.split(".")
     if len(parts) != 2:
         return None
@@ -137,9 +151,9 @@ def build_grid(case: Case, file: str) -> Grid:
         kind = "number"
         if name in SHORTHANDS:
             paths = SHORTHANDS[name]
-        elif _path_kind(name):
+        elif _path_kind(name, case):
             paths = (name,)
-            kind = _path_kind(name)
+            kind = _path_kind(name, case)
         else:
             raise CaseError(
                 f"{file}: sweep.{name}: unknown axis; allowed: {', '.join(SHORTHANDS)}, a "
@@ -182,28 +196,40 @@ def build_grid(case: Case, file: str) -> Grid:
 
 
 def _check_speed(case: Case, swept: dict, file: str):
-    v = case.vehicle
-    swept_speed = [p for p in ("vehicle.speed", "vehicle.speed_kmh") if p in swept]
+    if case.traffic is not None:
+        for i, v in enumerate(case.traffic):
+            _check_one_speed(v, f"traffic[{i}]", swept, file)
+        return
+    _check_one_speed(case.vehicle, "vehicle", swept, file)
+
+
+def _check_one_speed(v, sec: str, swept: dict, file: str):
+    swept_speed = [p for p in (f"{sec}.speed", f"{sec}.speed_kmh") if p in swept]
     if len(swept_speed) == 2:
         raise CaseError(f"{file}: sweep: sweep either speed or speed_kmh, not both")
     if swept_speed:
-        other = "speed_kmh" if swept_speed[0] == "vehicle.speed" else "speed"
+        other = "speed_kmh" if swept_speed[0] == f"{sec}.speed" else "speed"
         if getattr(v, other) is not None:
-            raise CaseError(f"{file}: vehicle.{other}: the speed is swept by sweep."
-                            f"{swept[swept_speed[0]]}; remove vehicle.{other}")
+            raise CaseError(f"{file}: {sec}.{other}: the speed is swept by sweep."
+                            f"{swept[swept_speed[0]]}; remove {sec}.{other}")
         return
     if v.speed is None and v.speed_kmh is None:
-        raise CaseError(f"{file}: vehicle: give exactly one of speed [m/s] or speed_kmh "
+        raise CaseError(f"{file}: {sec}: give exactly one of speed [m/s] or speed_kmh "
                         f"[km/h] (or sweep one of them); neither is set")
     if v.speed is not None and v.speed_kmh is not None:
-        raise CaseError(f"{file}: vehicle: give exactly one of speed [m/s] or speed_kmh "
+        raise CaseError(f"{file}: {sec}: give exactly one of speed [m/s] or speed_kmh "
                         f"[km/h]; both are set")
 
 
 def set_path(raw: dict, path: str, value) -> None:
-    section, key = path.split(".")
-    raw.setdefault(section, {})[key] = value
-    if path == "vehicle.speed":
-        raw["vehicle"].pop("speed_kmh", None)
-    elif path == "vehicle.speed_kmh":
-        raw["vehicle"].pop("speed", None)
+    m = re.fullmatch(r"traffic\[(\d+)\]\.(\w+)", path)
+    if m:
+        node, key = raw["traffic"][int(m.group(1))], m.group(2)
+    else:
+        section, key = path.split(".")
+        node = raw.setdefault(section, {})
+    node[key] = value
+    if key == "speed":
+        node.pop("speed_kmh", None)
+    elif key == "speed_kmh":
+        node.pop("speed", None)

@@ -23,6 +23,7 @@ from .core.planar import PRESETS, planar_vehicle
 from .core.responses import PEAK_UNITS
 from .core.roughness import Profile, iso8608_profile
 from .core.solver import Scenario, solve
+from .core.traffic import TrafficVehicle, traffic_scenario
 from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
 from .grid import Grid, build_grid, set_path
 from .store import ResultStore, with_units
@@ -150,10 +151,16 @@ def physics_checks(case: Case, where: str, cache: dict | None = None):
                       f"of the period of bridge mode {N} ({T:.3g} s); that mode is integrated "
                       f"with visible period error"))
     try:
-        veh = vehicle_from(case)
+        vehs = [vehicle_from(case, v) for v in (case.traffic or [case.vehicle])]
     except ValueError as exc:
         errors.append(f"{where}: vehicle/pavement: {exc}")
         return errors, warns
+    for veh in vehs:
+        _vehicle_frequency_check(veh, s, where, warns)
+    return errors, warns
+
+
+def _vehicle_frequency_check(veh, s, where, warns):
     if veh.n_dof:
         K = veh.stiffness.copy()
         for c in veh.contacts:
@@ -172,7 +179,6 @@ def physics_checks(case: Case, where: str, cache: dict | None = None):
                               f"the highest vehicle/pavement frequency {f_max:.4g} Hz "
                               f"(dt <= {1 / (10 * f_max):.3g} s would); average-acceleration "
                               f"Newmark stays stable and treats it quasi-statically"))
-    return errors, warns
 
 
 def _check_profile_file(case: Case, base_dir: Path, file: str):
@@ -205,8 +211,9 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
 
 # ------------------------------------------------------------------------- scenarios
 
-def vehicle_from(case: Case):
-    v, p = case.vehicle, case.pavement
+def vehicle_from(case: Case, v=None):
+    """The vehicle of [vehicle] (or the given [[traffic]] entry) on the case's pavement."""
+    v, p = v or case.vehicle, case.pavement
     body = v.resolved_body_mass()
     pav = dict(pavement=p.model, pavement_stiffness=p.stiffness, pavement_damping=p.damping,
                contact_length=p.contact_length, contact_width=p.contact_width,
@@ -227,9 +234,18 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
     s, o = case.solver, case.output
     bridge = bridge_cached(case, cache)
-    sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
-                  s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
-                  record_history=o.histories, decimate=o.decimate)
+    if case.traffic:
+        items = [TrafficVehicle(vehicle_from(case, v), v.speed_ms(),
+                                1 if v.direction == "+x" else -1, v.entry_time)
+                 for v in case.traffic]
+        sc = traffic_scenario(bridge, items, dt=s.dt, gamma=s.newmark_gamma,
+                              beta=s.newmark_beta, approach_length=s.approach_length,
+                              free_vibration=s.free_vibration, record_history=o.histories,
+                              decimate=o.decimate)
+    else:
+        sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
+                      s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
+                      record_history=o.histories, decimate=o.decimate)
     if not with_profile:
         return sc
     rough = case.roughness
