@@ -3,7 +3,7 @@
 Same contract as ``modes.SimplySupportedBeam`` (see its module docstring). DOFs per node:
 deflection w (downward +) and rotation θ = dw/dx. Supports: pinned (w = 0) at every span end,
 or elastic vertical springs [N/m] at the intermediate supports. Modes come from
-scipy.linalg.eigh(K, M) (mass-normalised, so M_n = 1 kg·m... in modal units: φᵀMφ = 1) and
+scipy.linalg.eigh(K, M), mass-normalised (φᵀ M φ = 1, so every generalised mass M_n = 1), and
 are interpolated with the element shape functions; their patch averages are integrated exactly
 (Gauss-Legendre, exact for the cubic shape functions).
 """
