@@ -27,58 +27,64 @@ import numpy as np
 from numba import njit, prange
 
 
-def _sine_patch(xc, a, L, n_modes, phi, dphi, d2phi, s1_, s2_):
-    """Patch averages of sin(n pi x / L) and their xc-derivatives (closed form), written
-    into phi, dphi·s1_, d2phi·s2_ (each (T, >= n_modes); rows off the deck are zeroed).
+@njit(cache=True, inline="always")
+def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
+    """Closed-form patch average of sin(nπx/L) over [x - a/2, x + a/2] ∩ [0, L] (a = 0:
+    point value) and s1·d/dx, s2·d²/dx² of it, written into phi, dphi, d2phi (N,).
 
-    Uses the Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) so that only
-    four trig calls are needed per sample, whatever the mode count.
-    """
-    T = xc.shape[0]
+    The Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) needs only four
+    trig calls whatever the mode count. The ends of the patch that are clipped by the deck
+    do not move with x, so their terms drop out of the derivatives. Used by the Newmark kernel
+    at every step (no per-step tables) and by the array version below."""
+    for n in range(nb):
+        phi[n] = 0.0
+        dphi[n] = 0.0
+        d2phi[n] = 0.0
     k1 = np.pi / L
-    for t in prange(T):
-        x = xc[t]
-        for n in range(n_modes):
-            phi[t, n] = 0.0
-            dphi[t, n] = 0.0
-            d2phi[t, n] = 0.0
-        if a <= 0.0:
-            if x < 0.0 or x > L:
-                continue
-            s1 = np.sin(k1 * x)
-            c1 = np.cos(k1 * x)
-            s_prev, s_cur = 0.0, s1
-            c_prev, c_cur = 1.0, c1
-            for n in range(n_modes):
-                k = k1 * (n + 1)
-                phi[t, n] = s_cur
-                dphi[t, n] = s1_ * k * c_cur
-                d2phi[t, n] = -s2_ * k * k * s_cur
-                s_prev, s_cur = s_cur, 2.0 * c1 * s_cur - s_prev
-                c_prev, c_cur = c_cur, 2.0 * c1 * c_cur - c_prev
-            continue
-        x1 = x - 0.5 * a
-        x2 = x + 0.5 * a
-        lo = max(x1, 0.0)
-        hi = min(x2, L)
-        if lo >= hi:
-            continue
-        # the ends that are clipped do not move with xc: their terms drop out of d/dxc
-        in_lo = 1.0 if x1 > 0.0 else 0.0
-        in_hi = 1.0 if x2 < L else 0.0
-        sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
-        sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
-        sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
-        sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
-        for n in range(n_modes):
+    if a <= 0.0:
+        if x < 0.0 or x > L:
+            return
+        sn1 = np.sin(k1 * x)
+        cn1 = np.cos(k1 * x)
+        s_prev, s_cur, c_prev, c_cur = 0.0, sn1, 1.0, cn1
+        for n in range(nb):
             k = k1 * (n + 1)
-            phi[t, n] = (cl_cur - ch_cur) / (k * a)
-            dphi[t, n] = s1_ * (sh_cur - sl_cur) / a
-            d2phi[t, n] = s2_ * k * (in_hi * ch_cur - in_lo * cl_cur) / a
-            sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
-            cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
-            sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
-            ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
+            phi[n] = s_cur
+            dphi[n] = s1 * k * c_cur
+            if need2:
+                d2phi[n] = -s2 * k * k * s_cur
+            s_prev, s_cur = s_cur, 2.0 * cn1 * s_cur - s_prev
+            c_prev, c_cur = c_cur, 2.0 * cn1 * c_cur - c_prev
+        return
+    x1 = x - 0.5 * a
+    x2 = x + 0.5 * a
+    lo = max(x1, 0.0)
+    hi = min(x2, L)
+    if lo >= hi:
+        return
+    in_lo = 1.0 if x1 > 0.0 else 0.0
+    in_hi = 1.0 if x2 < L else 0.0
+    sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
+    sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
+    sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
+    sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
+    inv_a = 1.0 / a
+    for n in range(nb):
+        k = k1 * (n + 1)
+        phi[n] = (cl_cur - ch_cur) * inv_a / k
+        dphi[n] = s1 * (sh_cur - sl_cur) * inv_a
+        if need2:
+            d2phi[n] = s2 * k * (in_hi * ch_cur - in_lo * cl_cur) * inv_a
+        sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
+        cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
+        sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
+        ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
+
+
+def _sine_patch(xc, a, L, n_modes, phi, dphi, d2phi, s1_, s2_):
+    """Array version of _sine_patch_at over the samples xc (rows of phi, dphi, d2phi)."""
+    for t in prange(xc.shape[0]):
+        _sine_patch_at(xc[t], a, L, n_modes, phi[t], dphi[t], d2phi[t], s1_, s2_, True)
 
 
 # serial version for short inputs (thread start-up dominates), parallel for long ones

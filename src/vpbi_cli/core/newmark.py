@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .modes import _sine_patch_at
+
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_SINGULAR = 2
@@ -76,56 +78,6 @@ def _solve_small(A, b, n):
             acc -= A[r, c] * b[c]
         b[r] = acc / A[r, r]
     return True
-
-
-@njit(cache=True, inline="always")
-def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
-    """Closed-form patch average of sin(nπx/L) over [x - a/2, x + a/2] ∩ [0, L] (a = 0:
-    point value) and s1·d/dx, s2·d²/dx² of it, by the Chebyshev recurrence (same algebra as
-    modes._sine_patch, evaluated in the kernel so no per-step tables are needed)."""
-    for n in range(nb):
-        phi[n] = 0.0
-        dphi[n] = 0.0
-        d2phi[n] = 0.0
-    k1 = np.pi / L
-    if a <= 0.0:
-        if x < 0.0 or x > L:
-            return
-        sn1 = np.sin(k1 * x)
-        cn1 = np.cos(k1 * x)
-        s_prev, s_cur, c_prev, c_cur = 0.0, sn1, 1.0, cn1
-        for n in range(nb):
-            k = k1 * (n + 1)
-            phi[n] = s_cur
-            dphi[n] = s1 * k * c_cur
-            if need2:
-                d2phi[n] = -s2 * k * k * s_cur
-            s_prev, s_cur = s_cur, 2.0 * cn1 * s_cur - s_prev
-            c_prev, c_cur = c_cur, 2.0 * cn1 * c_cur - c_prev
-        return
-    x1 = x - 0.5 * a
-    x2 = x + 0.5 * a
-    lo = max(x1, 0.0)
-    hi = min(x2, L)
-    if lo >= hi:
-        return
-    in_lo = 1.0 if x1 > 0.0 else 0.0
-    in_hi = 1.0 if x2 < L else 0.0
-    sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
-    sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
-    sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
-    sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
-    inv_a = 1.0 / a
-    for n in range(nb):
-        k = k1 * (n + 1)
-        phi[n] = (cl_cur - ch_cur) * inv_a / k
-        dphi[n] = s1 * (sh_cur - sl_cur) * inv_a
-        if need2:
-            d2phi[n] = s2 * k * (in_hi * ch_cur - in_lo * cl_cur) * inv_a
-        sl_prev, sl_cur = sl_cur, 2.0 * cl * sl_cur - sl_prev
-        cl_prev, cl_cur = cl_cur, 2.0 * cl * cl_cur - cl_prev
-        sh_prev, sh_cur = sh_cur, 2.0 * ch * sh_cur - sh_prev
-        ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
 
 
 @njit(cache=True, inline="always")

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 N0 = 0.1  # reference spatial frequency [cycle/m]
 
@@ -91,11 +90,6 @@ class Profile:
         val = val + np.where(xq > self.x[-1], (xq - self.x[-1]) * self.r[-1], 0.0)
         return val
 
-    def patch_average_into(self, xc, a, r_out, d1_out, d2_out, scale1=1.0, scale2=1.0):
-        """Write r̄, scale1·dr̄/dxc and scale2·d²r̄/dxc² into given arrays (compiled path)."""
-        _pl_patch(self.x, self.r, self._slope, self._cum, np.ascontiguousarray(xc, float),
-                  float(a), r_out, d1_out, d2_out, float(scale1), float(scale2))
-
     def patch_average(self, xc, a: float):
         """(r̄, dr̄/dxc, d²r̄/dxc²) of the patch of length a centred at xc.
 
@@ -110,40 +104,6 @@ class Profile:
         d1 = (self.value(x2) - self.value(x1)) / a
         d2 = (self.slope(x2) - self.slope(x1)) / a
         return rbar, d1, d2
-
-
-@njit(cache=True)
-def _pl_eval(xs, r, slope, cum, x, j):
-    """(value, slope, integral from xs[0]) at x of the piecewise-linear profile (held ends).
-    j is a starting guess for the segment (queries come in order along the road)."""
-    m = xs.shape[0]
-    if x <= xs[0]:
-        return r[0], 0.0, (x - xs[0]) * r[0], 0
-    if x >= xs[m - 1]:
-        return r[m - 1], 0.0, cum[m - 1] + (x - xs[m - 1]) * r[m - 1], m - 2
-    if j < 0 or j > m - 2 or xs[j] > x or xs[j + 1] < x:
-        j = np.searchsorted(xs, x, side="right") - 1
-        j = min(max(j, 0), m - 2)
-    s = x - xs[j]
-    return r[j] + slope[j] * s, slope[j], cum[j] + r[j] * s + 0.5 * slope[j] * s * s, j
-
-
-@njit(cache=True)
-def _pl_patch(xs, r, slope, cum, xq, a, r_out, d1_out, d2_out, s1, s2):
-    j1 = -1
-    j2 = -1
-    for t in range(xq.shape[0]):
-        if a <= 0.0:
-            v, sl, _, j1 = _pl_eval(xs, r, slope, cum, xq[t], j1)
-            r_out[t] = v
-            d1_out[t] = s1 * sl
-            d2_out[t] = 0.0
-        else:
-            va, sa, ia, j1 = _pl_eval(xs, r, slope, cum, xq[t] - 0.5 * a, j1)
-            vb, sb, ib, j2 = _pl_eval(xs, r, slope, cum, xq[t] + 0.5 * a, j2)
-            r_out[t] = (ib - ia) / a
-            d1_out[t] = s1 * (vb - va) / a
-            d2_out[t] = s2 * (sb - sa) / a
 
 
 def iso8608_profile(
