@@ -24,7 +24,7 @@ def test_hs20_axle_loads_and_dof_count():
     assert abs(sum(loads) - W) < 1e-9 * W
 
 
-@pytest.mark.parametrize("preset", ["hs20", "three_axle"])
+@pytest.mark.parametrize("preset", ["hs20", "three_axle", "five_axle"])
 def test_preset_crawl_speed_statics(preset):
     br = SimplySupportedBeam(40.0, EI, MBAR, n_modes=12)
     veh = planar_vehicle(*PRESETS[preset](), pavement="spring_damper",
@@ -33,8 +33,10 @@ def test_preset_crawl_speed_statics(preset):
     res = solve([Scenario(br, veh, 0.5, dt=0.02, approach_length=1.0)])[0]
     h = res.history
     for i, c in enumerate(veh.contacts):
-        # at crawl speed every tyre carries its static load all the way
-        np.testing.assert_allclose(h[f"tire_force_{i}"], c.static_tire_load, rtol=2e-3)
+        # at crawl speed every tyre carries its static load all the way (to 0.3 %: an axle
+        # group on one body is statically indeterminate, so the deck's own deflection
+        # shifts load between its axles, 0.22 % for five_axle's drive tandem on this span)
+        np.testing.assert_allclose(h[f"tire_force_{i}"], c.static_tire_load, rtol=3e-3)
     # mid-span deflection = superposed static influence lines Σ P_i δ(L/2, x_i)
     xs = Scenario(br, veh, 0.5, dt=0.02, approach_length=1.0).contact_positions(h["t"])
     P = np.array([c.static_load for c in veh.contacts])
@@ -51,6 +53,23 @@ def test_three_axle_loads_from_table():
     assert abs(loads[0] - 5.4e3 * 9.81) < 1e-3
     assert abs(loads[1] + loads[2] - 20.5e3 * 9.81) < 1e-3
     np.testing.assert_allclose([c.offset for c in veh.contacts], [0.0, 3.8, 5.15], atol=1e-9)
+
+
+def test_five_axle_geometry_and_weight():
+    veh = planar_vehicle(*PRESETS["five_axle"]())
+    assert veh.n_dof == 8  # tractor bounce + pitch, trailer pitch (hinged), five axles
+    # chosen spacings 3.8, 1.4, 7.0, 1.4 m
+    np.testing.assert_allclose([c.offset for c in veh.contacts], [0, 3.8, 5.2, 12.2, 13.6],
+                               atol=1e-9)
+    # seed 003 Table 2 per wheel line: (2276.5 + 45246)/2 + 350 + 4*500 kg carried in all
+    W = ((2276.5 + 45246) / 2 + 350 + 4 * 500) * 9.81
+    assert abs(sum(c.static_load for c in veh.contacts) - W) < 1e-9 * W
+    # the trailer rests on the hinge and two springs (statically indeterminate), but its
+    # moments about the hinge balance whatever the springs: W2 * 4.5 = S4 * 8.9 + S5 * 10.3,
+    # S = axle load - axle weight (the suspension force), hinge 4.5 m ahead of its CG
+    W2 = 45246 / 2 * 9.81
+    S4, S5 = (veh.contacts[i].static_load - 500 * 9.81 for i in (3, 4))
+    assert abs(W2 * 4.5 - (S4 * 8.9 + S5 * 10.3)) < 1e-9 * W2 * 4.5
 
 
 def test_mechanism_is_refused():

@@ -44,16 +44,54 @@ class StudyCfg(_Model):
     description: str = ""
 
 
-VehicleModel = Literal["moving_force", "moving_mass", "sprung_mass", "quarter_car"]
+VehicleModel = Literal["moving_force", "moving_mass", "sprung_mass", "quarter_car", "planar"]
+PLANAR_PRESETS = ("hs20", "three_axle", "five_axle")
+AXLE_SCALARS = ("axle_mass", "suspension_stiffness", "suspension_damping", "tire_stiffness",
+                "tire_damping")
+
+
+class BodyCfg(_Model):
+    """A rigid body of a planar vehicle (bounce and pitch). With a preset, keys left out keep
+    the preset's value."""
+
+    mass: Optional[float] = Field(default=None, gt=0, description="kg")
+    pitch_inertia: Optional[float] = Field(default=None, gt=0,
+                                           description="kg m^2 about the centre of mass")
+
+
+class AxleCfg(_Model):
+    """An axle (unsprung mass on suspension and tyre) of a planar vehicle."""
+
+    body: Optional[int] = Field(default=None, ge=0, description="index of its body (0-based)")
+    x: Optional[float] = Field(default=None,
+                               description="m, forward of the body's centre of mass")
+    mass: Optional[float] = Field(default=None, gt=0, description="kg, unsprung")
+    suspension_stiffness: Optional[float] = Field(default=None, gt=0, description="N/m")
+    suspension_damping: Optional[float] = Field(default=None, ge=0, description="N s/m")
+    tire_stiffness: Optional[float] = Field(default=None, gt=0, description="N/m")
+    tire_damping: Optional[float] = Field(default=None, ge=0, description="N s/m")
+
+
+class HingeCfg(_Model):
+    """A hinge (fifth wheel) joining two bodies of a planar vehicle."""
+
+    body_front: Optional[int] = Field(default=None, ge=0)
+    x_front: Optional[float] = Field(default=None,
+                                     description="m, forward of the front body's centre "
+                                                 "of mass (negative: behind it)")
+    body_rear: Optional[int] = Field(default=None, ge=0)
+    x_rear: Optional[float] = Field(default=None,
+                                    description="m, forward of the rear body's centre of mass")
 
 
 class VehicleCfg(_Model):
     model: VehicleModel = "quarter_car"
-    preset: Optional[Literal["hs20", "three_axle", "quarter_truck"]] = Field(
+    preset: Optional[Literal["hs20", "three_axle", "five_axle", "quarter_truck"]] = Field(
         default=None,
-        description="hs20 (seed 002 Table 2), three_axle (seed 001 Table 2) or quarter_truck "
-                    "(seed 004 Table 3, the quarter_car defaults); hs20 and three_axle are "
-                    "planar multi-axle models and ignore the quarter-car keys")
+        description="hs20 (seed 002 Table 2), three_axle (seed 001 Table 2), five_axle "
+                    "(seed 003 Table 2) or quarter_truck (seed 004 Table 3, the quarter_car "
+                    "defaults); the first three are planar multi-axle models whose values "
+                    "bodies / axles / hinges entries and the axle keys below override")
     speed: Optional[float] = Field(default=None, gt=0, description="m/s")
     speed_kmh: Optional[float] = Field(default=None, gt=0, description="km/h")
     body_mass: Optional[float] = Field(
@@ -65,6 +103,32 @@ class VehicleCfg(_Model):
     suspension_damping: float = Field(default=2.1e4, ge=0, description="N s/m")
     tire_stiffness: float = Field(default=3.0e6, gt=0, description="N/m")
     tire_damping: float = Field(default=0.0, ge=0, description="N s/m")
+    bodies: Optional[list[BodyCfg]] = Field(
+        default=None, description="planar vehicle bodies; with a preset, entry i overrides "
+                                  "body i (missing keys keep the preset's)")
+    axles: Optional[list[AxleCfg]] = Field(
+        default=None, description="planar vehicle axles, front to back; with a preset, entry "
+                                  "i overrides axle i")
+    hinges: Optional[list[HingeCfg]] = Field(default=None,
+                                             description="planar vehicle hinges")
+
+    @model_validator(mode="after")
+    def _planar_keys(self):
+        planar = self.model == "planar" or self.preset in PLANAR_PRESETS
+        given = [k for k in ("bodies", "axles", "hinges") if getattr(self, k) is not None]
+        if given and not planar:
+            raise ValueError(f"{', '.join(given)} need model = \"planar\" or a planar preset "
+                             f"({', '.join(PLANAR_PRESETS)})")
+        if self.model == "planar" and self.preset is None:
+            _check_complete(self)
+        if self.preset in PLANAR_PRESETS and self.body_mass is not None:
+            raise ValueError(f"body_mass does not apply to preset {self.preset!r}; override a "
+                             f"body with bodies = [{{mass = ...}}, ...]")
+        return self
+
+    def axle_overrides(self) -> dict:
+        """The axle keys given explicitly (they apply to every axle of a planar vehicle)."""
+        return {k: getattr(self, k) for k in AXLE_SCALARS if k in self.model_fields_set}
 
     def resolved_body_mass(self) -> float:
         if self.body_mass is not None:
@@ -75,14 +139,45 @@ class VehicleCfg(_Model):
         return self.speed if self.speed is not None else self.speed_kmh / 3.6
 
 
+def _check_complete(v: VehicleCfg) -> None:
+    """A planar vehicle without a preset must give every value of every part."""
+    if not v.bodies or not v.axles:
+        raise ValueError("model = \"planar\" without a preset needs bodies and axles "
+                         "([[vehicle.bodies]] and [[vehicle.axles]] tables)")
+    scal = v.axle_overrides()
+    for name, items in (("bodies", v.bodies), ("axles", v.axles), ("hinges", v.hinges or [])):
+        for i, item in enumerate(items):
+            for key in type(item).model_fields:
+                if getattr(item, key) is None and not (
+                        name == "axles" and (key in scal or f"axle_{key}" in scal
+                                             or key == "tire_damping")):
+                    raise ValueError(f"{name}[{i}].{key} is required for a planar vehicle "
+                                     f"without a preset")
+
+
 class TrafficCfg(VehicleCfg):
-    """One vehicle of [[traffic]]: the [vehicle] keys plus its direction and entry time."""
+    """One vehicle of [[traffic]] (or a row of identical ones): the [vehicle] keys plus its
+    direction and where or when it enters."""
 
     direction: Literal["+x", "-x"] = Field(
         default="+x", description="+x enters at x = 0, -x enters at the far end")
     entry_time: float = Field(default=0.0, ge=0,
                               description="s after the common run-up at which its front "
                                           "patch reaches its entry support")
+    entry_offset: float = Field(default=0.0, ge=0,
+                                description="m further back than the common run-up at the "
+                                            "start (an alternative to entry_time)")
+    count: int = Field(default=1, ge=1, le=100, description="a row of this many vehicles")
+    gap: float = Field(default=15.0, ge=0,
+                       description="m from one vehicle's last axle to the next one's first "
+                                   "(rows, count > 1)")
+
+    @model_validator(mode="after")
+    def _one_entry(self):
+        if "entry_time" in self.model_fields_set and "entry_offset" in self.model_fields_set \
+                and self.entry_time > 0 and self.entry_offset > 0:
+            raise ValueError("give entry_time or entry_offset, not both")
+        return self
 
 
 class PavementCfg(_Model):
@@ -187,6 +282,9 @@ class SolverCfg(_Model):
 class OutputCfg(_Model):
     histories: bool = True
     decimate: int = Field(default=1, ge=1)
+    points: Optional[list[float]] = Field(
+        default=None, description="m from the x = 0 support: extra output points, reported "
+                                  "as max_x<pos>_displacement / _acceleration (e.g. x12p5)")
 
 
 class Case(_Model):

@@ -8,12 +8,15 @@ slowest) or ``"zip"`` (equal lengths). ``contact_patch`` takes [length, width] p
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 import re
+import typing
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import BaseModel
 
 from .case import Case, CaseError, is_finite_number
 
@@ -64,7 +67,7 @@ class Grid:
             cols, sets = {}, {}
             for ax, val in zip(self.axes, combo):
                 for path, col, v in zip(ax.paths, ax.columns, val):
-                    cols[col] = v
+                    cols[col] = column_value(v)
                     sets[path] = v
             yield cols, sets
 
@@ -73,41 +76,70 @@ class Grid:
         return [c for a in self.axes for c in a.columns]
 
 
-def _path_kind(path: str, case: Case | None = None):
-    """'number', 'choice' (a Literal such as pavement.model) or None if not sweepable."""
-    m = re.fullmatch(r"traffic\[(\d+)\]\.(\w+)", path)
-    if m:
-        from .case import TrafficCfg
+_SEGMENT = re.compile(r"(\w+)(?:\[(\d+|\*)\])?$")
 
-        if case is None or case.traffic is None or int(m.group(1)) >= len(case.traffic):
-            return None
-        field = TrafficCfg.model_fields.get(m.group(2))
-        if field is None:
-            return None
-        ann = str(field.annotation)
-        if "Literal" in ann:
-            return "choice"
-        return "number" if ("float" in ann or "int" in ann) else None
+
+def _unwrap_optional(ann):
+    if typing.get_origin(ann) is typing.Union:
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return ann
+
+
+def _field(model, name):
+    f = model.model_fields.get(name)
+    if f is None:
+        for cand in model.model_fields.values():
+            if cand.alias == name:
+                return cand
+    return f
+
+
+def _path_kind(path: str, case: Case | None = None):
+    """'number', 'choice' (a Literal such as pavement.model), 'list' (a list of numbers such
+    as bridge.spans) or None if the path is not sweepable.
+
+    Paths are dotted keys; a list of tables is indexed 0-based (``traffic[1].speed_kmh``,
+    ``vehicle.axles[2].mass``) or with ``[*]`` for every entry (``traffic[*].speed_kmh``).
+    """
     parts = path.split(".")
-    if len(parts) != 2:
+    if len(parts) < 2 or parts[0] in ("sweep", "study"):
         return None
-    section = Case.model_fields.get(parts[0])
-    if section is None or parts[0] in ("sweep", "study"):
-        return None
-    model = section.annotation
-    field = model.model_fields.get(parts[1])
-    if field is None:
-        for f in model.model_fields.values():
-            if f.alias == parts[1]:
-                field = f
-        if field is None:
+    model, ann = Case, None
+    for i, part in enumerate(parts):
+        m = _SEGMENT.fullmatch(part)
+        if m is None or model is None:
             return None
-    ann = str(field.annotation)
-    if "Literal" in ann:
+        f = _field(model, m.group(1))
+        if f is None:
+            return None
+        ann = _unwrap_optional(f.annotation)
+        if m.group(2) is not None:
+            if typing.get_origin(ann) is not list:
+                return None
+            if m.group(1) == "traffic" and m.group(2) != "*" and (
+                    case is None or case.traffic is None
+                    or int(m.group(2)) >= len(case.traffic)):
+                return None
+            ann = typing.get_args(ann)[0]
+        last = i == len(parts) - 1
+        if not last:
+            model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+    if typing.get_origin(ann) is typing.Literal:
         return "choice"
-    if ("float" in ann or "int" in ann) and "str" not in ann and "bool" not in ann:
+    if typing.get_origin(ann) is list and typing.get_args(ann)[0] in (float, int):
+        return "list"
+    if ann in (float, int):
         return "number"
     return None
+
+
+def column_value(v):
+    """A grid value as stored in the summary: lists (bridge.spans) as text '[30, 30]'."""
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(f"{x:g}" for x in v) + "]"
+    return v
 
 
 def _expand_values(name: str, spec, file: str) -> list:
@@ -157,8 +189,20 @@ def build_grid(case: Case, file: str) -> Grid:
         else:
             raise CaseError(
                 f"{file}: sweep.{name}: unknown axis; allowed: {', '.join(SHORTHANDS)}, a "
-                f"numeric key by its dotted path such as \"vehicle.body_mass\", or a choice "
-                f"key such as \"pavement.model\"")
+                f"numeric key by its dotted path such as \"vehicle.body_mass\", "
+                f"\"traffic[1].speed_kmh\" or \"vehicle.axles[0].mass\", a choice key such "
+                f"as \"pavement.model\", or a list key such as \"bridge.spans\"")
+        if kind == "list":
+            if not isinstance(spec, list) or not spec:
+                raise CaseError(f"{file}: sweep.{name}: expected a list of lists of numbers, "
+                                f"e.g. [[30, 30], [20, 25, 20]] (got {spec!r})")
+            for i, v in enumerate(spec):
+                if not isinstance(v, list) or not v or not all(
+                        is_finite_number(x) and x > 0 for x in v):
+                    raise CaseError(f"{file}: sweep.{name}[{i}]: expected a non-empty list of "
+                                    f"positive numbers (got {v!r})")
+            axes.append(Axis(name, paths, [([float(x) for x in v],) for v in spec], (name,)))
+            continue
         if kind == "choice":
             if not isinstance(spec, list) or not spec or not all(isinstance(x, str)
                                                                  for x in spec):
@@ -204,6 +248,9 @@ def _check_speed(case: Case, swept: dict, file: str):
 
 
 def _check_one_speed(v, sec: str, swept: dict, file: str):
+    star = sec.replace("]", "").split("[")[0] + "[*]" if "[" in sec else None
+    swept = {(f"{sec}." + p.split(".", 1)[1] if star and p.startswith(star + ".") else p): a
+             for p, a in swept.items()}
     swept_speed = [p for p in (f"{sec}.speed", f"{sec}.speed_kmh") if p in swept]
     if len(swept_speed) == 2:
         raise CaseError(f"{file}: sweep: sweep either speed or speed_kmh, not both")
@@ -222,14 +269,30 @@ def _check_one_speed(v, sec: str, swept: dict, file: str):
 
 
 def set_path(raw: dict, path: str, value) -> None:
-    m = re.fullmatch(r"traffic\[(\d+)\]\.(\w+)", path)
-    if m:
-        node, key = raw["traffic"][int(m.group(1))], m.group(2)
-    else:
-        section, key = path.split(".")
-        node = raw.setdefault(section, {})
-    node[key] = value
-    if key == "speed":
-        node.pop("speed_kmh", None)
-    elif key == "speed_kmh":
-        node.pop("speed", None)
+    """Set a dotted key path in a raw case dict, creating tables and list entries as needed;
+    ``name[*]`` sets the key in every existing entry of that list."""
+    nodes = [raw]
+    parts = path.split(".")
+    for part in parts[:-1]:
+        m = _SEGMENT.fullmatch(part)
+        name, idx = m.group(1), m.group(2)
+        nxt = []
+        for node in nodes:
+            if idx is None:
+                nxt.append(node.setdefault(name, {}))
+                continue
+            lst = node.setdefault(name, [])
+            if idx == "*":
+                nxt.extend(lst)
+                continue
+            while len(lst) <= int(idx):
+                lst.append({})
+            nxt.append(lst[int(idx)])
+        nodes = nxt
+    key = parts[-1]
+    for node in nodes:
+        node[key] = copy.deepcopy(value)
+        if key == "speed":
+            node.pop("speed_kmh", None)
+        elif key == "speed_kmh":
+            node.pop("speed", None)

@@ -16,10 +16,10 @@ import pandas as pd
 import pyarrow as pa
 
 from . import __version__
-from .case import Case, CaseError, LoadedCase, validate_dict
+from .case import AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, validate_dict
 from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
-from .core.planar import PRESETS, planar_vehicle
+from .core.planar import PRESETS, custom_parts, planar_vehicle
 from .core.responses import PEAK_UNITS
 from .core.roughness import Profile, iso8608_profile
 from .core.solver import Scenario, solve
@@ -150,10 +150,20 @@ def physics_checks(case: Case, where: str, cache: dict | None = None):
         warns.append(("dt_bridge", f"{where}: solver.dt = {s.dt:g} s is longer than a tenth "
                       f"of the period of bridge mode {N} ({T:.3g} s); that mode is integrated "
                       f"with visible period error"))
-    try:
-        vehs = [vehicle_from(case, v) for v in (case.traffic or [case.vehicle])]
-    except ValueError as exc:
-        errors.append(f"{where}: vehicle/pavement: {exc}")
+    Ltot = b.span if b.spans is None else sum(b.spans)
+    for i, x in enumerate(case.output.points or []):
+        if not 0 < x < Ltot:
+            errors.append(f"{where}: output.points[{i}]: {x:g} m is not on the deck; allowed: "
+                          f"0 < x < {Ltot:g} m (the bridge length)")
+    vehs = []
+    sections = ([(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)] if case.traffic
+                else [("vehicle", case.vehicle)])
+    for sec, v in sections:
+        try:
+            vehs.append(vehicle_from(case, v))
+        except ValueError as exc:
+            errors.append(f"{where}: {sec}: {exc}")
+    if errors:
         return errors, warns
     for veh in vehs:
         _vehicle_frequency_check(veh, s, where, warns)
@@ -218,8 +228,15 @@ def vehicle_from(case: Case, v=None):
     pav = dict(pavement=p.model, pavement_stiffness=p.stiffness, pavement_damping=p.damping,
                contact_length=p.contact_length, contact_width=p.contact_width,
                contact_mass=p.resolved_contact_mass(), contact_area=p.area())
-    if v.preset in PRESETS:
-        return planar_vehicle(*PRESETS[v.preset](), name=v.preset, **pav)
+    if v.preset in PRESETS or v.model == "planar":
+        base = PRESETS[v.preset]() if v.preset in PRESETS else None
+
+        def dump(items):
+            return [it.model_dump() for it in items] if items is not None else None
+
+        parts = custom_parts(base, dump(v.bodies), dump(v.axles), dump(v.hinges),
+                             v.axle_overrides())
+        return planar_vehicle(*parts, name=v.preset or "planar", **pav)
     if v.model == "quarter_car":
         return quarter_car(body, v.axle_mass, v.suspension_stiffness, v.suspension_damping,
                            v.tire_stiffness, v.tire_damping, **pav)
@@ -234,17 +251,16 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
     s, o = case.solver, case.output
     bridge = bridge_cached(case, cache)
+    pts, labels = output_points(case, bridge)
     if case.traffic:
-        items = [TrafficVehicle(vehicle_from(case, v), v.speed_ms(),
-                                1 if v.direction == "+x" else -1, v.entry_time)
-                 for v in case.traffic]
-        sc = traffic_scenario(bridge, items, dt=s.dt, gamma=s.newmark_gamma,
+        sc = traffic_scenario(bridge, traffic_items(case), dt=s.dt, gamma=s.newmark_gamma,
                               beta=s.newmark_beta, approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
-                              decimate=o.decimate)
+                              decimate=o.decimate, output_points=pts, output_labels=labels)
     else:
         sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
                       s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
+                      output_points=pts, output_labels=labels,
                       record_history=o.histories, decimate=o.decimate)
     if not with_profile:
         return sc
@@ -268,6 +284,41 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
         cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo2, hi2,
                                      rough.n_min, rough.n_max)
     return replace(sc, profile=cache[key])
+
+
+def traffic_items(case: Case) -> list:
+    """[[traffic]] entries as TrafficVehicle, rows (count > 1) expanded one behind another:
+    vehicle j of a row starts j * (its axle spread + gap) further back."""
+    items = []
+    for v in case.traffic:
+        veh = vehicle_from(case, v)
+        for j in range(v.count):
+            items.append(TrafficVehicle(veh, v.speed_ms(), 1 if v.direction == "+x" else -1,
+                                        v.entry_time,
+                                        v.entry_offset + j * (veh.length + v.gap)))
+    return items
+
+
+def point_label(x: float) -> str:
+    """Column-safe label of an output point: 12.5 m -> 'x12p5'."""
+    return "x" + f"{x:g}".replace(".", "p").replace("-", "m")
+
+
+def output_points(case: Case, bridge):
+    """(points, labels): the bridge's default points (mid-span first) then output.points;
+    (None, None) when no extra points are asked for."""
+    extra = case.output.points
+    if not extra:
+        return None, None
+    pts = [float(p) for p in bridge.default_output_points()]
+    labels = list(bridge.output_labels()) if hasattr(bridge, "output_labels") else [
+        "midspan" if abs(p - 0.5 * bridge.length) < 1e-9 * bridge.length else point_label(p)
+        for p in pts]
+    for x in extra:
+        if not any(abs(x - p) < 1e-9 * bridge.length for p in pts):
+            pts.append(float(x))
+            labels.append(point_label(x))
+    return tuple(pts), tuple(labels)
 
 
 def bridge_cached(case: Case, cache: dict):
@@ -364,7 +415,15 @@ def summary_units(grid: Grid) -> dict:
 
 def resolved_case_dict(loaded: LoadedCase) -> dict:
     """The case with every default filled in (no None values: TOML has no null)."""
-    data = loaded.case.model_dump(by_alias=True, exclude_none=True)
+    case = loaded.case
+    data = case.model_dump(by_alias=True, exclude_none=True)
+    # a planar vehicle takes the axle keys only where given (they override every axle)
+    for cfg, out in [(case.vehicle, data["vehicle"])] + list(
+            zip(case.traffic or [], data.get("traffic", []))):
+        if cfg.model == "planar" or cfg.preset in PLANAR_PRESETS:
+            for k in AXLE_SCALARS:
+                if k not in cfg.model_fields_set:
+                    out.pop(k, None)
     data["sweep"] = {k: v for k, v in loaded.case.sweep.items()}
     if not data["sweep"]:
         data.pop("sweep")

@@ -13,7 +13,7 @@ Mass, damping and stiffness are assembled from these parts.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields, replace
 
 import numpy as np
 
@@ -212,4 +212,71 @@ def three_axle_parts():
     return parts(brentq(front_excess, 0.5, 5.0, xtol=1e-10))
 
 
-PRESETS = {"hs20": hs20_parts, "three_axle": three_axle_parts}
+def five_axle_parts():
+    """Five-axle tractor-semitrailer of seed 003 (Table 2), one wheel line of it.
+
+    Table 2 gives body 1 (tractor) 2276.5 kg and 20,196 kg m², body 2 (semitrailer) 45,246 kg
+    and 285,900 kg m², and ranges for the rest, from which these values are chosen: axle
+    (unsprung) masses 700 kg (steer) and 1000 kg (others); suspension 300 kN/m and 10 kN s/m
+    (steer), 1250 kN/m and 53 kN s/m (others); tyres 1500 kN/m (steer) and 3000 kN/m
+    (others), 3 kN s/m. Per wheel line the masses and inertias are halved and each wheel keeps
+    the table's spring. Chosen geometry, inside Table 2's 1.4-7 m axle spacings and 1-4.5 m
+    centroid-to-axle distances: steer axle 2.0 m ahead of the tractor's centre of mass,
+    drive tandem 1.8 m and 3.2 m behind it, fifth wheel 1.3 m behind it and 4.5 m ahead of
+    the trailer's centre of mass, trailer tandem 4.4 m and 5.8 m behind that: axle spacings
+    3.8, 1.4, 7.0 and 1.4 m (13.6 m overall), gross mass 52.2 t.
+    """
+    bodies = [Body(2276.5 / 2, 20196.0 / 2), Body(45246.0 / 2, 285900.0 / 2)]
+    steer = dict(mass=350.0, suspension_stiffness=3.0e5, suspension_damping=1.0e4,
+                 tire_stiffness=1.5e6, tire_damping=3.0e3)
+    other = dict(mass=500.0, suspension_stiffness=1.25e6, suspension_damping=5.3e4,
+                 tire_stiffness=3.0e6, tire_damping=3.0e3)
+    axles = [Axle(0, 2.0, **steer), Axle(0, -1.8, **other), Axle(0, -3.2, **other),
+             Axle(1, -4.4, **other), Axle(1, -5.8, **other)]
+    hinges = [Hinge(0, -1.3, 1, 4.5)]
+    return bodies, axles, hinges
+
+
+PRESETS = {"hs20": hs20_parts, "three_axle": three_axle_parts, "five_axle": five_axle_parts}
+
+AXLE_SCALAR_KEYS = {"axle_mass": "mass", "suspension_stiffness": "suspension_stiffness",
+                    "suspension_damping": "suspension_damping",
+                    "tire_stiffness": "tire_stiffness", "tire_damping": "tire_damping"}
+
+
+def _merge(base, cls, override: dict, what: str):
+    """A part with the non-None values of ``override``; with no base every field is needed."""
+    given = {k: v for k, v in override.items() if v is not None}
+    if base is not None:
+        return replace(base, **given)
+    missing = [f.name for f in fields(cls) if f.name not in given and f.default is MISSING]
+    if missing:
+        raise ValueError(f"{what}: missing {', '.join(missing)}")
+    return cls(**given)
+
+
+def custom_parts(base=None, bodies=None, axles=None, hinges=None, axle_values=None):
+    """(bodies, axles, hinges) from a preset's parts and per-part overrides.
+
+    base: (bodies, axles, hinges) of a preset, or None for a vehicle given in full.
+    bodies / axles / hinges: lists of dicts (key -> value or None); entry i overrides part i
+    of the base (a list shorter than the base's leaves the rest as they are; with no base,
+    the lists define the parts). axle_values: dict of values applied to every axle first
+    (keys of AXLE_SCALAR_KEYS, e.g. {"tire_stiffness": 2e6}).
+    """
+    b0, a0, h0 = base if base is not None else ([], [], [])
+    out = []
+    for name, cls, have, new in (("bodies", Body, b0, bodies), ("axles", Axle, a0, axles),
+                                 ("hinges", Hinge, h0, hinges)):
+        new = list(new or [])
+        if base is not None and len(new) > len(have):
+            raise ValueError(f"{name}: the preset has {len(have)}, {len(new)} given")
+        parts = []
+        for i in range(max(len(have), len(new))):
+            ov = dict(new[i]) if i < len(new) else {}
+            if name == "axles" and axle_values:
+                scal = {AXLE_SCALAR_KEYS[k]: v for k, v in axle_values.items()}
+                ov = {**scal, **{k: v for k, v in ov.items() if v is not None}}
+            parts.append(_merge(have[i] if i < len(have) else None, cls, ov, f"{name}[{i}]"))
+        out.append(parts)
+    return tuple(out)

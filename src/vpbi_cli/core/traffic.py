@@ -22,20 +22,22 @@ from .vehicles import Vehicle
 class TrafficVehicle:
     """vehicle, speed [m/s] > 0, direction +1 (enters at x = 0) or -1 (enters at x = L),
     entry_time [s]: when the front of its leading patch reaches its entry support (after the
-    common approach run-up of the scenario)."""
+    common approach run-up of the scenario); entry_offset [m]: how much further back than
+    the common run-up it starts (the two add: offset + speed * entry_time)."""
 
     vehicle: Vehicle
     speed: float
     direction: int = 1
     entry_time: float = 0.0
+    entry_offset: float = 0.0
 
     def __post_init__(self):
         if self.direction not in (1, -1):
             raise ValueError("direction must be +1 or -1")
         if not self.speed > 0:
             raise ValueError("speed must be positive")
-        if self.entry_time < 0:
-            raise ValueError("entry_time must be >= 0")
+        if self.entry_time < 0 or self.entry_offset < 0:
+            raise ValueError("entry_time and entry_offset must be >= 0")
 
 
 def combine(items, bridge_length: float, approach_length: float = 0.0):
@@ -54,7 +56,7 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
         Ks.append(veh.stiffness)
         fs.append(veh.gravity_load)
         a0 = veh.contacts[0].length
-        run_up = approach_length + it.speed * it.entry_time
+        run_up = approach_length + it.entry_offset + it.speed * it.entry_time
         lead = -run_up - 0.5 * a0 if it.direction > 0 else bridge_length + run_up + 0.5 * a0
         for c in veh.contacts:
             contacts.append(replace(c, dof=c.dof + dof0 if c.dof >= 0 else -1))
