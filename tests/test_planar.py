@@ -87,3 +87,11 @@ def test_hs20_coupled_equals_dense_newmark():
     w = d["u"][:, d["nv"]:] @ br.shape([15.0])[0]
     np.testing.assert_allclose(res.history["midspan_displacement"], w, rtol=0,
                                atol=1e-9 * w.max())
+    # DLC columns: dlc is the worst axle, dlc_heaviest the axle of largest static load
+    # (seed 002's choice); both are (P_max - P_static) / P_static of a tyre force
+    dl = {i: (res.stat(f"tire_force_{i}")[0] - c.static_tire_load) / c.static_tire_load
+          for i, c in enumerate(veh.contacts)}
+    heavy = max(dl, key=lambda i: veh.contacts[i].static_tire_load)
+    assert heavy in (1, 2)
+    assert res.peaks["dlc"] == pytest.approx(max(dl.values()), rel=1e-12)
+    assert res.peaks["dlc_heaviest"] == pytest.approx(dl[heavy], rel=1e-12)

@@ -3,7 +3,10 @@
 - static reference: the exact static influence line of the bridge under the vehicle's static
   contact loads, maximised over vehicle positions (point loads P_i at the patch centres);
 - DAF = R_dyn,max / R_static,max; IM = DAF - 1 (seed 002 eq. 4.1);
-- DLC = (P_d - P_s) / P_s with P_d the peak tyre force, P_s its static value (eq. 4.2);
+- DLC = (P_d - P_s) / P_s with P_d the peak tyre force, P_s its static value (eq. 4.2):
+  ``dlc`` is the largest over the vehicle's axles (a light steer axle often gives it),
+  ``dlc_heaviest`` that of the axle with the largest static load (seed 002 uses the rear,
+  heaviest axle);
 - Dieckmann comfort index K from the dominant frequency f [Hz] and amplitude D [mm]:
   K = D f² (f < 5 Hz), D f (5-40 Hz), 200 D (f > 40 Hz) (seed 004).
 """
@@ -27,6 +30,7 @@ PEAK_UNITS = {
     "daf": "-",
     "im": "-",
     "dlc": "-",
+    "dlc_heaviest": "-",
 }
 
 
@@ -79,7 +83,8 @@ def add_peaks(scenario, result) -> None:
     groups = veh.groups or ((1, tuple(range(veh.n_contacts))),)
     for k, _ in groups[1:]:  # same columns for failed scenarios (NaN)
         for base in ("max_body_displacement", "max_body_acceleration", "max_tire_force",
-                     "min_tire_force", "max_pavement_force", "max_pavement_deformation", "dlc"):
+                     "min_tire_force", "max_pavement_force", "max_pavement_deformation", "dlc",
+                     "dlc_heaviest"):
             peaks[f"{base}_v{k}"] = float("nan")
     for lab in labels[1:]:
         peaks[f"max_{lab}_displacement"] = peaks[f"max_{lab}_acceleration"] = float("nan")
@@ -115,12 +120,14 @@ def _vehicle_peaks(peaks, result, veh, k, idx):
     pd = [f"pavement_deformation_{i}" for i in idx if f"pavement_deformation_{i}" in ch]
     peaks[f"max_pavement_deformation{sfx}"] = (max(float(result.stat(n)[0]) for n in pd)
                                                if pd else float("nan"))
-    dlc = []
+    dlc = {}
     for i in idx:
         ps = veh.contacts[i].static_tire_load
         if ps > 0 and f"tire_force_{i}" in ch:
-            dlc.append((float(result.stat(f"tire_force_{i}")[0]) - ps) / ps)
-    peaks[f"dlc{sfx}"] = max(dlc) if dlc else float("nan")
+            dlc[i] = (float(result.stat(f"tire_force_{i}")[0]) - ps) / ps
+    peaks[f"dlc{sfx}"] = max(dlc.values()) if dlc else float("nan")
+    heavy = max(dlc, key=lambda i: veh.contacts[i].static_tire_load, default=None)
+    peaks[f"dlc_heaviest{sfx}"] = dlc[heavy] if heavy is not None else float("nan")
 
 
 def dieckmann_index(freq_hz: float, amplitude_mm: float) -> float:
