@@ -180,6 +180,70 @@ class TrafficCfg(VehicleCfg):
         return self
 
 
+class PronyCfg(_Model):
+    """A Young's-modulus Prony series E(t) = e_inf + Σ moduli_i exp(-t / taus_i)."""
+
+    e_inf: float = Field(ge=0, description="Pa, long-term modulus")
+    moduli: list[float] = Field(description="Pa, one per relaxation time")
+    taus: list[float] = Field(description="s, relaxation times")
+
+    @model_validator(mode="after")
+    def _pairs(self):
+        if len(self.moduli) != len(self.taus):
+            raise ValueError(f"moduli ({len(self.moduli)}) and taus ({len(self.taus)}) need "
+                             f"the same length")
+        if any(m < 0 for m in self.moduli) or any(not t > 0 for t in self.taus):
+            raise ValueError("moduli must be >= 0 and taus > 0")
+        if self.e_inf + sum(self.moduli) <= 0:
+            raise ValueError("the series needs a positive modulus")
+        return self
+
+
+class LayerCfg(_Model):
+    """An asphalt layer under the tyre (seed 001 Table 1: SMA-13 0.04 m, 1400 MPa, ν 0.35,
+    2400 kg/m³ over AC-20 0.06 m, 1200 MPa, ν 0.20, 2300 kg/m³)."""
+
+    thickness: float = Field(gt=0, description="m")
+    poisson: float = Field(default=0.35, gt=-1, lt=0.5, description="-")
+    density: float = Field(default=2400.0, ge=0, description="kg/m^3")
+    elastic_modulus: Optional[float] = Field(default=None, gt=0,
+                                             description="Pa; an elastic layer")
+    viscosity: float = Field(default=0.0, ge=0,
+                             description="Pa s; Kelvin-Voigt 1-D viscosity with "
+                                         "elastic_modulus (stress M ε + η dε/dt)")
+    dma_file: Optional[str] = Field(
+        default=None, description="CSV: frequency [Hz], storage modulus, optional loss "
+                                  "modulus, at the reference temperature; relative to the case")
+    dma_unit: Literal["Pa", "kPa", "MPa", "GPa"] = Field(
+        default="Pa", description="unit of the moduli in dma_file")
+    prony: Optional[PronyCfg] = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        given = [k for k in ("elastic_modulus", "dma_file", "prony")
+                 if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of elastic_modulus, dma_file or prony "
+                             f"(got {', '.join(given) or 'none'})")
+        if self.viscosity > 0 and self.elastic_modulus is None:
+            raise ValueError("viscosity goes with elastic_modulus (a Kelvin-Voigt layer)")
+        return self
+
+
+class MaterialCfg(_Model):
+    """[pavement.material]: K_p and C_p derived by the RPAP method (seed 000)."""
+
+    layers: list[LayerCfg] = Field(min_length=1, description="top layer first")
+    plate_mass: Optional[float] = Field(
+        default=None, gt=0, description="kg; default a 20 mm steel plate the size of the "
+                                        "contact patch (7850 kg/m^3)")
+    pulse_force: Optional[float] = Field(default=None, gt=0,
+                                         description="N; default 0.7 MPa on the plate")
+    pulse_duration: Optional[float] = Field(
+        default=None, gt=0, description="s; default a quarter of the estimated period")
+    elements_per_layer: int = Field(default=8, ge=1, le=200)
+
+
 class PavementCfg(_Model):
     model: Literal["spring_damper", "rigid"] = "spring_damper"
     stiffness: float = Field(default=1.27e10, gt=0, description="K_p, N/m^3")
@@ -192,14 +256,36 @@ class PavementCfg(_Model):
         default=0.04, gt=0, description="m^2; spring area used when the patch has no area")
     thickness: float = Field(default=0.10, gt=0, description="m, asphalt layer")
     density: float = Field(default=2400.0, gt=0, description="kg/m^3, asphalt")
+    material: Optional[MaterialCfg] = Field(
+        default=None, description="layers (and DMA data) from which K_p and C_p are derived "
+                                  "per scenario; replaces stiffness and damping")
+
+    @model_validator(mode="after")
+    def _material_or_coefficients(self):
+        if self.material is not None:
+            both = [k for k in ("stiffness", "damping", "thickness", "density")
+                    if k in self.model_fields_set]
+            if both:
+                raise ValueError(f"{', '.join(both)} and material exclude each other: the "
+                                 f"material's layers give K_p, C_p and the layer mass")
+        return self
 
     def area(self) -> float:
         a = self.contact_length * self.contact_width
         return a if a > 0 else self.point_contact_area
 
+    def plate_dims(self) -> tuple[float, float]:
+        """(length, width) of the RPAP plate: the patch, or a square of the point area."""
+        if self.contact_length * self.contact_width > 0:
+            return self.contact_length, self.contact_width
+        side = self.point_contact_area ** 0.5
+        return side, side
+
     def resolved_contact_mass(self) -> float:
         if self.contact_mass is not None:
             return self.contact_mass
+        if self.material is not None:
+            return sum(L.density * L.thickness for L in self.material.layers) * self.area()
         return self.density * self.thickness * self.area()
 
 

@@ -181,6 +181,133 @@ def report(
 
 
 @app.command()
+def pavement(
+    source: Optional[Path] = typer.Argument(
+        None, help="TOML with a [pavement] section holding [pavement.material] (a case file "
+                   "works); or use the single-layer options below"),
+    dma: Optional[Path] = typer.Option(None, "--dma", help="DMA CSV: frequency [Hz], storage "
+                                       "modulus[, loss modulus] (one layer)"),
+    dma_unit: str = typer.Option("Pa", "--dma-unit", help="unit of the DMA moduli: Pa, kPa, "
+                                 "MPa or GPa"),
+    elastic_modulus: Optional[float] = typer.Option(None, "--elastic-modulus",
+                                                    help="Pa (an elastic layer)"),
+    viscosity: float = typer.Option(0.0, "--viscosity", help="Pa s (Kelvin-Voigt, with "
+                                    "--elastic-modulus)"),
+    thickness: Optional[float] = typer.Option(None, "--thickness", help="m, layer thickness"),
+    poisson: float = typer.Option(0.35, "--poisson", help="Poisson's ratio"),
+    density: float = typer.Option(2400.0, "--density", help="kg/m^3"),
+    length: Optional[float] = typer.Option(None, "--length", help="m, plate (contact patch) "
+                                           "length; default the case's or 0.2"),
+    width: Optional[float] = typer.Option(None, "--width", help="m, plate width"),
+    plate_mass: Optional[float] = typer.Option(None, "--plate-mass", help="kg (default a "
+                                               "20 mm steel plate)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="folder for decay.png, "
+                                       "master_curve_*.png and pavement.json "
+                                       "(default results/pavement_<name>)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace files in --out"),
+    as_toml: bool = typer.Option(False, "--toml", help="print only a [pavement] TOML fragment"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable figures on stdout"),
+):
+    """K_p and C_p of asphalt layers by the RPAP method (DMA master curve -> Prony series ->
+    rigid plate struck on the layer -> free decay), with the thin-layer estimate."""
+    from .material import characterise, describe, text_lines, toml_fragment
+
+    try:
+        material, L, W, base, name = _pavement_inputs(
+            source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson, density,
+            length, width, plate_mass)
+        out_dir = out or Path("results") / f"pavement_{name}"
+        files = ["decay.png", "pavement.json"] + [
+            f"master_curve_layer{i + 1}.png" for i, lay in enumerate(material.layers)
+            if lay.dma_file is not None]
+        clash = [f for f in files if (out_dir / f).exists()]
+        if clash and not overwrite:
+            raise CaseError(f"{out_dir}: already holds {', '.join(clash)}; use --overwrite "
+                            f"to replace them or --out for another folder")
+        res, fits = characterise(material, L, W, base)
+        info = describe(res, fits, material, L, W)
+    except CaseError as exc:
+        _bad_input(exc)
+    from .plots import decay_plot, master_curve_plot
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = res.response
+    decay_plot(out_dir / "decay.png", r.t, r.y, res.decay, r.pulse_end,
+               f"RPAP free decay: K_p = {info['stiffness_N_m3']:.3e} N/m³, "
+               f"C_p = {info['damping_N_s_m3']:.3e} N·s/m³")
+    for i, fit in fits.items():
+        f, Es, El = fit.data
+        master_curve_plot(out_dir / f"master_curve_layer{i + 1}.png", f, Es, fit.master,
+                          fit.prony_fit.prony, El, f"layer {i + 1}")
+    info["files"] = [str(out_dir / f) for f in files]
+    tmp = out_dir / "pavement.json.tmp"
+    tmp.write_text(json.dumps(info, indent=2))
+    tmp.replace(out_dir / "pavement.json")
+    if as_toml:
+        typer.echo(toml_fragment(info), nl=False)
+    elif as_json:
+        typer.echo(json.dumps(info))
+    else:
+        for line in text_lines(info):
+            typer.echo(line)
+        typer.echo(f"plots and figures: {out_dir}")
+
+
+def _pavement_inputs(source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson,
+                     density, length, width, plate_mass):
+    """(MaterialCfg, plate length, width, base dir, name) from a file or the options."""
+    from pydantic import ValidationError
+
+    from .case import MaterialCfg, PavementCfg, format_validation_error, read_toml
+
+    single = [o for o, v in (("--dma", dma), ("--elastic-modulus", elastic_modulus),
+                             ("--thickness", thickness)) if v is not None]
+    if source is not None:
+        if single:
+            raise CaseError(f"give either a SOURCE file or the single-layer options "
+                            f"({', '.join(single)}), not both")
+        raw, _ = read_toml(source)
+        sec = raw.get("pavement")
+        if not isinstance(sec, dict) or "material" not in sec:
+            raise CaseError(f"{source}: pavement.material: required section is missing "
+                            f"(add [pavement.material] with [[pavement.material.layers]])")
+        try:
+            pav = PavementCfg.model_validate(sec)
+        except ValidationError as err:
+            msg = format_validation_error(str(source), err, PavementCfg)
+            raise CaseError("\n".join(line.replace(f"{source}: ", f"{source}: pavement.", 1)
+                                      for line in msg.splitlines())) from None
+        material = pav.material
+        L0, W0 = pav.plate_dims()
+        base, name = source.parent, source.stem
+    else:
+        if thickness is None or (dma is None) == (elastic_modulus is None):
+            raise CaseError("give a SOURCE file, or --thickness with exactly one of --dma "
+                            "or --elastic-modulus")
+        if dma_unit not in ("Pa", "kPa", "MPa", "GPa"):
+            raise CaseError(f"--dma-unit {dma_unit}: allowed: Pa, kPa, MPa, GPa")
+        layer = {"thickness": thickness, "poisson": poisson, "density": density}
+        if dma is not None:
+            layer.update(dma_file=str(dma.resolve()), dma_unit=dma_unit)
+        else:
+            layer.update(elastic_modulus=elastic_modulus, viscosity=viscosity)
+        try:
+            material = MaterialCfg.model_validate({"layers": [layer]})
+        except ValidationError as err:
+            raise CaseError(format_validation_error("options", err, MaterialCfg)) from None
+        L0 = W0 = 0.2
+        base, name = Path("."), (dma.stem if dma is not None else "layer")
+    if plate_mass is not None:
+        if not plate_mass > 0:
+            raise CaseError(f"--plate-mass {plate_mass:g}: must be > 0 (kg)")
+        material = material.model_copy(update={"plate_mass": plate_mass})
+    L, W = length if length is not None else L0, width if width is not None else W0
+    if not (L > 0 and W > 0):
+        raise CaseError(f"plate {L:g} x {W:g} m: length and width must be > 0")
+    return material, L, W, base, name
+
+
+@app.command()
 def schema():
     """Print the JSON Schema of case files (for editor completion)."""
     typer.echo(json.dumps(Case.model_json_schema(by_alias=True), indent=2))

@@ -102,3 +102,50 @@ def history_plot(path, response, curves, axis, axis_unit="-"):
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def decay_plot(path, t, y, decay, pulse_end, title=""):
+    """RPAP plate displacement after the impact, with the fitted centre line and envelope."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.0))
+    ms = 1e3 * np.asarray(t)
+    ax.plot(ms, np.asarray(y) * 1e6, lw=1.0, color="k", label="plate displacement")
+    tw = np.linspace(decay.t0, decay.t1, 400)
+    centre, env = decay.envelope(tw)
+    ax.plot(1e3 * tw, (centre + env) * 1e6, "--", color="C3", lw=1.0,
+            label=f"fitted envelope (δ = {decay.log_decrement:.3f})")
+    ax.plot(1e3 * tw, (centre - env) * 1e6, "--", color="C3", lw=1.0)
+    ax.plot(1e3 * tw, decay.model(tw) * 1e6, ":", color="C0", lw=1.0,
+            label=f"fitted decay (f_d = {decay.omega_d / (2 * np.pi):.4g} Hz)")
+    ax.axvspan(0, 1e3 * pulse_end, color="0.9", label="half-sine pulse")
+    ax.set_xlabel("time t [ms]")
+    ax.set_ylabel("plate displacement [µm] (down +)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def master_curve_plot(path, f, E, master, prony, loss=None, title=""):
+    """DMA storage modulus, its sigmoidal master curve and the fitted Prony series."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    ax.loglog(f, np.asarray(E) / 1e6, "o", color="k", label="DMA storage modulus E'")
+    fs = np.logspace(np.log10(min(f)) - 1, np.log10(max(f)) + 1, 300)
+    ax.loglog(fs, master.storage(fs) / 1e6, "-", color="C0",
+              label=f"sigmoidal master curve (R² = {master.r2:.4f})")
+    ax.loglog(fs, prony.storage(fs) / 1e6, "--", color="C1",
+              label=f"Prony series ({len(prony.taus)} terms)")
+    if loss is not None:
+        ax.loglog(f, np.asarray(loss) / 1e6, "s", color="0.5", ms=4, label="DMA loss modulus E''")
+        ax.loglog(fs, prony.loss(fs) / 1e6, ":", color="C2", label="Prony E''")
+    ax.set_xlabel("frequency f [Hz]")
+    ax.set_ylabel("modulus [MPa]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

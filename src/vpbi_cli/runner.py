@@ -26,6 +26,7 @@ from .core.solver import Scenario, solve
 from .core.traffic import TrafficVehicle, traffic_scenario
 from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
 from .grid import Grid, build_grid, set_path
+from .material import pavement_coefficients
 from .store import ResultStore, with_units
 
 HISTORY_COLUMNS = {
@@ -42,6 +43,7 @@ HISTORY_COLUMNS = {
     "pavement_deformation": "m",
 }
 SUMMARY_FIXED_UNITS = {"case_id": "-", "realization": "-", "speed": "m/s", "span": "m",
+                       "pavement_stiffness": "N/m^3", "pavement_damping": "N s/m^3",
                        "status": "-"}
 AXIS_UNITS = {"span": "m", "speed": "m/s", "speed_kmh": "km/h", "contact_length": "m",
               "contact_width": "m", "Kp": "N/m^3", "Cp": "N s/m^3"}
@@ -99,7 +101,7 @@ def make_plan(loaded: LoadedCase) -> Plan:
             pc = point_case(base, sets, where)
         except CaseError as exc:
             raise CaseError(str(exc)) from None
-        errs, w = physics_checks(pc, where, bridges)
+        errs, w = physics_checks(pc, where, bridges, loaded.base_dir)
         if errs:
             raise CaseError("\n".join(errs))
         for key, msg in w:
@@ -131,7 +133,8 @@ def bridge_from(case: Case):
     return SimplySupportedBeam(b.span, b.ei(), b.mass_per_length, b.modes, b.damping_ratio)
 
 
-def physics_checks(case: Case, where: str, cache: dict | None = None):
+def physics_checks(case: Case, where: str, cache: dict | None = None,
+                   base_dir: Path = Path(".")):
     """Errors and (key, warning) pairs that no schema can express."""
     errors, warns = [], []
     b, s = case.bridge, case.solver
@@ -160,7 +163,7 @@ def physics_checks(case: Case, where: str, cache: dict | None = None):
                 else [("vehicle", case.vehicle)])
     for sec, v in sections:
         try:
-            vehs.append(vehicle_from(case, v))
+            vehs.append(vehicle_from(case, v, base_dir))
         except ValueError as exc:
             errors.append(f"{where}: {sec}: {exc}")
     if errors:
@@ -221,11 +224,13 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
 
 # ------------------------------------------------------------------------- scenarios
 
-def vehicle_from(case: Case, v=None):
-    """The vehicle of [vehicle] (or the given [[traffic]] entry) on the case's pavement."""
+def vehicle_from(case: Case, v=None, base_dir: Path = Path(".")):
+    """The vehicle of [vehicle] (or the given [[traffic]] entry) on the case's pavement
+    (K_p, C_p from [pavement.material] when given: base_dir locates its DMA files)."""
     v, p = v or case.vehicle, case.pavement
     body = v.resolved_body_mass()
-    pav = dict(pavement=p.model, pavement_stiffness=p.stiffness, pavement_damping=p.damping,
+    Kp, Cp = pavement_coefficients(p, base_dir) if p.model != "rigid" else (0.0, 0.0)
+    pav = dict(pavement=p.model, pavement_stiffness=Kp, pavement_damping=Cp,
                contact_length=p.contact_length, contact_width=p.contact_width,
                contact_mass=p.resolved_contact_mass(), contact_area=p.area())
     if v.preset in PRESETS or v.model == "planar":
@@ -253,12 +258,13 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     bridge = bridge_cached(case, cache)
     pts, labels = output_points(case, bridge)
     if case.traffic:
-        sc = traffic_scenario(bridge, traffic_items(case), dt=s.dt, gamma=s.newmark_gamma,
+        sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt, gamma=s.newmark_gamma,
                               beta=s.newmark_beta, approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
                               decimate=o.decimate, output_points=pts, output_labels=labels)
     else:
-        sc = Scenario(bridge, vehicle_from(case), case.vehicle.speed_ms(), None, s.dt,
+        sc = Scenario(bridge, vehicle_from(case, None, base_dir), case.vehicle.speed_ms(),
+                      None, s.dt,
                       s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
                       output_points=pts, output_labels=labels,
                       record_history=o.histories, decimate=o.decimate)
@@ -286,12 +292,12 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     return replace(sc, profile=cache[key])
 
 
-def traffic_items(case: Case) -> list:
+def traffic_items(case: Case, base_dir: Path = Path(".")) -> list:
     """[[traffic]] entries as TrafficVehicle, rows (count > 1) expanded one behind another:
     vehicle j of a row starts j * (its axle spread + gap) further back."""
     items = []
     for v in case.traffic:
-        veh = vehicle_from(case, v)
+        veh = vehicle_from(case, v, base_dir)
         for j in range(v.count):
             items.append(TrafficVehicle(veh, v.speed_ms(), 1 if v.direction == "+x" else -1,
                                         v.entry_time,
@@ -363,11 +369,15 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str):
             pc = point_case(base_raw, sets, file)
             sc = build_scenario(pc, r, Path(base_dir), cache)
         except (CaseError, ValueError) as exc:
-            row.update({"speed": np.nan, "span": np.nan, "status": f"failed: {exc}"})
+            row.update({"speed": np.nan, "span": np.nan, "pavement_stiffness": np.nan,
+                        "pavement_damping": np.nan, "status": f"failed: {exc}"})
             row.update({k: np.nan for k in PEAK_UNITS})
             rows.append(row)
             continue
-        row.update({"speed": sc.speed, "span": sc.bridge.length})
+        rigid = pc.pavement.model == "rigid"
+        kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, Path(base_dir))
+        row.update({"speed": sc.speed, "span": sc.bridge.length, "pavement_stiffness": kp,
+                    "pavement_damping": cp})
         scen.append(sc)
         meta.append(row)
         rows.append(row)
@@ -413,10 +423,25 @@ def summary_units(grid: Grid) -> dict:
     return units
 
 
+def _absolute(path: str, base_dir: Path) -> str:
+    p = Path(path)
+    return str(p if p.is_absolute() else (base_dir / p).resolve())
+
+
 def resolved_case_dict(loaded: LoadedCase) -> dict:
     """The case with every default filled in (no None values: TOML has no null)."""
     case = loaded.case
     data = case.model_dump(by_alias=True, exclude_none=True)
+    if case.pavement.material is not None:
+        for k in ("stiffness", "damping", "thickness", "density"):
+            data["pavement"].pop(k, None)
+        for layer in data["pavement"]["material"]["layers"]:
+            if "dma_file" in layer:
+                layer["dma_file"] = _absolute(layer["dma_file"], loaded.base_dir)
+    if "profile_file" in data["roughness"]:
+        # the resolved case lives in the results folder: keep its files findable
+        data["roughness"]["profile_file"] = _absolute(data["roughness"]["profile_file"],
+                                                      loaded.base_dir)
     # a planar vehicle takes the axle keys only where given (they override every axle)
     for cfg, out in [(case.vehicle, data["vehicle"])] + list(
             zip(case.traffic or [], data.get("traffic", []))):
