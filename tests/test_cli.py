@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 
 from vpbi_cli.case import load_case
 from vpbi_cli.cli import app
-from vpbi_cli.runner import make_plan, run_plan
+from vpbi_cli.executor import run_plan
+from vpbi_cli.runner import make_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = sorted((ROOT / "cases").glob("*.toml"))

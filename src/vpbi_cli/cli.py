@@ -63,18 +63,33 @@ def run(
     set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.span=30"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress or warnings"),
     as_json: bool = typer.Option(False, "--json", help="machine-readable summary on stdout"),
+    executor: str = typer.Option("local", "--executor", help="local (processes on this "
+                                 "machine) or dask (a Dask cluster; pip install "
+                                 "'vpbi[dask]')"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler "
+                                            "address, tcp://HOST:PORT (default: a "
+                                            "LocalCluster of --workers processes)"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="print grid size, batches and an "
+                                 "estimated time from a quick calibration; solve nothing"),
 ):
     """Expand the sweep grid, solve every scenario, write Parquet results."""
-    from .runner import make_plan, run_plan
+    from .executor import EXECUTORS, dry_run as plan_dry_run, run_plan
+    from .runner import make_plan
 
     try:
+        if executor not in EXECUTORS:
+            raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
         loaded = load_case(case_file, set_)
         plan = make_plan(loaded)
         _warn(plan.warnings, quiet)
         out_dir = out or Path("results") / loaded.case.study.name
+        if dry_run:
+            _print_dry_run(plan_dry_run(plan, batch_size, workers, executor), loaded, out_dir,
+                           executor, as_json)
+            return
         show = (not quiet) and sys.stderr.isatty()
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
-                           _Progress(show))
+                           _Progress(show), executor, scheduler)
     except CaseError as exc:
         _bad_input(exc)
     info = {
@@ -99,6 +114,26 @@ def run(
         for f in outcome.failures[:10]:
             typer.echo(f"  case {f['case_id']}: {f['reason']}", err=True)
     raise typer.Exit(1 if outcome.n_failed else 0)
+
+
+def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bool):
+    info = {"study": loaded.case.study.name, "out_dir": str(out_dir), "executor": executor,
+            **info}
+    if as_json:
+        typer.echo(json.dumps(info))
+        return
+    cal = info["calibration"]
+    est = info["estimated_solve_s"]
+    typer.echo(f"{info['study']}: {info['grid_points']:,} grid points x "
+               f"{info['realizations']} realisations = {info['scenarios']:,} scenarios, "
+               f"{info['scenario_steps']:,} time steps")
+    typer.echo(f"  batches: {info['batches']:,} of up to {info['batch_size']} scenarios, "
+               f"{info['workers']} worker(s) x {info['threads_per_worker']} thread(s), "
+               f"executor {executor}, results to {out_dir}")
+    typer.echo(f"  calibration: {cal['sample_scenarios']} scenarios, {cal['sample_steps']:,} "
+               f"steps in {cal['seconds']:.3f} s = {cal['steps_per_second']:.3g} steps/s")
+    typer.echo(f"  estimated solve time: {est:.3g} s (~{info['estimated_scenarios_per_s']:.3g}"
+               f" scenarios/s; file writing and worker start-up not included)")
 
 
 @app.command()

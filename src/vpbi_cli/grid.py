@@ -64,12 +64,30 @@ class Grid:
         seqs = [a.values for a in self.axes]
         combos = zip(*seqs) if self.combine == "zip" else itertools.product(*seqs)
         for combo in combos:
-            cols, sets = {}, {}
-            for ax, val in zip(self.axes, combo):
-                for path, col, v in zip(ax.paths, ax.columns, val):
-                    cols[col] = column_value(v)
-                    sets[path] = v
-            yield cols, sets
+            yield self._settings(combo)
+
+    def point(self, i: int):
+        """Grid point i (0-based, grid order) without expanding the grid: for ``product``
+        the index is read in mixed radix, the first axis the most significant digit."""
+        if not 0 <= i < self.size:
+            raise IndexError(f"grid point {i} out of range (grid of {self.size})")
+        if not self.axes:
+            return {}, {}
+        if self.combine == "zip":
+            return self._settings([a.values[i] for a in self.axes])
+        combo = []
+        for a in reversed(self.axes):
+            i, k = divmod(i, len(a.values))
+            combo.append(a.values[k])
+        return self._settings(combo[::-1])
+
+    def _settings(self, combo):
+        cols, sets = {}, {}
+        for ax, val in zip(self.axes, combo):
+            for path, col, v in zip(ax.paths, ax.columns, val):
+                cols[col] = column_value(v)
+                sets[path] = v
+        return cols, sets
 
     @property
     def columns(self) -> list:

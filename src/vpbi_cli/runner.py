@@ -5,17 +5,12 @@ from __future__ import annotations
 
 import copy
 import math
-import os
-import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 
-from . import __version__
 from .case import AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, validate_dict
 from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
@@ -27,7 +22,6 @@ from .core.traffic import TrafficVehicle, traffic_scenario
 from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
 from .grid import Grid, build_grid, set_path
 from .material import pavement_coefficients
-from .store import ResultStore, with_units
 
 HISTORY_COLUMNS = {
     "case_id": "-",
@@ -67,10 +61,16 @@ class Plan:
 
     def items(self):
         """(case_id, realization, axis columns, settings) for every scenario, in order."""
-        R = self.realizations
-        for g, (cols, sets) in enumerate(self.grid.points()):
-            for r in range(R):
-                yield g * R + r, r, cols, sets
+        return items_range(self.grid, self.realizations, 0, self.n_scenarios)
+
+
+def items_range(grid: Grid, realizations: int, start: int, stop: int):
+    """Scenarios start..stop-1 as (case_id, realization, cols, sets), computed from the
+    grid by index: a batch needs no list of the whole grid."""
+    for cid in range(start, stop):
+        g, r = divmod(cid, realizations)
+        cols, sets = grid.point(g)
+        yield cid, r, cols, sets
 
 
 def point_case(base_raw: dict, sets: dict, file: str) -> Case:
@@ -393,28 +393,6 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str):
     return rows, (pd.concat(hist, ignore_index=True) if hist else None)
 
 
-def _solve_items_worker(args):
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import numba
-
-    numba.set_num_threads(1)  # processes share the cores; no threads inside each
-    return solve_items(*args)
-
-
-# ------------------------------------------------------------------------- running
-
-@dataclass
-class RunOutcome:
-    out_dir: Path
-    n_scenarios: int
-    n_failed: int
-    failures: list
-    wall_time: float
-    batches: int
-    skipped_batches: int
-    rows: dict
-
-
 def summary_units(grid: Grid) -> dict:
     units = dict(SUMMARY_FIXED_UNITS)
     for c in grid.columns:
@@ -455,80 +433,8 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
     return data
 
 
-def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1,
-             batch_size=256, progress=None) -> RunOutcome:
-    import tomli_w
+def run_plan(*args, **kwargs):
+    """Run a plan (see executor.run_plan; kept here for callers of the earlier layout)."""
+    from .executor import run_plan as _run_plan
 
-    t0 = time.time()
-    loaded = plan.loaded
-    resolved = resolved_case_dict(loaded)
-    store = ResultStore(out_dir)
-    man = store.prepare(overwrite, resume, loaded.sha256, resolved)
-    done = set(man.get("batches_done", []))
-    items = list(plan.items())
-    batches = [items[i:i + batch_size] for i in range(0, len(items), batch_size)]
-    n_batches = len(batches)
-    manifest = {
-        "tool": "vpbi",
-        "version": __version__,
-        "case_file": str(loaded.path),
-        "case_sha256": loaded.sha256,
-        "resolved_case": resolved,
-        "grid": {"axes": {a.name: [list(v) if len(v) > 1 else v[0] for v in a.values]
-                          for a in plan.grid.axes},
-                 "combine": plan.grid.combine, "points": plan.grid.size,
-                 "realizations": plan.realizations, "scenarios": plan.n_scenarios},
-        "batch_size": batch_size,
-        "batches_total": n_batches,
-        "batches_done": sorted(done),
-        "started": man.get("started", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
-        "timings": man.get("timings", {}),
-        "status": "running",
-    }
-    store.write_case_toml(tomli_w.dumps(resolved))
-    store.write_manifest(manifest)
-    units = summary_units(plan.grid)
-    todo = [b for b in range(n_batches) if b not in done]
-    file = str(loaded.path)
-    args = [(batches[b], plan.base_raw, str(loaded.base_dir), file) for b in todo]
-
-    def record(b, rows, hist):
-        table = with_units(pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False),
-                           units)
-        if hist is not None:
-            store.write_part("histories", b, with_units(
-                pa.Table.from_pandas(hist, preserve_index=False), HISTORY_COLUMNS))
-        store.write_part("summary", b, table)  # summary last: it marks the batch complete
-        done.add(b)
-        manifest["batches_done"] = sorted(done)
-        store.write_manifest(manifest)
-        if progress:
-            progress(len(done), n_batches)
-
-    t_solve = time.time()
-    if workers > 1 and len(todo) > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers,
-                                 mp_context=mp.get_context("spawn")) as ex:
-            for b, (rows, hist) in zip(todo, ex.map(_solve_items_worker, args)):
-                record(b, rows, hist)
-    else:
-        for b, a in zip(todo, args):
-            rows, hist = solve_items(*a)
-            record(b, rows, hist)
-    t_solved = time.time()
-    counts = store.finalize(sorted(done), units, loaded.case.output.histories)
-    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
-    failed = summary[summary["status"] != "ok"]
-    manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
-                           "total_s": round(time.time() - t0, 3)}
-    manifest["status"] = "complete"
-    manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    manifest["rows"] = counts
-    manifest["failed"] = int(len(failed))
-    store.write_manifest(manifest)
-    return RunOutcome(out_dir, plan.n_scenarios, int(len(failed)),
-                      [{"case_id": int(c), "reason": s} for c, s in
-                       zip(failed["case_id"][:50], failed["status"][:50])],
-                      time.time() - t0, n_batches, n_batches - len(todo), counts)
+    return _run_plan(*args, **kwargs)

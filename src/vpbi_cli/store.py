@@ -5,7 +5,9 @@ results/<study>/
   case.toml          the resolved case (tomli-w), re-runnable as it is
   summary.parquet    one row per scenario (written when the run completes)
   histories.parquet  long format (when output.histories)
-  parts/             per-batch Parquet parts while a run is in progress (removed at the end)
+  parts/summary/part-NNNNNN.parquet, parts/histories/part-NNNNNN.parquet
+                     one Parquet dataset per table while a run is in progress, each batch
+                     written by whichever process solved it (removed at the end)
 
 Every file is written to a temporary name in the same folder and renamed into place, so a
 reader never sees half a file and an interrupted run leaves only whole parts behind.
@@ -141,11 +143,21 @@ class ResultStore:
 
     # -- parts -------------------------------------------------------------------------
     def part_path(self, kind: str, batch: int) -> Path:
-        return self.parts / f"{kind}-{batch:06d}.parquet"
+        return self.parts / kind / f"part-{batch:06d}.parquet"
 
     def write_part(self, kind: str, batch: int, table: pa.Table) -> None:
-        self.parts.mkdir(parents=True, exist_ok=True)
-        atomic_write_table(self.part_path(kind, batch), table)
+        """Atomic: a batch solved twice (a worker lost and its task rerun) replaces its part
+        with identical rows, so no row is ever duplicated."""
+        path = self.part_path(kind, batch)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_table(path, table)
+
+    def batches_on_disk(self) -> set[int]:
+        """Batches whose summary part exists (the summary is written last: complete)."""
+        folder = self.parts / "summary"
+        if not folder.exists():
+            return set()
+        return {int(f.stem.split("-")[1]) for f in folder.glob("part-*.parquet")}
 
     def finalize(self, batches: list[int], units: dict, histories: bool) -> dict:
         """Merge the parts into summary.parquet / histories.parquet (streamed), then drop

@@ -1,0 +1,278 @@
+"""Running a plan: batches of scenarios on an executor, each batch written as its own
+Parquet part by the process that solved it; the client keeps the manifest.
+
+Executors:
+- ``local`` (default): in this process (workers = 1; the compiled kernel threads over the
+  batch's scenarios) or in N spawned processes with one thread each;
+- ``dask``: a Dask distributed cluster (an existing scheduler, or a LocalCluster of N
+  worker processes). Optional: ``pip install 'vpbi[dask]'``. Workers must see the results
+  folder (a shared file system for a remote cluster).
+
+Memory is bounded by the batch size, not the grid: a batch is described by its index range
+and rebuilt from the grid where it is solved, results go straight to disk, and the final
+merge streams the parts row group by row group.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+
+from . import __version__
+from .case import CaseError
+from .grid import Grid
+from .runner import (HISTORY_COLUMNS, Plan, build_scenario, items_range, point_case,
+                     resolved_case_dict, solve_items, summary_units)
+from .store import ResultStore, with_units
+
+EXECUTORS = ("local", "dask")
+
+
+@dataclass(frozen=True)
+class BatchTask:
+    """Everything a worker needs to solve one batch and write its parts (small, picklable)."""
+
+    batch: int
+    start: int  # first scenario (case_id)
+    stop: int  # one past the last
+    grid: Grid
+    realizations: int
+    base_raw: dict
+    base_dir: str
+    file: str
+    out_dir: str
+    units: dict
+    single_thread: bool = False
+
+
+def run_batch(task: BatchTask) -> dict:
+    """Solve one batch and write parts/histories then parts/summary (the summary part marks
+    the batch complete). Returns {batch, rows, failed} only: no results go back."""
+    if task.single_thread:
+        import numba
+
+        numba.set_num_threads(1)  # processes share the cores; no threads inside each
+    items = items_range(task.grid, task.realizations, task.start, task.stop)
+    rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file)
+    store = ResultStore(Path(task.out_dir))
+    if hist is not None:
+        store.write_part("histories", task.batch, with_units(
+            pa.Table.from_pandas(hist, preserve_index=False), HISTORY_COLUMNS))
+    table = with_units(pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False),
+                       task.units)
+    store.write_part("summary", task.batch, table)
+    failed = sum(1 for r in rows if r["status"] != "ok")
+    return {"batch": task.batch, "rows": len(rows), "failed": failed}
+
+
+def _run_batch_in_process(task: BatchTask) -> dict:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return run_batch(task)
+
+
+# ------------------------------------------------------------------------- executors
+
+def _local(tasks, workers, record):
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers,
+                                 mp_context=mp.get_context("spawn")) as ex:
+            futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
+            for fut in as_completed(futs):
+                record(fut.result())
+    else:
+        for t in tasks:
+            record(run_batch(t))
+
+
+def _dask(tasks, workers, scheduler, record):
+    try:
+        import logging
+
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise CaseError("--executor dask needs Dask distributed, which is not installed: "
+                        "pip install 'vpbi[dask]'") from None
+    cluster = client = None
+    try:
+        try:
+            if scheduler:
+                client = Client(scheduler, timeout="20s")
+            else:
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       silence_logs=logging.ERROR)
+                client = Client(cluster)
+        except OSError as exc:
+            raise CaseError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: "
+                            f"{exc}") from None
+        tag = uuid.uuid4().hex[:8]
+        futs = [client.submit(run_batch, t, key=f"vpbi-{tag}-batch-{t.batch}", pure=False,
+                              retries=1) for t in tasks]
+        for fut in as_completed(futs):
+            record(fut.result())
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ------------------------------------------------------------------------- running
+
+@dataclass
+class RunOutcome:
+    out_dir: Path
+    n_scenarios: int
+    n_failed: int
+    failures: list
+    wall_time: float
+    batches: int
+    skipped_batches: int
+    rows: dict
+
+
+def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1,
+             batch_size=256, progress=None, executor="local", scheduler=None) -> RunOutcome:
+    import tomli_w
+
+    if executor not in EXECUTORS:
+        raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
+    if scheduler and executor != "dask":
+        raise CaseError("--scheduler needs --executor dask")
+    t0 = time.time()
+    out_dir = Path(out_dir)
+    loaded = plan.loaded
+    resolved = resolved_case_dict(loaded)
+    store = ResultStore(out_dir)
+    man = store.prepare(overwrite, resume, loaded.sha256, resolved)
+    n = plan.n_scenarios
+    n_batches = math.ceil(n / batch_size)
+    done = set(man.get("batches_done", []))
+    if resume:
+        if man.get("batch_size", batch_size) != batch_size:
+            raise CaseError(f"{out_dir}: cannot resume with --batch-size {batch_size}: the run "
+                            f"was started with {man['batch_size']}")
+        done |= {b for b in store.batches_on_disk() if b < n_batches}
+    manifest = {
+        "tool": "vpbi",
+        "version": __version__,
+        "case_file": str(loaded.path),
+        "case_sha256": loaded.sha256,
+        "resolved_case": resolved,
+        "grid": {"axes": {a.name: [list(v) if len(v) > 1 else v[0] for v in a.values]
+                          for a in plan.grid.axes},
+                 "combine": plan.grid.combine, "points": plan.grid.size,
+                 "realizations": plan.realizations, "scenarios": n},
+        "batch_size": batch_size,
+        "batches_total": n_batches,
+        "batches_done": sorted(done),
+        "executor": executor,
+        "started": man.get("started", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
+        "timings": man.get("timings", {}),
+        "status": "running",
+    }
+    store.write_case_toml(tomli_w.dumps(resolved))
+    store.write_manifest(manifest)
+    units = summary_units(plan.grid)
+    todo = [b for b in range(n_batches) if b not in done]
+    tasks = [BatchTask(b, b * batch_size, min((b + 1) * batch_size, n), plan.grid,
+                       plan.realizations, plan.base_raw, str(loaded.base_dir),
+                       str(loaded.path), str(out_dir), units,
+                       single_thread=(workers > 1 or executor == "dask"))
+             for b in todo]
+
+    def record(meta):
+        done.add(meta["batch"])
+        manifest["batches_done"] = sorted(done)
+        store.write_manifest(manifest)
+        if progress:
+            progress(len(done), n_batches)
+
+    t_solve = time.time()
+    if executor == "dask":
+        _dask(tasks, workers, scheduler, record)
+    else:
+        _local(tasks, workers, record)
+    t_solved = time.time()
+    counts = store.finalize(sorted(done), units, loaded.case.output.histories)
+    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
+    failed = summary[summary["status"] != "ok"]
+    manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
+                           "total_s": round(time.time() - t0, 3)}
+    manifest["status"] = "complete"
+    manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    manifest["rows"] = counts
+    manifest["failed"] = int(len(failed))
+    store.write_manifest(manifest)
+    return RunOutcome(out_dir, n, int(len(failed)),
+                      [{"case_id": int(c), "reason": s} for c, s in
+                       zip(failed["case_id"][:50], failed["status"][:50])],
+                      time.time() - t0, n_batches, n_batches - len(todo), counts)
+
+
+# ------------------------------------------------------------------------- dry run
+
+def calibrate(plan: Plan, chunk: int = 256) -> dict:
+    """Time the batch path (scenario set-up, roughness profiles, solve; no file writing) on
+    two runs of consecutive scenarios (a batch's worth each, at most ``chunk``), at the
+    start and the middle of the grid, as a batch meets them. Returns scenario-steps per second of this machine for this case. A single
+    scenario is solved first, untimed, so compiled code is loaded."""
+    n = plan.n_scenarios
+    k = max(1, min(chunk, n // 2 or 1))
+    starts = sorted({0, max(0, n // 2 - k // 2)})
+    file = str(plan.loaded.path)
+    base_dir = str(plan.loaded.base_dir)
+    raw = copy.deepcopy(plan.base_raw)
+    raw.setdefault("output", {})["histories"] = False
+    solve_items(items_range(plan.grid, plan.realizations, 0, 1), raw, base_dir, file)
+    steps = scen = 0
+    el = 0.0
+    cache: dict = {}
+    for s0 in starts:
+        rng = range(s0, min(s0 + k, n))
+        for cid, r, _, sets in items_range(plan.grid, plan.realizations, rng.start, rng.stop):
+            steps += build_scenario(point_case(raw, sets, file), r, plan.loaded.base_dir,
+                                    cache, with_profile=False).n_steps
+        t = time.perf_counter()
+        solve_items(items_range(plan.grid, plan.realizations, rng.start, rng.stop), raw,
+                    base_dir, file)
+        el += time.perf_counter() - t
+        scen += len(rng)
+    return {"sample_scenarios": scen, "sample_steps": steps, "seconds": el,
+            "steps_per_second": steps / el if el > 0 else float("inf")}
+
+
+def dry_run(plan: Plan, batch_size: int, workers: int, executor: str = "local") -> dict:
+    """Grid size, batches and an estimated solve time from ``calibrate``. With several
+    workers (or Dask) each runs single-threaded, so the calibration does too and the
+    estimate assumes the workers scale linearly (true up to the cores of the machine)."""
+    import numba
+
+    parallel = workers > 1 or executor == "dask"
+    threads = numba.get_num_threads()
+    if parallel:
+        numba.set_num_threads(1)
+    try:
+        cal = calibrate(plan, min(batch_size, 256))
+    finally:
+        numba.set_num_threads(threads)
+    n = plan.n_scenarios
+    batches = math.ceil(n / batch_size)
+    est = plan.total_steps / cal["steps_per_second"] / (workers if parallel else 1)
+    return {"grid_points": plan.grid.size, "realizations": plan.realizations,
+            "scenarios": n, "batch_size": batch_size, "batches": batches,
+            "workers": workers, "threads_per_worker": 1 if parallel else threads,
+            "scenario_steps": plan.total_steps, "calibration": cal,
+            "estimated_solve_s": est,
+            "estimated_scenarios_per_s": n / est if est > 0 else float("inf")}

@@ -1,0 +1,230 @@
+"""Executors: local processes and Dask give the same results; a lost worker loses nothing;
+memory is bounded by the batch, not the grid; --dry-run solves nothing."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from vpbi_cli.case import load_case
+from vpbi_cli.cli import app
+from vpbi_cli.executor import run_plan
+from vpbi_cli.grid import build_grid
+from vpbi_cli.runner import make_plan
+
+runner = CliRunner()
+
+CASE = """
+[study]
+name = "ex"
+[vehicle]
+preset = "quarter_truck"
+[bridge]
+modes = 3
+[roughness]
+class = "B"
+realizations = 2
+[solver]
+dt = 0.001
+[output]
+histories = {histories}
+[sweep]
+speed_kmh = [40.0, 60.0, 80.0]
+span = [20.0, 25.0, 30.0]
+"""
+
+# slow enough batches (about 0.1-0.2 s each) that a worker can be killed with work in flight
+SLOW = """
+[study]
+name = "slow"
+[vehicle]
+preset = "quarter_truck"
+speed = 2.0
+[bridge]
+span = 40.0
+modes = 3
+[solver]
+dt = 0.0002
+[output]
+histories = false
+[sweep]
+"vehicle.body_mass" = { start = 3000.0, stop = 6000.0, num = 24 }
+"""
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def write(tmp_path, text, name="case.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_grid_point_by_index_equals_the_expanded_grid(tmp_path):
+    for extra in ("", "combine = \"zip\"\n"):
+        text = CASE.format(histories="false")
+        if extra:
+            text = text.replace("span = [20.0, 25.0, 30.0]", "span = [20.0, 25.0, 30.0]\n" + extra)
+        p = write(tmp_path, text)
+        grid = build_grid(load_case(p).case, str(p))
+        pts = list(grid.points())
+        assert [grid.point(i) for i in range(grid.size)] == pts
+        with pytest.raises(IndexError):
+            grid.point(grid.size)
+
+
+def test_dask_executor_equals_local_executor(tmp_path):
+    pytest.importorskip("distributed")
+    p = write(tmp_path, CASE.format(histories="true"))
+    a, b = tmp_path / "local", tmp_path / "dask"
+    r = invoke("run", p, "--out", a, "-q", "--batch-size", "4")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    r = invoke("run", p, "--out", b, "-q", "--batch-size", "4", "--executor", "dask",
+               "--workers", "2", "--json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert json.loads(r.stdout)["scenarios"] == 18
+    for name in ("summary.parquet", "histories.parquet"):
+        pd.testing.assert_frame_equal(pd.read_parquet(a / name), pd.read_parquet(b / name))
+    man = json.loads((b / "manifest.json").read_text())
+    assert man["executor"] == "dask" and man["batches_done"] == list(range(5))
+    assert not (b / "parts").exists()
+
+
+def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    p = write(tmp_path, SLOW)
+    ref = tmp_path / "ref"
+    assert invoke("run", p, "--out", ref, "-q", "--batch-size", "2").exit_code == 0
+    killed = []
+
+    def kill_one_worker(done, total):
+        if not killed:
+            client = distributed.default_client()
+            pids = client.run(os.getpid)  # worker address -> process id
+            victim = sorted(pids.values())[0]
+            os.kill(victim, signal.SIGKILL)
+            killed.append((victim, done, total))
+
+    out = tmp_path / "dask"
+    outcome = run_plan(make_plan(load_case(p)), out, batch_size=2, workers=2,
+                       progress=kill_one_worker, executor="dask")
+    assert killed and killed[0][1] < killed[0][2]  # killed with batches still to run
+    assert outcome.n_scenarios == 24 and outcome.n_failed == 0
+    a = pd.read_parquet(ref / "summary.parquet")
+    b = pd.read_parquet(out / "summary.parquet")
+    assert b["case_id"].is_unique and len(b) == 24
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_dask_run_resumes_like_a_local_one(tmp_path):
+    pytest.importorskip("distributed")
+    p = write(tmp_path, SLOW)
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_after_three(done, total):
+        if done == 3:
+            raise Interrupt
+
+    out = tmp_path / "o"
+    with pytest.raises(Interrupt):
+        run_plan(make_plan(load_case(p)), out, batch_size=2, workers=2,
+                 progress=stop_after_three, executor="dask")
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "running" and len(man["batches_done"]) == 3
+    r = invoke("run", p, "--out", out, "--resume", "--json", "-q", "--batch-size", "2",
+               "--executor", "dask", "--workers", "2")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    # batches finished by the workers after the interruption are found on disk and kept
+    assert json.loads(r.stdout)["skipped_batches"] >= 3
+    ref = tmp_path / "ref"
+    assert invoke("run", p, "--out", ref, "-q", "--batch-size", "2").exit_code == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(ref / "summary.parquet"),
+                                  pd.read_parquet(out / "summary.parquet"))
+
+
+def test_bad_executor_options_are_exit_2(tmp_path):
+    p = write(tmp_path, CASE.format(histories="false"))
+    r = invoke("run", p, "--out", tmp_path / "o", "--executor", "spark")
+    assert r.exit_code == 2 and "--executor spark: allowed: local, dask" in r.stderr
+    r = invoke("run", p, "--out", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1")
+    assert r.exit_code == 2 and "--scheduler needs --executor dask" in r.stderr
+    assert not (tmp_path / "o" / "summary.parquet").exists()
+
+
+def test_unreachable_scheduler_is_exit_2(tmp_path):
+    pytest.importorskip("distributed")
+    p = write(tmp_path, CASE.format(histories="false"))
+    r = invoke("run", p, "--out", tmp_path / "o", "--executor", "dask", "--scheduler",
+               "tcp://127.0.0.1:9")
+    assert r.exit_code == 2 and "cannot reach the Dask scheduler" in r.stderr
+
+
+def test_dry_run_reports_and_writes_nothing(tmp_path):
+    p = write(tmp_path, CASE.format(histories="true"))
+    r = invoke("run", p, "--out", tmp_path / "o", "--dry-run", "--json", "-q",
+               "--batch-size", "4")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    info = json.loads(r.stdout)
+    assert info["scenarios"] == 18 and info["batches"] == 5 and info["grid_points"] == 9
+    assert info["estimated_solve_s"] > 0 and info["calibration"]["steps_per_second"] > 0
+    assert not (tmp_path / "o").exists()
+    r = invoke("run", p, "--out", tmp_path / "o", "--dry-run", "-q", "--batch-size", "4")
+    assert "estimated solve time" in r.stdout and "batches: 5" in r.stdout
+
+
+PEAK_RSS = textwrap.dedent("""
+    import resource, sys
+    from vpbi_cli.case import load_case
+    from vpbi_cli.executor import run_plan
+    from vpbi_cli.runner import make_plan
+    run_plan(make_plan(load_case(sys.argv[1])), sys.argv[2], batch_size=int(sys.argv[3]))
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+""")
+
+
+def _peak_rss_kib(tmp_path, n_points, batch, name):
+    text = CASE.format(histories="false").replace(
+        "speed_kmh = [40.0, 60.0, 80.0]\nspan = [20.0, 25.0, 30.0]",
+        f"\"vehicle.body_mass\" = {{ start = 3000.0, stop = 6000.0, num = {n_points} }}")
+    text = text.replace("[vehicle]\n", "[vehicle]\nspeed_kmh = 80.0\n")
+    p = write(tmp_path, text, f"{name}.toml")
+    out = subprocess.run([sys.executable, "-c", PEAK_RSS, str(p), str(tmp_path / name),
+                          str(batch)], capture_output=True, text=True, check=True,
+                         env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+    return int(out.stdout.split()[-1])
+
+
+def test_memory_is_bounded_by_the_batch_not_the_grid(tmp_path):
+    # 20 x more scenarios at the same batch size: peak memory grows by far less than the
+    # results would take if they were held (the 100 000-scenario figure: benchmarks/)
+    small = _peak_rss_kib(tmp_path, 50, 64, "small")  # 100 scenarios
+    big = _peak_rss_kib(tmp_path, 1000, 64, "big")  # 2000 scenarios
+    assert big - small < 40 * 1024, (small, big)  # under 40 MiB of growth
+    assert big < 1024 * 1024  # and under 1 GiB in all
+
+
+@pytest.mark.slow
+def test_hundred_thousand_scenarios_under_one_gib(tmp_path):
+    # the issue's figure (about 2.5 min here); the test above covers the behaviour
+    text = CASE.format(histories="false").replace(
+        "speed_kmh = [40.0, 60.0, 80.0]\nspan = [20.0, 25.0, 30.0]",
+        "speed_kmh = { start = 30.0, stop = 125.0, step = 5.0 }\n"
+        "span = { start = 16.0, stop = 34.0, step = 2.0 }\n"
+        "Kp = { start = 0.8e10, stop = 1.7e10, num = 10 }\nCp = [1e7, 2e7, 3e7, 4e7, 5e7]")
+    text = text.replace("realizations = 2", "realizations = 10")
+    p = write(tmp_path, text, "big.toml")
+    out = subprocess.run([sys.executable, "-c", PEAK_RSS, str(p), str(tmp_path / "big"),
+                          "256"], capture_output=True, text=True, check=True)
+    assert int(out.stdout.split()[-1]) < 1024 * 1024
+    assert len(pd.read_parquet(tmp_path / "big" / "summary.parquet",
+                               columns=["case_id"])) == 100_000
