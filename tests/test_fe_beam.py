@@ -69,3 +69,49 @@ def test_three_span_mode_count_convergence_and_outputs():
         assert {"span2_mid_displacement", "span3_mid_displacement"} <= set(res.channels)
     d = np.abs(np.array(peaks[:-1]) - peaks[-1]) / peaks[-1]
     assert d[-1] < 5e-3 and d[-1] < d[0]  # 12 vs 24 modes within 0.5 %
+
+
+def test_realisations_sharing_shape_tables_solve_as_alone():
+    # scenarios with the same bridge and kinematics share their per-step shape tables in a
+    # batch; each must give exactly what it gives solved on its own
+    from conftest import qcar
+    from vpbi_cli.core.roughness import iso8608_profile
+
+    br = ContinuousBeam([20.0, 20.0], EI, MBAR, 6, 0.02, 8)
+    veh = qcar()
+    scen = [Scenario(br, veh, 20.0, iso8608_profile("B", seed, -2.0, 45.0), dt=1e-3)
+            for seed in (1, 2)] + [Scenario(br, veh, 25.0, None, dt=1e-3)]
+    together = solve(scen)
+    for sc, res in zip(scen, together):
+        alone = solve([sc])[0]
+        np.testing.assert_array_equal(res.stats, alone.stats)
+        np.testing.assert_array_equal(res.history["midspan_displacement"],
+                                      alone.history["midspan_displacement"])
+    # and the two roads do differ (the tables are shared, not the responses)
+    assert together[0].peaks["max_tire_force"] != together[1].peaks["max_tire_force"]
+
+
+def test_static_deflection_by_reciprocity_equals_direct_solve():
+    # δ(x_obs, x_load) = N(x_obs)ᵀ K⁻¹ N(x_load), computed from the unit load at x_obs;
+    # the direct route solves with the load at x_load
+    br = ContinuousBeam([15.0, 25.0], EI, MBAR, 4, 0.02, 10)
+    xl = np.linspace(-1.0, 41.0, 37)
+    got = br.static_deflection(7.3, xl)
+    Kf = br.K_full[np.ix_(br.free, br.free)]
+    from vpbi_cli.core.fe_beam import _hermite
+
+    def nodal(x):
+        F = np.zeros(br.K_full.shape[0])
+        if 0 <= x <= br.length:
+            e, xi, h = br._element(np.array([x]))
+            N = _hermite(xi, h)[0]
+            for j in range(4):
+                F[2 * e[0] + j] = N[j][0]
+        return F
+
+    fo = nodal(7.3)[br.free]
+    direct = [fo @ np.linalg.solve(Kf, nodal(x)[br.free]) for x in xl]
+    np.testing.assert_allclose(got, direct, rtol=1e-10, atol=1e-20)
+    # symmetric in its arguments
+    a, b = br.static_deflection(30.0, 7.3), br.static_deflection(7.3, 30.0)
+    assert abs(a - b) < 1e-12 * abs(b)

@@ -267,3 +267,21 @@ def test_material_and_coefficients_exclude_each_other(tmp_path):
     r = invoke("validate", case)
     assert r.exit_code == 2 and "pavement.material.layers[0]: give exactly one of" in \
         r.stdout + r.stderr
+
+
+def test_viscoelastic_column_against_solve_ivp():
+    # the Newmark / exact-recursion column against scipy's Radau on the same ODE (state
+    # u, v and the internal strains), a two-layer Prony + Kelvin-Voigt column
+    from vpbi_cli.core.reference import plate_column_ivp
+
+    layers = [Layer(0.04, 0.35, 2400.0, prony=KNOWN), Layer(0.06, 0.2, 2300.0, 1.2e9, 2e3)]
+    A, m, F, tp = 0.04, 6.28, 2.8e4, 1e-4
+    errs = []
+    for dt in (8e-7, 4e-7):
+        r = simulate_plate(layers, A, m, F, tp, 2e-3, dt, elements_per_layer=4)
+        ref = plate_column_ivp(layers, A, m, F, tp, r.t, elements_per_layer=4)
+        errs.append(np.max(np.abs(r.y - ref)) / np.max(np.abs(ref)))
+    # measured 8.5e-5 and 2.1e-5 of the peak: second order (average-acceleration Newmark
+    # and the internal-strain recursion exact for a strain linear over the step)
+    assert errs[1] < 1e-4
+    assert 3.5 < errs[0] / errs[1] < 4.5

@@ -189,27 +189,50 @@ class ContinuousBeam:
         return tuple(out)
 
     def static_deflection(self, x_obs, x_load):
-        """Deflection at x_obs per unit point load at x_load [m/N] from the FE stiffness
-        (consistent nodal load; exact at the nodes for Euler-Bernoulli beams)."""
-        xo = np.asarray(x_obs, dtype=float)
-        xl = np.asarray(x_load, dtype=float)
-        b = np.broadcast(xo, xl)
-        xo_b, xl_b = np.broadcast_arrays(xo, xl)
-        flat_l = xl_b.ravel()
-        n = self.K_full.shape[0]
-        F = np.zeros((n, flat_l.size))
-        e, xi, h = self._element(flat_l)
-        N = _hermite(xi, h)[0]
-        for j in range(4):
-            np.add.at(F, (2 * e + j, np.arange(flat_l.size)), N[j])
-        Kf = self.K_full[np.ix_(self.free, self.free)]
-        U = np.zeros((n, flat_l.size))
-        U[self.free] = np.linalg.solve(Kf, F[self.free])
-        eo, xio, ho = self._element(xo_b.ravel())
-        No = _hermite(xio, ho)[0]
-        w = sum(No[j] * U[2 * eo + j, np.arange(flat_l.size)] for j in range(4))
-        on = (flat_l >= 0) & (flat_l <= self.length)
-        return np.where(on, w, 0.0).reshape(b.shape)
+        """Deflection at x_obs per unit point load at x_load [m/N] from the FE stiffness:
+        δ = N(x_obs)ᵀ K⁻¹ N(x_load) with the Hermite shape functions N (consistent nodal
+        load; exact at the nodes for Euler-Bernoulli beams). The form is symmetric
+        (Maxwell's reciprocity), so it is evaluated as the deflected shape under a unit
+        load at each distinct x_obs, read at every x_load: one solve per observation
+        point (cached), not one per load position."""
+        xo_b, xl_b = np.broadcast_arrays(np.asarray(x_obs, dtype=float),
+                                         np.asarray(x_load, dtype=float))
+        out = np.zeros(xo_b.shape)
+        flat_o, flat_l, flat = xo_b.ravel(), xl_b.ravel(), out.reshape(-1)
+        for xo in np.unique(flat_o):
+            sel = flat_o == xo
+            flat[sel] = self._shape_under_unit_load(float(xo))(flat_l[sel])
+        return out
+
+    def _shape_under_unit_load(self, xo: float):
+        """Callable x -> deflection [m/N] under a unit load at xo (0 off the deck)."""
+        cache = self.__dict__.setdefault("_unit_load_cache", {})
+        if xo not in cache:
+            if "_kf_factor" not in self.__dict__:
+                from scipy.linalg import cho_factor
+
+                self._kf_factor = cho_factor(self.K_full[np.ix_(self.free, self.free)])
+            from scipy.linalg import cho_solve
+
+            n = self.K_full.shape[0]
+            F = np.zeros(n)
+            if 0 <= xo <= self.length:
+                e, xi, h = self._element(np.array([xo]))
+                N = _hermite(xi, h)[0]
+                for j in range(4):
+                    F[2 * e[0] + j] += N[j][0]
+            U = np.zeros(n)
+            U[self.free] = cho_solve(self._kf_factor, F[self.free])
+
+            def shape(x, U=U):
+                x = np.asarray(x, dtype=float)
+                e, xi, h = self._element(x)
+                N = _hermite(xi, h)[0]
+                w = sum(N[j] * U[2 * e + j] for j in range(4))
+                return np.where((x >= 0) & (x <= self.length), w, 0.0)
+
+            cache[xo] = shape
+        return cache[xo]
 
     def default_output_points(self):
         return 0.5 * (self.support_x[:-1] + self.support_x[1:])

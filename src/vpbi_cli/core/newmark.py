@@ -167,7 +167,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
-                   shape_kind, span, PHI, DPHI, D2PHI,
+                   shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, a0, obs_w, obs_m, Lout, record,
                    stats, hist, status, last_step):
@@ -175,8 +175,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
 
     Mode shapes under contact i: shape_kind[s] = 0 evaluates the closed-form sine beam of
     span[s] in the kernel; shape_kind[s] = 1 reads the ragged per-step tables PHI, DPHI,
-    D2PHI (n_steps+1 rows per scenario from step_off[s]; already scaled by v and v²), the
-    route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
+    D2PHI (n_steps+1 rows per scenario from tab_off[s]; already scaled by v and v²; scenarios
+    with the same bridge and kinematics share rows), the route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
     (prof_start < 0: smooth). Contact i is at cx0[s, i] + cvel[s, i]·t (cvel signed:
     vehicles may travel in -x).
     Per-scenario padded inputs are sliced to that scenario's sizes.
@@ -289,10 +289,11 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                     _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
                                    vel * vel, need2)
                 else:
+                    row = tab_off[s] + k
                     for n in range(nb):
-                        PH[i, n] = PHI[idx, i, n]
-                        DPH[i, n] = DPHI[idx, i, n]
-                        D2PH[i, n] = D2PHI[idx, i, n] if need2 else 0.0
+                        PH[i, n] = PHI[row, i, n]
+                        DPH[i, n] = DPHI[row, i, n]
+                        D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
                 RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
                                                         clen[s, i], vel, jj, i)
             # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b

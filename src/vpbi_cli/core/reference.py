@@ -120,3 +120,68 @@ def midspan_peak_dense(sc: Scenario) -> float:
     nv = out["nv"]
     w = out["u"][:, nv:] @ sc.bridge.shape(np.array([0.5 * sc.bridge.length]))[0]
     return float(w.max())
+
+
+def plate_column_ivp(layers, area: float, plate_mass: float, force: float, duration: float,
+                     t_eval, elements_per_layer: int = 8, rtol: float = 1e-10):
+    """The RPAP column of ``pavement.simulate_plate`` as a first-order ODE solved by scipy's
+    Radau at tight tolerance: state [u, v, α] with M v̇ = F - Bᵀ A σ, u̇ = v,
+    τ_i α̇_i = ε - α_i, σ = M_∞ ε + Σ M_i (ε - α_i) + η ε̇, ε = B u / h. Plain and slow: the
+    independent yardstick of the Newmark / exact-recursion column. Massless nodes are not
+    supported here (every node needs mass). Returns the plate displacement at t_eval [m]."""
+    from scipy.integrate import solve_ivp
+
+    h, rho, mods, taus, m_inf, eta = [], [], [], [], [], []
+    for L in layers:
+        mp = L.constrained_prony()
+        for _ in range(elements_per_layer):
+            h.append(L.thickness / elements_per_layer)
+            rho.append(L.density)
+            mods.append(mp.moduli)
+            taus.append(mp.taus)
+            m_inf.append(mp.e_inf)
+            eta.append(L.viscosity)
+    ne = len(h)
+    h = np.asarray(h)
+    B = np.zeros((ne, ne))
+    B[np.arange(ne), np.arange(ne)] = 1.0
+    B[np.arange(ne - 1), np.arange(1, ne)] = -1.0
+    m_el = 0.5 * np.asarray(rho) * h * area
+    M = m_el.copy()
+    M[1:] += m_el[:-1]
+    M[0] += plate_mass
+    if np.any(M <= 0):
+        raise ValueError("plate_column_ivp needs mass at every node")
+    # linear system z' = J z + g(t): assemble J once
+    terms = [(e, Mi, ti) for e in range(ne) for Mi, ti in zip(mods[e], taus[e])]
+    na = len(terms)
+    n = ne
+    N = 2 * n + na
+    J = np.zeros((N, N))
+    J[:n, n:2 * n] = np.eye(n)
+    Minv = 1.0 / M
+    # stress per element as rows over [u, v, α]
+    S = np.zeros((ne, N))
+    for e in range(ne):
+        Me = m_inf[e] + sum(mods[e])
+        S[e, :n] = Me * B[e] / h[e]
+        S[e, n:2 * n] = eta[e] * B[e] / h[e]
+    for k, (e, Mi, ti) in enumerate(terms):
+        S[e, 2 * n + k] -= Mi
+        J[2 * n + k, :n] = B[e] / (h[e] * ti)
+        J[2 * n + k, 2 * n + k] = -1.0 / ti
+    J[n:2 * n, :] = -(Minv[:, None] * (B.T @ (area * S)))
+
+    def rhs(t, z):
+        dz = J @ z
+        if t < duration:
+            dz[n] += force * np.sin(np.pi * t / duration) / M[0]
+        return dz
+
+    t_eval = np.asarray(t_eval, dtype=float)
+    sol = solve_ivp(rhs, (0.0, float(t_eval[-1])), np.zeros(N), method="Radau",
+                    t_eval=t_eval, rtol=rtol, atol=1e-18, jac=J,
+                    max_step=duration / 20)
+    if not sol.success:
+        raise RuntimeError(sol.message)
+    return sol.y[0]

@@ -204,7 +204,24 @@ def solve(scenarios):
     span = np.array([sc.bridge.length for sc in scenarios])
     tabled = shape_kind == 1
     any_rigid = any(c.kind == RIGID for sc in scenarios for c in sc.vehicle.contacts)
-    T_tab = T if tabled.any() else 1
+    # table rows: scenarios with the same bridge and kinematics (roughness realisations of
+    # one grid point) share theirs, so the shape functions are evaluated once per group
+    tab_off = np.zeros(S, dtype=np.int64)
+    tab_owner = np.full(S, -1, dtype=np.int64)
+    groups, T_tab = {}, 0
+    for s, sc in enumerate(scenarios):
+        if not tabled[s]:
+            continue
+        key = (id(sc.bridge), steps[s], sc.dt, tuple(sc.x0s), tuple(sc.speeds),
+               tuple(c.length for c in sc.vehicle.contacts))
+        if key in groups:
+            tab_off[s] = tab_off[groups[key]]
+        else:
+            groups[key] = s
+            tab_owner[s] = s
+            tab_off[s] = T_tab
+            T_tab += int(steps[s]) + 1
+    T_tab = max(T_tab, 1)
     PHI = np.zeros((T_tab, NC, NB))
     DPHI = np.zeros((T_tab, NC, NB))
     D2PHI = np.zeros((T_tab if any_rigid else 1, NC, NB))
@@ -250,8 +267,9 @@ def solve(scenarios):
         Mb[s, :b_] = mn
         Cb[s, :b_] = 2.0 * br.damping_ratios * om * mn
         Kb[s, :b_] = om**2 * mn
-        sl = slice(step_off[s], step_off[s + 1])
-        xs = sc.contact_positions(np.arange(steps[s] + 1) * h) if tabled[s] else None
+        sl = slice(tab_off[s], tab_off[s] + steps[s] + 1)
+        fill = tab_owner[s] == s  # this scenario evaluates its group's table rows
+        xs = sc.contact_positions(np.arange(steps[s] + 1) * h) if fill else None
         cx0[s, :c_] = sc.x0s
         cvel[s, :c_] = sc.speeds
         for i, con in enumerate(veh.contacts):
@@ -266,7 +284,7 @@ def solve(scenarios):
                 alpha = g * h * con.damping + be * h * h * con.stiffness
                 S_vv = S_vv.copy()
                 S_vv[con.dof, con.dof] += alpha
-            if tabled[s]:
+            if fill:
                 d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
                 vi = sc.speeds[i]
                 br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
@@ -298,7 +316,7 @@ def solve(scenarios):
     last = np.zeros(S, dtype=np.int64)
     nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
-                      clen, cx0, cvel, shape_kind, span, PHI, DPHI, D2PHI,
+                      clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
                       u0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
     del PHI, DPHI, D2PHI
