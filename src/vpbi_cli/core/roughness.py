@@ -10,6 +10,7 @@ G_d(n) = G_d(n0) (n / n0)^-w, n0 = 0.1 cycle/m, w = 2.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,6 +107,35 @@ class Profile:
         return rbar, d1, d2
 
 
+@functools.lru_cache(maxsize=16)
+def _periodic_road(road_class: str, seed: int, n_min: float, n_max: float,
+                   samples_per_wavelength: int, m: int):
+    """One period (1/Δn, Δn = n_min / 2^m) of the road on its FFT grid, read-only. Cached:
+    a batch asks for the same realisation over many spans and speeds, and every request is
+    a slice of this one period (about 10 ms of FFT each otherwise)."""
+    period = (2**m) / n_min
+    dn = 1.0 / period
+    i_lo = int(np.ceil(n_min / dn - 1e-9))
+    i_hi = int(np.floor(n_max / dn + 1e-9))
+    idx = np.arange(i_lo, i_hi + 1)
+    n_i = idx * dn
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.0, 2.0 * np.pi, idx.size)
+    lo = np.maximum(n_i - 0.5 * dn, n_min)
+    hi = np.minimum(n_i + 0.5 * dn, n_max)
+    # ∫ G_d dn over [lo, hi] for G_d = G0 (n/n0)^-2: G0 n0² (1/lo - 1/hi)
+    band_var = ISO8608_GD0[road_class] * N0**2 * (1.0 / lo - 1.0 / hi)
+    amp = np.sqrt(2.0 * band_var)
+    n_fft = 1
+    while n_fft < samples_per_wavelength * n_max * period:
+        n_fft *= 2
+    spec = np.zeros(n_fft, dtype=complex)
+    spec[idx] = amp * np.exp(1j * theta)
+    r_grid = np.real(np.fft.ifft(spec)) * n_fft  # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}
+    r_grid.setflags(write=False)
+    return r_grid, period
+
+
 def iso8608_profile(
     road_class: str,
     seed: int,
@@ -133,25 +163,9 @@ def iso8608_profile(
     m = 4
     while (2**m) / n_min < length:
         m += 1
-    period = (2**m) / n_min
-    dn = 1.0 / period
-    i_lo = int(np.ceil(n_min / dn - 1e-9))
-    i_hi = int(np.floor(n_max / dn + 1e-9))
-    idx = np.arange(i_lo, i_hi + 1)
-    n_i = idx * dn
-    rng = np.random.default_rng(seed)
-    theta = rng.uniform(0.0, 2.0 * np.pi, idx.size)
-    lo = np.maximum(n_i - 0.5 * dn, n_min)
-    hi = np.minimum(n_i + 0.5 * dn, n_max)
-    # ∫ G_d dn over [lo, hi] for G_d = G0 (n/n0)^-2: G0 n0² (1/lo - 1/hi)
-    band_var = ISO8608_GD0[road_class.upper()] * N0**2 * (1.0 / lo - 1.0 / hi)
-    amp = np.sqrt(2.0 * band_var)
-    n_fft = 1
-    while n_fft < samples_per_wavelength * n_max * period:
-        n_fft *= 2
-    spec = np.zeros(n_fft, dtype=complex)
-    spec[idx] = amp * np.exp(1j * theta)
-    r_grid = np.real(np.fft.ifft(spec)) * n_fft  # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}
+    r_grid, period = _periodic_road(road_class.upper(), int(seed), float(n_min), float(n_max),
+                                    int(samples_per_wavelength), m)
+    n_fft = r_grid.size
     dx = period / n_fft
     k0 = int(np.floor(x_start / dx))
     k1 = int(np.ceil(x_end / dx))

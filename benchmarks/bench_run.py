@@ -1,0 +1,113 @@
+"""End-to-end benchmark of `vpbi run` (issues 3 and 7): case file -> grid -> batches ->
+Parquet, summary only, with each executor; scenarios per second, peak memory of the whole
+process tree (workers included, sampled every 0.1 s), and, in the same run, the ratio
+against the plain dense reference integrator on a sample of the same scenarios.
+
+Default grid: the quarter truck (seed 004) on class B roads, 10 speeds x 5 spans x 2 K_p x
+2 C_p x 5 realisations = 1000 scenarios. --big: the 100 000-scenario grid of issue 7 (20
+speeds x 10 spans x 10 K_p x 5 C_p x 10 realisations; about 2.5 min with one worker).
+
+    python benchmarks/bench_run.py [--executors local1,local2,dask2] [--big] [--batch 256]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _common import TreeMemory  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from vpbi_cli.case import load_case  # noqa: E402
+from vpbi_cli.core.reference import integrate_dense  # noqa: E402
+from vpbi_cli.executor import run_plan  # noqa: E402
+from vpbi_cli.runner import build_scenario, items_range, make_plan, point_case  # noqa: E402
+
+SMALL = """
+[study]
+name = "bench_run"
+[vehicle]
+preset = "quarter_truck"
+[bridge]
+modes = 3
+[roughness]
+class = "B"
+realizations = 5
+[solver]
+dt = 0.001
+[output]
+histories = false
+[sweep]
+speed_kmh = { start = 30.0, stop = 120.0, step = 10.0 }
+span = [16.0, 20.0, 24.0, 28.0, 32.0]
+Kp = [1.0e10, 1.27e10]
+Cp = [2e7, 5e7]
+"""
+BIG = SMALL.replace("realizations = 5", "realizations = 10").replace(
+    "speed_kmh = { start = 30.0, stop = 120.0, step = 10.0 }",
+    "speed_kmh = { start = 30.0, stop = 125.0, step = 5.0 }").replace(
+    "span = [16.0, 20.0, 24.0, 28.0, 32.0]", "span = { start = 16.0, stop = 34.0, step = 2.0 }"
+).replace("Kp = [1.0e10, 1.27e10]", "Kp = { start = 0.8e10, stop = 1.7e10, num = 10 }").replace(
+    "Cp = [2e7, 5e7]", "Cp = [1e7, 2e7, 3e7, 4e7, 5e7]")
+
+
+def dense_rate(plan, sample=3):
+    """Scenarios per second of the dense reference, by steps, on a sample of the grid."""
+    n = plan.n_scenarios
+    steps_total = plan.total_steps
+    picks = np.linspace(0, n - 1, sample).astype(int)
+    t = 0.0
+    steps = 0
+    for i in picks:
+        _, r, _, sets = next(items_range(plan.grid, plan.realizations, int(i), int(i) + 1))
+        sc = build_scenario(point_case(plan.base_raw, sets, "bench"), r,
+                            plan.loaded.base_dir, {})
+        t0 = time.perf_counter()
+        integrate_dense(sc)
+        t += time.perf_counter() - t0
+        steps += sc.n_steps
+    return n / (t * steps_total / steps)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--executors", default="local1,local2,dask2")
+    ap.add_argument("--big", action="store_true")
+    ap.add_argument("--batch", type=int, default=256)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="vpbi-bench-"))
+    case = tmp / "case.toml"
+    case.write_text(BIG if args.big else SMALL)
+    plan = make_plan(load_case(case))
+    n = plan.n_scenarios
+    print(f"grid: {plan.grid.size} points x {plan.realizations} realisations = {n} scenarios, "
+          f"{plan.total_steps:,} steps, batch {args.batch}, cores {os.cpu_count()}")
+    ref = dense_rate(plan)
+    print(f"dense reference: {ref:.3f} scenarios/s (sample of 3, scaled by steps)")
+    for ex in args.executors.split(","):
+        kind, workers = ex.rstrip("0123456789"), int(ex[len(ex.rstrip("0123456789")):] or 1)
+        out = tmp / ex
+        with TreeMemory() as mem:
+            t0 = time.perf_counter()
+            outcome = run_plan(plan, out, batch_size=args.batch, workers=workers,
+                               executor="dask" if kind == "dask" else "local")
+            wall = time.perf_counter() - t0
+        rows = len(pd.read_parquet(out / "summary.parquet", columns=["case_id"]))
+        assert rows == n and outcome.n_failed == 0
+        print(f"{ex:7s}: {n / wall:8.1f} scenarios/s ({wall:.1f} s incl. start-up and "
+              f"writing), peak memory {mem.peak_mib:.0f} MiB (process tree), "
+              f"{n / wall / ref:.0f} x the dense reference")
+        shutil.rmtree(out)
+    shutil.rmtree(tmp)
+
+
+if __name__ == "__main__":
+    main()
