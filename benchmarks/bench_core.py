@@ -74,6 +74,9 @@ def main():
     print(f"dense reference: {rate_ref:10.3f} scenarios/s  (sample of {len(sample)}, "
           f"{t_ref:.2f} s, {ref_steps / t_ref:.0f} steps/s)")
     print(f"speed-up       : {rate_fast / rate_ref:10.0f} x")
+    import resource
+
+    print(f"peak memory    : {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
 if __name__ == "__main__":
