@@ -285,3 +285,25 @@ def test_viscoelastic_column_against_solve_ivp():
     # and the internal-strain recursion exact for a strain linear over the step)
     assert errs[1] < 1e-4
     assert 3.5 < errs[0] / errs[1] < 4.5
+
+
+def test_pavement_command_on_a_case_file(tmp_path):
+    # the shipped seed001_layers case: SMA-13 over AC-20 in series, 1.592e10 N/m^3
+    from pathlib import Path
+
+    case = Path(__file__).resolve().parents[1] / "cases" / "seed001_layers.toml"
+    r = invoke("pavement", case, "--out", tmp_path / "pv", "--json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    info = json.loads(r.stdout)
+    M1, M2 = 1.4e9 * 0.65 / (1.35 * 0.30), 1.2e9 * 0.80 / (1.20 * 0.60)
+    assert info["stiffness_N_m3"] == pytest.approx(1 / (0.04 / M1 + 0.06 / M2), rel=1e-2)
+    assert info["plate"]["length_m"] == 0.2 and len(info["layers"]) == 2
+    # a file without [pavement.material] is refused with the key path
+    bad = tmp_path / "nomat.toml"
+    bad.write_text("[pavement]\nstiffness = 1e10\n")
+    r = invoke("pavement", bad, "--out", tmp_path / "pv2")
+    assert r.exit_code == 2 and "pavement.material: required section is missing" in r.stderr
+    # a bad key inside the material names its path
+    bad.write_text("[[pavement.material.layers]]\nthickness = -0.1\nelastic_modulus = 1e9\n")
+    r = invoke("pavement", bad, "--out", tmp_path / "pv3")
+    assert r.exit_code == 2 and "pavement.material.layers[0].thickness" in r.stderr
