@@ -228,3 +228,34 @@ def test_hundred_thousand_scenarios_under_one_gib(tmp_path):
     assert int(out.stdout.split()[-1]) < 1024 * 1024
     assert len(pd.read_parquet(tmp_path / "big" / "summary.parquet",
                                columns=["case_id"])) == 100_000
+
+
+def test_existing_scheduler_by_address(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    import logging
+
+    p = write(tmp_path, CASE.format(histories="false"))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None,
+                                  silence_logs=logging.ERROR) as cluster:
+        r = invoke("run", p, "--out", tmp_path / "o", "-q", "--batch-size", "8",
+                   "--executor", "dask", "--scheduler", cluster.scheduler_address)
+        assert r.exit_code == 0, r.stdout + r.stderr
+    r = invoke("run", p, "--out", tmp_path / "ref", "-q", "--batch-size", "8")
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "ref" / "summary.parquet"),
+                                  pd.read_parquet(tmp_path / "o" / "summary.parquet"))
+
+
+def test_resume_with_another_batch_size_is_refused(tmp_path):
+    p = write(tmp_path, CASE.format(histories="false"))
+
+    class Interrupt(Exception):
+        pass
+
+    def stop(done, total):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_plan(make_plan(load_case(p)), tmp_path / "o", batch_size=4, progress=stop)
+    r = invoke("run", p, "--out", tmp_path / "o", "--resume", "--batch-size", "8")
+    assert r.exit_code == 2 and "started with 4" in r.stderr
