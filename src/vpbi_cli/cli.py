@@ -164,7 +164,8 @@ def validate(
         axes = ", ".join(f"{a.name}[{len(a.values)}]" for a in plan.grid.axes) or "none"
         typer.echo(f"{case_file}: valid. study '{info['study']}', axes {axes} "
                    f"({plan.grid.combine}), {plan.n_scenarios} scenarios, "
-                   f"{plan.total_steps:,} time steps, about {est:.1f} s of solving")
+                   f"{plan.total_steps:,} time steps, about {est:.1f} s of solving (rough; "
+                   f"vpbi run --dry-run calibrates on this machine)")
 
 
 @app.command()
