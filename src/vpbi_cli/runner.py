@@ -432,9 +432,3 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         data.pop("sweep")
     return data
 
-
-def run_plan(*args, **kwargs):
-    """Run a plan (see executor.run_plan; kept here for callers of the earlier layout)."""
-    from .executor import run_plan as _run_plan
-
-    return _run_plan(*args, **kwargs)

@@ -13,6 +13,7 @@ Mass, damping and stiffness are assembled from these parts.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import MISSING, dataclass, fields, replace
 
 import numpy as np
@@ -164,6 +165,18 @@ def planar_vehicle(bodies, axles, hinges=(), pavement="rigid", pavement_stiffnes
 
 # ------------------------------------------------------------------------ presets
 
+def _preset(parts_fn):
+    """Presets are built once and handed out as tuples of frozen parts: a batch asks for
+    them per scenario, and three_axle's centre of mass costs a root search."""
+    @functools.lru_cache(maxsize=None)
+    @functools.wraps(parts_fn)
+    def cached():
+        return tuple(tuple(group) for group in parts_fn())
+
+    return cached
+
+
+@_preset
 def hs20_parts():
     """AASHTO HS20-44 tractor-semitrailer of seed 002 (Table 2) as a planar model.
 
@@ -183,6 +196,7 @@ def hs20_parts():
     return bodies, axles, hinges
 
 
+@_preset
 def three_axle_parts():
     """Three-axle truck of seed 001 (Table 2), one wheel line of it.
 
@@ -212,6 +226,7 @@ def three_axle_parts():
     return parts(brentq(front_excess, 0.5, 5.0, xtol=1e-10))
 
 
+@_preset
 def five_axle_parts():
     """Five-axle tractor-semitrailer of seed 003 (Table 2), one wheel line of it.
 
