@@ -188,7 +188,6 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
     NO = obs_w.shape[1]
     NL = Lout.shape[1]
     NC = ckind.shape[1]
-    NVmax = Mv.shape[1]
     for s in prange(S):
         nv = nv_arr[s]
         nb = nb_arr[s]
@@ -261,7 +260,6 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         st = 0
         done = 0
         for k in range(1, nsteps + 1):
-            idx = k0 + k
             c1 = (0.5 - b) * h * h
             c2 = (1.0 - g) * h
             for j in range(nv):

@@ -171,7 +171,6 @@ def solve(scenarios):
     steps = np.array([sc.n_steps for sc in scenarios], dtype=np.int64)
     step_off = np.zeros(S + 1, dtype=np.int64)
     step_off[1:] = np.cumsum(steps + 1)
-    T = int(step_off[-1])
     decim = np.array([sc.decimate for sc in scenarios], dtype=np.int64)
     record = np.array([sc.record_history for sc in scenarios], dtype=np.bool_)
     nrec = np.where(record, steps // decim + 1, 0)
