@@ -255,15 +255,29 @@ class PlateResponse:
     pulse_end: float  # s
 
 
-def _column(layers, area: float, elements_per_layer: int):
-    """Element lists of the 1-D column: (length, area, Prony (constrained), viscosity)."""
-    els = []
-    for L in layers:
-        h = L.thickness / elements_per_layer
-        mp = L.constrained_prony()
-        for _ in range(elements_per_layer):
-            els.append((h, L.density, mp, L.viscosity))
-    return els
+@dataclass(frozen=True)
+class Column:
+    """The 1-D finite-element column under the plate, shared by the time integration, the
+    vibrating-mass eigen-problem and the reference ODE. Nodes run from the plate (node 0)
+    down to the fixed base (not a DOF); element e joins nodes e and e + 1."""
+
+    layer: np.ndarray  # (ne,) index of each element's layer
+    h: np.ndarray  # (ne,) element lengths [m]
+    B: np.ndarray  # (ne, ne) h ε = B u, compression positive
+    M: np.ndarray  # (ne,) lumped nodal masses [kg], plate included
+
+
+def column(layers, area: float, plate_mass: float, elements_per_layer: int) -> Column:
+    layer = np.repeat(np.arange(len(layers)), elements_per_layer)
+    h = np.array([layers[i].thickness / elements_per_layer for i in layer])
+    ne = h.size
+    B = np.eye(ne)
+    B[np.arange(ne - 1), np.arange(1, ne)] = -1.0
+    m_el = 0.5 * np.array([layers[i].density for i in layer]) * h * area
+    M = m_el.copy()
+    M[1:] += m_el[:-1]
+    M[0] += plate_mass
+    return Column(layer, h, B, M)
 
 
 def simulate_plate(layers, area: float, plate_mass: float, force: float, duration: float,
@@ -278,33 +292,24 @@ def simulate_plate(layers, area: float, plate_mass: float, force: float, duratio
     """
     if not (area > 0 and plate_mass > 0 and duration > 0 and dt > 0 and t_end > duration):
         raise ValueError("area, plate mass, pulse duration and dt must be > 0, t_end > pulse")
-    els = _column(layers, area, elements_per_layer)
-    ne = len(els)
-    n = ne  # free nodes 0..ne-1 (node 0 carries the plate); node ne is the fixed base
+    col = column(layers, area, plate_mass, elements_per_layer)
+    h, B, M = col.h, col.B, col.M
+    n = ne = h.size
     gamma, beta = 0.5, 0.25
     a0, a1 = 1 / (beta * dt * dt), gamma / (beta * dt)
-    # strain of element e: (u_e - u_{e+1}) / h_e, compression positive; B maps u to h ε
-    B = np.zeros((ne, n))
-    B[np.arange(ne), np.arange(ne)] = 1.0
-    B[np.arange(ne - 1), np.arange(1, ne)] = -1.0
-    h = np.array([e[0] for e in els])
-    M = np.zeros(n)
-    m_el = np.array([0.5 * e[1] * e[0] * area for e in els])
-    M += m_el
-    M[1:] += m_el[:-1]
-    M[0] += plate_mass
-    nt = max(len(e[2].taus) for e in els)
+    pronys = [L.constrained_prony() for L in layers]
+    nt = max(max(len(pr.taus) for pr in pronys), 1)
     mods = np.zeros((ne, nt))
-    taus = np.ones((ne, nt))
-    for i, e in enumerate(els):
-        k = len(e[2].taus)
-        mods[i, :k], taus[i, :k] = e[2].moduli, e[2].taus
+    taus = np.ones((ne, nt))  # padding terms have zero modulus
+    for e, i in enumerate(col.layer):
+        k = len(pronys[i].taus)
+        mods[e, :k], taus[e, :k] = pronys[i].moduli, pronys[i].taus
     E = np.exp(-dt / taus)
     q = taus * (1 - E) / dt  # exact update for a strain linear over the step
     g = 1 - q
-    m_inf = np.array([e[2].e_inf for e in els])
+    m_inf = np.array([pronys[i].e_inf for i in col.layer])
     k_el = (m_inf + np.sum(mods * (1 - g), axis=1)) * area / h
-    c_el = np.array([e[3] for e in els]) * area / h
+    c_el = np.array([layers[i].viscosity for i in col.layer]) * area / h
     K = B.T @ (k_el[:, None] * B)
     C = B.T @ (c_el[:, None] * B)
     Keff_inv = np.linalg.inv(K + a0 * np.diag(M) + a1 * C)
@@ -452,22 +457,11 @@ def vibrating_mass(layers, area: float, plate_mass: float, elements_per_layer: i
     at f_hz for viscoelastic layers. Same lumped-mass column as ``simulate_plate``."""
     from scipy.linalg import eigh
 
-    h, rho, mod = [], [], []
-    for L in layers:
-        for _ in range(elements_per_layer):
-            h.append(L.thickness / elements_per_layer)
-            rho.append(L.density)
-            mod.append(L.modulus_at(f_hz) * L.constrained_factor)
-    h, rho, mod = map(np.asarray, (h, rho, mod))
-    ne = h.size
-    B = np.zeros((ne, ne))
-    B[np.arange(ne), np.arange(ne)] = 1.0
-    B[np.arange(ne - 1), np.arange(1, ne)] = -1.0
+    col = column(layers, area, plate_mass, elements_per_layer)
+    h, B, M = col.h, col.B, col.M
+    mod = np.array([layers[i].modulus_at(f_hz) * layers[i].constrained_factor
+                    for i in col.layer])
     K = B.T @ ((mod * area / h)[:, None] * B)
-    m_el = 0.5 * rho * h * area
-    M = m_el.copy()
-    M[1:] += m_el[:-1]
-    M[0] += plate_mass
     if np.all(M[1:] == 0):  # massless layer: one mass on one spring
         return float(M[0])
     live = M > 0

@@ -127,29 +127,21 @@ def plate_column_ivp(layers, area: float, plate_mass: float, force: float, durat
     """The RPAP column of ``pavement.simulate_plate`` as a first-order ODE solved by scipy's
     Radau at tight tolerance: state [u, v, α] with M v̇ = F - Bᵀ A σ, u̇ = v,
     τ_i α̇_i = ε - α_i, σ = M_∞ ε + Σ M_i (ε - α_i) + η ε̇, ε = B u / h. Plain and slow: the
-    independent yardstick of the Newmark / exact-recursion column. Massless nodes are not
+    independent yardstick of the Newmark / exact-recursion column (same discretisation,
+    ``pavement.column``; another integrator). Massless nodes are not
     supported here (every node needs mass). Returns the plate displacement at t_eval [m]."""
     from scipy.integrate import solve_ivp
 
-    h, rho, mods, taus, m_inf, eta = [], [], [], [], [], []
-    for L in layers:
-        mp = L.constrained_prony()
-        for _ in range(elements_per_layer):
-            h.append(L.thickness / elements_per_layer)
-            rho.append(L.density)
-            mods.append(mp.moduli)
-            taus.append(mp.taus)
-            m_inf.append(mp.e_inf)
-            eta.append(L.viscosity)
-    ne = len(h)
-    h = np.asarray(h)
-    B = np.zeros((ne, ne))
-    B[np.arange(ne), np.arange(ne)] = 1.0
-    B[np.arange(ne - 1), np.arange(1, ne)] = -1.0
-    m_el = 0.5 * np.asarray(rho) * h * area
-    M = m_el.copy()
-    M[1:] += m_el[:-1]
-    M[0] += plate_mass
+    from .pavement import column
+
+    col = column(layers, area, plate_mass, elements_per_layer)
+    h, B, M = col.h, col.B, col.M
+    ne = h.size
+    pronys = [L.constrained_prony() for L in layers]
+    mods = [pronys[i].moduli for i in col.layer]
+    taus = [pronys[i].taus for i in col.layer]
+    m_inf = [pronys[i].e_inf for i in col.layer]
+    eta = [layers[i].viscosity for i in col.layer]
     if np.any(M <= 0):
         raise ValueError("plate_column_ivp needs mass at every node")
     # linear system z' = J z + g(t): assemble J once
