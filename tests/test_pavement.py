@@ -15,7 +15,7 @@ from vpbi_cli.core.pavement import (Layer, Prony, check_dma, coefficients_from_d
 runner = CliRunner()
 
 # a known Prony series: 8 terms one decade apart, a bell-shaped spectrum around τ = 3 ms,
-# E(0) ≈ 7.6 GPa, E_∞ = 50 MPa (the shape of an asphalt mixture at 20 °C)
+# E(0) ≈ 7.5 GPa, E_∞ = 50 MPa (the shape of an asphalt mixture at 20 °C)
 TAUS = 10.0 ** np.arange(-6, 2.0)
 MODS = 2e9 * np.exp(-0.5 * ((np.log10(TAUS) + 2.5) / 1.5) ** 2)
 KNOWN = Prony(5e7, tuple(MODS), tuple(TAUS))
@@ -32,9 +32,9 @@ def test_kelvin_voigt_layer_gives_back_its_coefficients():
     # a massless Kelvin-Voigt layer under the plate is exactly m ÿ + C_p A ẏ + K_p A y = F:
     # K_p = M / h with M = E (1 - ν) / ((1 + ν)(1 - 2ν)), C_p = η / h
     E, nu, h, eta = 1.2e9, 0.35, 0.10, 6.4e4
-    M = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))  # 2.596e9 Pa
+    M = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))  # 1.926e9 Pa
     res = rpap([Layer(h, nu, 0.0, E, eta)], 0.2, 0.2, 15.7)
-    assert res.stiffness == pytest.approx(M / h, rel=1e-2)  # 2.596e10 N/m^3
+    assert res.stiffness == pytest.approx(M / h, rel=1e-2)  # 1.926e10 N/m^3
     assert res.damping == pytest.approx(eta / h, rel=1e-2)  # 6.4e5 N s/m^3
     # and the damping ratio of the plate: ζ = C / (2 √(K m)) with C = C_p A, K = K_p A
     zeta = eta / h * 0.04 / (2 * np.sqrt(M / h * 0.04 * 15.7))
