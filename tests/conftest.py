@@ -30,3 +30,16 @@ def qcar(**kw):
                 contact_width=0.2, contact_mass=9.6)
     args.update(kw)
     return quarter_car(**args)
+
+
+class Interrupt(Exception):
+    """Raised by ``interrupt_after`` to stop a run part-way (resume tests)."""
+
+
+def interrupt_after(n_batches: int):
+    """A run_plan progress callback that interrupts the run once n batches are done."""
+    def progress(done, total):
+        if done >= n_batches:
+            raise Interrupt
+
+    return progress

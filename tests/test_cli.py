@@ -1,7 +1,6 @@
 """The vpbi command end to end: shipped cases, results contract, bad input, resume."""
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +8,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
+
+from conftest import Interrupt, interrupt_after
 
 from vpbi_cli.case import load_case
 from vpbi_cli.cli import app
@@ -132,16 +133,9 @@ def test_resume_after_interruption_has_no_lost_or_duplicate_rows(tmp_path):
     ref = tmp_path / "ref"
     assert invoke("run", p, "--out", ref, "-q", "--batch-size", "2").exit_code == 0
 
-    class Interrupt(Exception):
-        pass
-
-    def stop_after_two(done, total):
-        if done == 2:
-            raise Interrupt
-
     out = tmp_path / "o"
     with pytest.raises(Interrupt):
-        run_plan(make_plan(load_case(p)), out, batch_size=2, progress=stop_after_two)
+        run_plan(make_plan(load_case(p)), out, batch_size=2, progress=interrupt_after(2))
     assert not (out / "summary.parquet").exists()
     man = json.loads((out / "manifest.json").read_text())
     assert man["batches_done"] == [0, 1] and man["status"] == "running"

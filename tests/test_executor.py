@@ -12,6 +12,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from conftest import Interrupt, interrupt_after
+
 from vpbi_cli.case import load_case
 from vpbi_cli.cli import app
 from vpbi_cli.executor import run_plan
@@ -128,17 +130,10 @@ def test_dask_run_resumes_like_a_local_one(tmp_path):
     pytest.importorskip("distributed")
     p = write(tmp_path, SLOW)
 
-    class Interrupt(Exception):
-        pass
-
-    def stop_after_three(done, total):
-        if done == 3:
-            raise Interrupt
-
     out = tmp_path / "o"
     with pytest.raises(Interrupt):
         run_plan(make_plan(load_case(p)), out, batch_size=2, workers=2,
-                 progress=stop_after_three, executor="dask")
+                 progress=interrupt_after(3), executor="dask")
     man = json.loads((out / "manifest.json").read_text())
     assert man["status"] == "running" and len(man["batches_done"]) == 3
     r = invoke("run", p, "--out", out, "--resume", "--json", "-q", "--batch-size", "2",
@@ -249,13 +244,8 @@ def test_existing_scheduler_by_address(tmp_path):
 def test_resume_with_another_batch_size_is_refused(tmp_path):
     p = write(tmp_path, CASE.format(histories="false"))
 
-    class Interrupt(Exception):
-        pass
-
-    def stop(done, total):
-        raise Interrupt
-
     with pytest.raises(Interrupt):
-        run_plan(make_plan(load_case(p)), tmp_path / "o", batch_size=4, progress=stop)
+        run_plan(make_plan(load_case(p)), tmp_path / "o", batch_size=4,
+                 progress=interrupt_after(1))
     r = invoke("run", p, "--out", tmp_path / "o", "--resume", "--batch-size", "8")
     assert r.exit_code == 2 and "started with 4" in r.stderr

@@ -104,6 +104,19 @@ def history_plot(path, response, curves, axis, axis_unit="-"):
     plt.close(fig)
 
 
+def _finish(fig, ax, path, xlabel, ylabel, title="", grid_which="major"):
+    """Labels, grid, legend and an optional small title; save and close."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which=grid_which)
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def decay_plot(path, t, y, decay, pulse_end, title=""):
     """RPAP plate displacement after the impact, with the fitted centre line and envelope."""
     fig, ax = plt.subplots(figsize=(6.5, 4.0))
@@ -117,15 +130,7 @@ def decay_plot(path, t, y, decay, pulse_end, title=""):
     ax.plot(1e3 * tw, decay.model(tw) * 1e6, ":", color="C0", lw=1.0,
             label=f"fitted decay (f_d = {decay.omega_d / (2 * np.pi):.4g} Hz)")
     ax.axvspan(0, 1e3 * pulse_end, color="0.9", label="half-sine pulse")
-    ax.set_xlabel("time t [ms]")
-    ax.set_ylabel("plate displacement [µm] (down +)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _finish(fig, ax, path, "time t [ms]", "plate displacement [µm] (down +)", title)
 
 
 def master_curve_plot(path, f, E, master, prony, loss=None, title=""):
@@ -140,12 +145,4 @@ def master_curve_plot(path, f, E, master, prony, loss=None, title=""):
     if loss is not None:
         ax.loglog(f, np.asarray(loss) / 1e6, "s", color="0.5", ms=4, label="DMA loss modulus E''")
         ax.loglog(fs, prony.loss(fs) / 1e6, ":", color="C2", label="Prony E''")
-    ax.set_xlabel("frequency f [Hz]")
-    ax.set_ylabel("modulus [MPa]")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="best")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _finish(fig, ax, path, "frequency f [Hz]", "modulus [MPa]", title, grid_which="both")
