@@ -249,3 +249,12 @@ def test_resume_with_another_batch_size_is_refused(tmp_path):
                  progress=interrupt_after(1))
     r = invoke("run", p, "--out", tmp_path / "o", "--resume", "--batch-size", "8")
     assert r.exit_code == 2 and "started with 4" in r.stderr
+
+
+def test_dask_executor_without_dask_installed_says_how_to_get_it(tmp_path, monkeypatch):
+    # a plain `pip install vpbi` has no Dask: the run stops before writing, exit 2
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import now raises ImportError
+    p = write(tmp_path, CASE.format(histories="false"))
+    r = invoke("run", p, "--out", tmp_path / "o", "--executor", "dask", "-q")
+    assert r.exit_code == 2 and "pip install 'vpbi[dask]'" in r.stderr
+    assert not (tmp_path / "o").exists()  # checked before the results folder is made

@@ -95,14 +95,19 @@ def _local(tasks, workers, record):
             record(run_batch(t))
 
 
-def _dask(tasks, workers, scheduler, record):
+def _require_dask():
     try:
-        import logging
-
-        from distributed import Client, LocalCluster, as_completed
+        import distributed  # noqa: F401
     except ImportError:
         raise CaseError("--executor dask needs Dask distributed, which is not installed: "
                         "pip install 'vpbi[dask]'") from None
+
+
+def _dask(tasks, workers, scheduler, record):
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+
     cluster = client = None
     try:
         try:
@@ -150,6 +155,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
         raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
         raise CaseError("--scheduler needs --executor dask")
+    if executor == "dask":
+        _require_dask()  # before anything is written
     t0 = time.time()
     out_dir = Path(out_dir)
     loaded = plan.loaded
