@@ -162,6 +162,7 @@ def test_unreachable_scheduler_is_exit_2(tmp_path):
     r = invoke("run", p, "--out", tmp_path / "o", "--executor", "dask", "--scheduler",
                "tcp://127.0.0.1:9")
     assert r.exit_code == 2 and "cannot reach the Dask scheduler" in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing written before the cluster is reached
 
 
 def test_dry_run_reports_and_writes_nothing(tmp_path):

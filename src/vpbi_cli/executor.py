@@ -15,6 +15,7 @@ merge streams the parts row group by row group.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import os
@@ -95,42 +96,47 @@ def _local(tasks, workers, record):
             record(run_batch(t))
 
 
-def _require_dask():
+@contextlib.contextmanager
+def _dask_client(workers: int, scheduler: str | None):
+    """A client of the given scheduler, or of a LocalCluster of ``workers`` processes;
+    opened before anything is written, so a missing Dask or an unreachable scheduler
+    leaves no results folder behind."""
     try:
-        import distributed  # noqa: F401
+        import logging
+
+        from distributed import Client, LocalCluster
     except ImportError:
         raise CaseError("--executor dask needs Dask distributed, which is not installed: "
                         "pip install 'vpbi[dask]'") from None
-
-
-def _dask(tasks, workers, scheduler, record):
-    import logging
-
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = client = None
+    cluster = None
     try:
-        try:
-            if scheduler:
-                client = Client(scheduler, timeout="20s")
-            else:
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       silence_logs=logging.ERROR)
-                client = Client(cluster)
-        except OSError as exc:
-            raise CaseError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: "
-                            f"{exc}") from None
-        tag = uuid.uuid4().hex[:8]
-        futs = [client.submit(run_batch, t, key=f"vpbi-{tag}-batch-{t.batch}", pure=False,
-                              retries=1) for t in tasks]
-        for fut in as_completed(futs):
-            record(fut.result())
-    finally:
-        if client is not None:
-            client.close()
+        if scheduler:
+            client = Client(scheduler, timeout="20s")
+        else:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+    except OSError as exc:
         if cluster is not None:
             cluster.close()
+        raise CaseError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: "
+                        f"{exc}") from None
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _dask(client, tasks, record):
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:8]
+    futs = [client.submit(run_batch, t, key=f"vpbi-{tag}-batch-{t.batch}", pure=False,
+                          retries=1) for t in tasks]
+    for fut in as_completed(futs):
+        record(fut.result())
 
 
 # ------------------------------------------------------------------------- running
@@ -149,16 +155,23 @@ class RunOutcome:
 
 def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1,
              batch_size=256, progress=None, executor="local", scheduler=None) -> RunOutcome:
-    import tomli_w
-
     if executor not in EXECUTORS:
         raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
         raise CaseError("--scheduler needs --executor dask")
-    if executor == "dask":
-        _require_dask()  # before anything is written
+    # folder errors first (no cluster started for them), then the cluster, then writing
+    ResultStore(Path(out_dir)).check(overwrite, resume, resolved_case_dict(plan.loaded))
+    opened = (_dask_client(workers, scheduler) if executor == "dask"
+              else contextlib.nullcontext())
+    with opened as client:
+        return _run(plan, Path(out_dir), overwrite, resume, workers, batch_size, progress,
+                    executor, client)
+
+
+def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, executor, client):
+    import tomli_w
+
     t0 = time.time()
-    out_dir = Path(out_dir)
     loaded = plan.loaded
     resolved = resolved_case_dict(loaded)
     store = ResultStore(out_dir)
@@ -207,8 +220,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
             progress(len(done), n_batches)
 
     t_solve = time.time()
-    if executor == "dask":
-        _dask(tasks, workers, scheduler, record)
+    if client is not None:
+        _dask(client, tasks, record)
     else:
         _local(tasks, workers, record)
     t_solved = time.time()

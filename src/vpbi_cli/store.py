@@ -95,24 +95,34 @@ class ResultStore:
         return self.root.exists() and any(
             (self.root / n).exists() for n in (MANIFEST, SUMMARY, HISTORIES, PARTS))
 
-    def prepare(self, overwrite: bool, resume: bool, case_sha: str, resolved: dict) -> dict:
-        """Create or reopen the folder; returns the manifest to continue from ({} if new)."""
+    def check(self, overwrite: bool, resume: bool, resolved: dict) -> dict | None:
+        """Raise CaseError if the folder cannot be used as asked; writes nothing. Returns
+        the manifest to continue from when resuming, else None."""
         if resume and overwrite:
             raise CaseError("--resume and --overwrite cannot be used together")
+        if not self.exists():
+            return None
+        if resume:
+            man = self.read_manifest()
+            if man is None:
+                raise CaseError(f"{self.root}: cannot resume: no {MANIFEST} found")
+            if man.get("resolved_case") != json.loads(json.dumps(resolved, default=str)):
+                raise CaseError(f"{self.root}: cannot resume: the results were made from "
+                                f"a different case (hash {man.get('case_sha256', '?')[:12]}"
+                                f"); use --overwrite or another --out")
+            return man
+        if not overwrite:
+            raise CaseError(f"{self.root}: results already exist; use --resume to finish "
+                            f"an interrupted run, --overwrite to replace them, or --out")
+        return None
+
+    def prepare(self, overwrite: bool, resume: bool, case_sha: str, resolved: dict) -> dict:
+        """Create or reopen the folder; returns the manifest to continue from ({} if new)."""
+        man = self.check(overwrite, resume, resolved)
+        if man is not None:
+            return man
         if self.exists():
-            if resume:
-                man = self.read_manifest()
-                if man is None:
-                    raise CaseError(f"{self.root}: cannot resume: no {MANIFEST} found")
-                if man.get("resolved_case") != json.loads(json.dumps(resolved, default=str)):
-                    raise CaseError(f"{self.root}: cannot resume: the results were made from "
-                                    f"a different case (hash {man.get('case_sha256', '?')[:12]}"
-                                    f"); use --overwrite or another --out")
-                return man
-            if not overwrite:
-                raise CaseError(f"{self.root}: results already exist; use --resume to finish "
-                                f"an interrupted run, --overwrite to replace them, or --out")
-            self._clear()
+            self._clear()  # check() allowed it: --overwrite
         self.root.mkdir(parents=True, exist_ok=True)
         self.parts.mkdir(exist_ok=True)
         return {}
