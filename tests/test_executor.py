@@ -150,7 +150,7 @@ def test_dask_run_resumes_like_a_local_one(tmp_path):
 def test_bad_executor_options_are_exit_2(tmp_path):
     p = write(tmp_path, CASE.format(histories="false"))
     r = invoke("run", p, "--out", tmp_path / "o", "--executor", "spark")
-    assert r.exit_code == 2 and "--executor spark: allowed: local, dask" in r.stderr
+    assert r.exit_code == 2 and "'spark' is not one of 'local', 'dask'" in r.stderr
     r = invoke("run", p, "--out", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1")
     assert r.exit_code == 2 and "--scheduler needs --executor dask" in r.stderr
     assert not (tmp_path / "o" / "summary.parquet").exists()

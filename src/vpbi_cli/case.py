@@ -15,11 +15,16 @@ from __future__ import annotations
 import copy
 import hashlib
 import math
+import os
+import stat
 import sys
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
+                      model_validator)
+
+from .core.roughness import road_period, road_samples
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -32,16 +37,43 @@ class CaseError(Exception):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    # strict: no bool read as a number (speed_kmh = true), no string read as a bool
+    # (histories = "off"); allow_inf_nan=False: inf and nan fail every numeric key
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, strict=True,
+                              allow_inf_nan=False)
 
 
-Positive = Field(gt=0)
+NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"
+
+# bounds that keep one scenario's set-up small (no multi-GiB eigen-problem or road)
+MAX_SPEED = 1000.0  # m/s; above 200 km/h is only a plausibility warning
+MAX_PARTS = 50  # bodies, axles, hinges, layers, traffic entries
+MAX_SPANS = 100
+MAX_FE_ELEMENTS = 2000
+MAX_ROAD_SAMPLES = 2**23  # one generated road period (64 MiB of float64)
+MAX_CASE_BYTES = 10 * 2**20
+
+
+def check_study_name(name: str) -> str:
+    """A results folder name: one path component of letters, digits, '_', '.', '-', not
+    starting with '.' (so never '.', '..' or a hidden folder), at most 100 characters."""
+    import re
+
+    if not re.fullmatch(NAME_PATTERN, name):
+        raise ValueError(f"{name!r} is not a usable folder name; allowed: 1-100 letters, "
+                         f"digits, '_', '.' or '-', not starting with '.' or '-'")
+    return name
 
 
 class StudyCfg(_Model):
-    name: str = Field(default="study", pattern=r"^[A-Za-z0-9_.-]+$",
-                      description="study name; results go to results/<name>/")
-    description: str = ""
+    name: str = Field(default="study", description="study name; results go to "
+                      "results/<name>/ (letters, digits, _ . -; not starting with . or -)")
+    description: str = Field(default="", max_length=10000)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v):
+        return check_study_name(v)
 
 
 VehicleModel = Literal["moving_force", "moving_mass", "sprung_mass", "quarter_car", "planar"]
@@ -92,8 +124,9 @@ class VehicleCfg(_Model):
                     "(seed 003 Table 2) or quarter_truck (seed 004 Table 3, the quarter_car "
                     "defaults); the first three are planar multi-axle models whose values "
                     "bodies / axles / hinges entries and the axle keys below override")
-    speed: Optional[float] = Field(default=None, gt=0, description="m/s")
-    speed_kmh: Optional[float] = Field(default=None, gt=0, description="km/h")
+    speed: Optional[float] = Field(default=None, gt=0, le=MAX_SPEED, description="m/s")
+    speed_kmh: Optional[float] = Field(default=None, gt=0, le=MAX_SPEED * 3.6,
+                                       description="km/h")
     body_mass: Optional[float] = Field(
         default=None, gt=0,
         description="kg; sprung mass (quarter_car, sprung_mass) or total mass (moving_*); "
@@ -104,12 +137,12 @@ class VehicleCfg(_Model):
     tire_stiffness: float = Field(default=3.0e6, gt=0, description="N/m")
     tire_damping: float = Field(default=0.0, ge=0, description="N s/m")
     bodies: Optional[list[BodyCfg]] = Field(
-        default=None, description="planar vehicle bodies; with a preset, entry i overrides "
+        default=None, max_length=MAX_PARTS, description="planar vehicle bodies; with a preset, entry i overrides "
                                   "body i (missing keys keep the preset's)")
     axles: Optional[list[AxleCfg]] = Field(
-        default=None, description="planar vehicle axles, front to back; with a preset, entry "
+        default=None, max_length=MAX_PARTS, description="planar vehicle axles, front to back; with a preset, entry "
                                   "i overrides axle i")
-    hinges: Optional[list[HingeCfg]] = Field(default=None,
+    hinges: Optional[list[HingeCfg]] = Field(default=None, max_length=MAX_PARTS,
                                              description="planar vehicle hinges")
 
     @model_validator(mode="after")
@@ -203,7 +236,7 @@ class LayerCfg(_Model):
     """An asphalt layer under the tyre (seed 001 Table 1: SMA-13 0.04 m, 1400 MPa, ν 0.35,
     2400 kg/m³ over AC-20 0.06 m, 1200 MPa, ν 0.20, 2300 kg/m³)."""
 
-    thickness: float = Field(gt=0, description="m")
+    thickness: float = Field(gt=0, le=5.0, description="m")
     poisson: float = Field(default=0.35, gt=-1, lt=0.5, description="-")
     density: float = Field(default=2400.0, ge=0, description="kg/m^3")
     elastic_modulus: Optional[float] = Field(default=None, gt=0,
@@ -233,7 +266,8 @@ class LayerCfg(_Model):
 class MaterialCfg(_Model):
     """[pavement.material]: K_p and C_p derived by the RPAP method (seed 000)."""
 
-    layers: list[LayerCfg] = Field(min_length=1, description="top layer first")
+    layers: list[LayerCfg] = Field(min_length=1, max_length=MAX_PARTS,
+                                   description="top layer first")
     plate_mass: Optional[float] = Field(
         default=None, gt=0, description="kg; default a 20 mm steel plate the size of the "
                                         "contact patch (7850 kg/m^3)")
@@ -292,10 +326,10 @@ class PavementCfg(_Model):
 class BridgeCfg(_Model):
     span: float = Field(default=25.0, gt=0, description="m")
     spans: Optional[list[float]] = Field(
-        default=None, description="m; continuous beam over these spans (FE modes); "
+        default=None, max_length=MAX_SPANS, description="m; continuous beam over these spans (FE modes); "
                                   "replaces span")
     support_stiffness: Optional[list[float]] = Field(
-        default=None, description="N/m; elastic intermediate supports (one per support)")
+        default=None, max_length=MAX_SPANS, description="N/m; elastic intermediate supports (one per support)")
     elements_per_span: int = Field(default=24, ge=4, le=400,
                                    description="FE elements per span (continuous beams)")
     flexural_rigidity: Optional[float] = Field(default=None, gt=0,
@@ -311,6 +345,12 @@ class BridgeCfg(_Model):
         if self.spans is not None:
             if not self.spans or min(self.spans) <= 0:
                 raise ValueError("spans must be a non-empty list of positive lengths")
+            n_el = len(self.spans) * self.elements_per_span
+            if n_el > MAX_FE_ELEMENTS:
+                raise ValueError(f"{len(self.spans)} spans x elements_per_span "
+                                 f"{self.elements_per_span} = {n_el} finite elements; allowed: "
+                                 f"at most {MAX_FE_ELEMENTS} (the modes come from a dense "
+                                 f"eigen-solve)")
             if self.support_stiffness is not None and (
                     len(self.support_stiffness) != len(self.spans) - 1
                     or min(self.support_stiffness, default=1) <= 0):
@@ -343,7 +383,7 @@ class RoughnessCfg(_Model):
                                    description="smooth, or ISO 8608 class A..H")
     profile_file: Optional[str] = Field(
         default=None, description="CSV of x [m], elevation [m, up +]; relative to the case")
-    seed: int = Field(default=1, ge=0)
+    seed: int = Field(default=1, ge=0, le=2**63 - 1)
     realizations: int = Field(default=1, ge=1, le=100000)
     n_min: float = Field(default=0.01, gt=0, description="cycle/m")
     n_max: float = Field(default=10.0, gt=0, description="cycle/m")
@@ -352,6 +392,12 @@ class RoughnessCfg(_Model):
     def _band(self):
         if self.n_min >= self.n_max:
             raise ValueError(f"n_min ({self.n_min}) must be below n_max ({self.n_max})")
+        n = road_samples(self.n_min, self.n_max)
+        if n > MAX_ROAD_SAMPLES:
+            raise ValueError(f"n_min = {self.n_min:g}, n_max = {self.n_max:g} cycle/m need "
+                             f"{n:,} samples per road period ({road_period(self.n_min):g} m "
+                             f"at {1 / (16 * self.n_max):.3g} m); allowed: at most "
+                             f"{MAX_ROAD_SAMPLES:,} (raise n_min or lower n_max)")
         if self.profile_file is not None and self.class_ != "smooth":
             raise ValueError("give either class or profile_file, not both")
         return self
@@ -361,15 +407,17 @@ class SolverCfg(_Model):
     dt: float = Field(default=0.001, gt=0, description="s")
     newmark_gamma: float = Field(default=0.5, ge=0.5, le=1.0)
     newmark_beta: float = Field(default=0.25, ge=0.0, le=0.5)
-    approach_length: float = Field(default=0.0, ge=0, description="m of road before the deck")
-    free_vibration: float = Field(default=0.0, ge=0, description="s after the vehicle leaves")
+    approach_length: float = Field(default=0.0, ge=0, le=1e5,
+                                   description="m of road before the deck")
+    free_vibration: float = Field(default=0.0, ge=0, le=1e5,
+                                  description="s after the vehicle leaves")
 
 
 class OutputCfg(_Model):
     histories: bool = True
-    decimate: int = Field(default=1, ge=1)
+    decimate: int = Field(default=1, ge=1, le=10**9)
     points: Optional[list[float]] = Field(
-        default=None, description="m from the x = 0 support: extra output points, reported "
+        default=None, max_length=100, description="m from the x = 0 support: extra output points, reported "
                                   "as max_x<pos>_displacement / _acceleration (e.g. x12p5)")
 
 
@@ -382,7 +430,7 @@ class Case(_Model):
     solver: SolverCfg = SolverCfg()
     output: OutputCfg = OutputCfg()
     traffic: Optional[list[TrafficCfg]] = Field(
-        default=None, description="several vehicles in one scenario (replaces [vehicle]); "
+        default=None, max_length=MAX_PARTS, description="several vehicles in one scenario (replaces [vehicle]); "
                                   "sweep their keys as \"traffic[0].speed_kmh\" (0-based)")
     sweep: dict[str, Union[list, dict, str]] = Field(
         default_factory=dict,
@@ -421,100 +469,184 @@ def _allowed_keys(model_cls, loc) -> list[str]:
     return [f.alias or n for n, f in cls.model_fields.items()]
 
 
-def format_validation_error(path: str, err: ValidationError, model_cls=None) -> str:
+def format_validation_error(path: str, err: ValidationError, model_cls=None,
+                            overrides: dict | None = None) -> str:
+    """One line per error: 'FILE: key.path: what is wrong (got ...)'. An error at a key given
+    by --set is blamed on the option ('--set bridge.spam=1: ...'), not on the file."""
     model_cls = model_cls or Case
     lines = []
     for e in err.errors():
         loc = _fmt_loc(e["loc"])
+        where = f"{path}: {loc or '(top level)'}"
+        for key, item in (overrides or {}).items():
+            if loc == key or loc.startswith(key + ".") or loc.startswith(key + "["):
+                where = f"--set {item}: {loc}"
+                break
         if e["type"] == "extra_forbidden":
             allowed = _allowed_keys(model_cls, e["loc"])
-            lines.append(f"{path}: {loc}: unknown key; allowed here: {', '.join(allowed)}")
+            lines.append(f"{where}: unknown key; allowed here: {', '.join(allowed)}")
         elif e["type"] == "missing":
-            lines.append(f"{path}: {loc}: required key is missing")
+            lines.append(f"{where}: required key is missing")
         else:
             msg = e["msg"].removeprefix("Value error, ")
             got = e.get("input")
-            got_s = f" (got {got!r})" if got is not None and not isinstance(got, dict) else ""
-            lines.append(f"{path}: {loc or '(top level)'}: {msg}{got_s}")
+            got_s = ""
+            if got is not None and not isinstance(got, dict):
+                got_s = f" (got {_short_repr(got)})"
+            lines.append(f"{where}: {msg}{got_s}")
     return "\n".join(lines)
+
+
+def _short_repr(x, limit: int = 80) -> str:
+    try:
+        text = repr(x)
+    except ValueError:  # an int too long to print
+        return f"<{type(x).__name__}>"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def parse_value(text: str):
     """A --set value: a TOML value if it parses as one, else a bare string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError):
+        # ValueError: an integer beyond Python's digit limit; nothing meant as a number
         return text
 
 
-def apply_overrides(raw: dict, overrides: list[str], path: str) -> dict:
+def apply_overrides(raw: dict, overrides: list[str], path: str) -> tuple[dict, dict]:
+    """(raw with the --set values, {dotted key: 'KEY=VALUE' as given})."""
     raw = copy.deepcopy(raw)
+    given = {}
     for item in overrides or []:
         if "=" not in item:
             raise CaseError(f"--set {item!r}: expected KEY=VALUE, e.g. --set bridge.span=30")
         key, val = item.split("=", 1)
-        parts = key.strip().split(".")
+        parts = [p.strip() for p in key.strip().split(".")]
         if parts[0] == "sweep" and len(parts) > 1:
             parts = ["sweep", ".".join(parts[1:])]
+        if not all(parts) or len(item) > 10000:
+            raise CaseError(f"--set {_short_repr(item)}: expected KEY=VALUE with a dotted "
+                            f"key such as bridge.span")
         node = raw
-        for p in parts[:-1]:
+        for i, p in enumerate(parts[:-1]):
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
-                raise CaseError(f"{path}: --set {key}: {p} is not a section")
+                raise CaseError(f"--set {item}: {'.'.join(parts[:i + 1])} is not a section "
+                                f"(a table) in {path}")
         node[parts[-1]] = parse_value(val.strip())
-    return raw
+        given[".".join(parts)] = item
+    return raw, given
+
+
+def read_user_file(path: Path, what: str, max_bytes: int, where: str = "") -> bytes:
+    """The bytes of a user's input file. Refuses what is not a regular file (a folder,
+    /dev/zero, a FIFO that would block) and files over ``max_bytes``, with CaseError."""
+    path = Path(path)
+    lead = f"{where}: " if where else ""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise CaseError(f"{lead}{path}: {what} not found") from None
+    except (OSError, ValueError) as exc:
+        raise CaseError(f"{lead}{path}: cannot read {what}: {exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise CaseError(f"{lead}{path}: {what} is {kind}; expected a regular file")
+    if st.st_size > max_bytes:
+        raise CaseError(f"{lead}{path}: {what} is {st.st_size / 2**20:.1f} MiB; allowed: at "
+                        f"most {max_bytes / 2**20:.0f} MiB")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise CaseError(f"{lead}{path}: cannot read {what}: {exc.strerror or exc}") from None
+    if len(data) > max_bytes:
+        raise CaseError(f"{lead}{path}: {what} is larger than {max_bytes / 2**20:.0f} MiB")
+    return data
 
 
 def read_toml(path: Path) -> tuple[dict, bytes]:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise CaseError(f"{path}: case file not found") from None
-    except OSError as exc:
-        raise CaseError(f"{path}: cannot read case file: {exc.strerror}") from None
+    data = read_user_file(path, "case file", MAX_CASE_BYTES)
     try:
         return tomllib.loads(data.decode("utf-8")), data
     except UnicodeDecodeError:
         raise CaseError(f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{path}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise CaseError(f"{path}: malformed TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer beyond Python's digit limit
+        raise CaseError(f"{path}: cannot read a value: {exc}") from None
 
 
 class LoadedCase:
-    """A validated case with where it came from (path, SHA-256 of the file bytes)."""
+    """A validated case with where it came from (path, SHA-256 of the file bytes) and notes
+    for the user (warnings) made while loading it."""
 
-    def __init__(self, case: Case, path: Path, sha256: str, raw: dict):
+    def __init__(self, case: Case, path: Path, sha256: str, raw: dict,
+                 notes: list | None = None):
         self.case = case
         self.path = path
         self.sha256 = sha256
         self.raw = raw
+        self.notes = list(notes or [])
 
     @property
     def base_dir(self) -> Path:
         return self.path.parent
 
 
-def validate_dict(raw: dict, path: str) -> Case:
+def validate_dict(raw: dict, path: str, overrides: dict | None = None) -> Case:
     try:
         return Case.model_validate(raw)
     except ValidationError as err:
-        raise CaseError(format_validation_error(path, err)) from None
+        raise CaseError(format_validation_error(path, err, overrides=overrides)) from None
+    except RecursionError:
+        raise CaseError(f"{path}: values nested too deeply") from None
 
 
 def load_case(path, overrides: list[str] | None = None) -> LoadedCase:
     path = Path(path)
     raw, data = read_toml(path)
-    raw = apply_overrides(raw, overrides or [], str(path))
-    if "study" not in raw or "name" not in raw.get("study", {}):
-        raw.setdefault("study", {})
-        if isinstance(raw["study"], dict):
-            raw["study"].setdefault("name", _safe_name(path.stem))
-    case = validate_dict(raw, str(path))
-    return LoadedCase(case, path, hashlib.sha256(data).hexdigest(), raw)
+    raw, given = apply_overrides(raw, overrides or [], str(path))
+    notes = _overrides_replace_axes(raw, given)
+    study = raw.setdefault("study", {})
+    if isinstance(study, dict) and "name" not in study:
+        study["name"] = _safe_name(path.stem)
+    case = validate_dict(raw, str(path), given)
+    return LoadedCase(case, path, hashlib.sha256(data).hexdigest(), raw, notes)
+
+
+def _overrides_replace_axes(raw: dict, given: dict) -> list[str]:
+    """--set KEY=V on a key that [sweep] also sets: the override wins and the axis is
+    dropped (a note says so); an axis that sets several keys (contact_patch) is exit 2."""
+    from .grid import SHORTHANDS
+
+    sweep = raw.get("sweep")
+    if not isinstance(sweep, dict):
+        return []
+    notes = []
+    for key, item in given.items():
+        if key.startswith("sweep."):
+            continue
+        for axis in list(sweep):
+            paths = SHORTHANDS.get(axis, (axis,))
+            if key not in paths:
+                continue
+            if len(paths) > 1:
+                raise CaseError(f"--set {item}: {key} is swept together with "
+                                f"{', '.join(p for p in paths if p != key)} by sweep.{axis}; "
+                                f"change the axis instead: --set 'sweep.{axis}=[[...]]'")
+            del sweep[axis]
+            notes.append(f"--set {item} replaces the axis sweep.{axis} (runs {key} at the "
+                         f"given value only)")
+    return notes
 
 
 def _safe_name(stem: str) -> str:
-    out = "".join(c if (c.isalnum() or c in "_.-") else "_" for c in stem)
+    out = "".join(c if (c.isalnum() or c in "_.-") else "_" for c in stem)[:100]
+    out = out.lstrip(".-")
     return out or "study"
 
 

@@ -4,29 +4,94 @@ stdout; progress and warnings on stderr only."""
 
 from __future__ import annotations
 
+import enum
+import functools
 import json
 import os
 import sys
+import tempfile
+import time
+import traceback
 from pathlib import Path
 from typing import List, Optional
 
+import click
 import typer
 
 from . import __version__
 from .case import Case, CaseError, load_case
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode=None,
+                  pretty_exceptions_enable=False,
                   help="Parametric studies of vehicle-pavement-bridge interaction (VPBI).")
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class ExecutorChoice(str, enum.Enum):
+    local = "local"
+    dask = "dask"
+
+
+class FormatChoice(str, enum.Enum):
+    md = "md"
+    html = "html"
 
 
 def _err(msg: str) -> None:
     typer.echo(f"error: {msg}", err=True)
 
 
-def _bad_input(exc: CaseError):
-    for line in str(exc).splitlines():
+def _bad_input(exc: CaseError, as_json: bool = False):
+    lines = str(exc).splitlines() or ["bad input"]
+    for line in lines:
         _err(line)
-    raise typer.Exit(2)
+    if as_json:
+        typer.echo(json.dumps({"error": "bad input", "exit_code": EXIT_BAD_INPUT,
+                               "messages": lines}))
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _internal_error(exc: BaseException, as_json: bool):
+    """Not the user's input: one line, the traceback in a log file, exit 3."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    log = Path(tempfile.gettempdir()) / f"vpbi-crash-{stamp}-{os.getpid()}.log"
+    try:
+        log.write_text(f"vpbi {__version__}\nargv: {sys.argv}\n\n"
+                       + "".join(traceback.format_exception(exc)))
+    except OSError:
+        log = None
+    first = (str(exc).splitlines() or [""])[0][:300]
+    _err(f"internal error ({type(exc).__name__}: {first}); this is a fault in vpbi, not in "
+         f"your input; details: {log or 'no log could be written'}")
+    if as_json:
+        typer.echo(json.dumps({"error": "internal error", "exit_code": EXIT_INTERNAL,
+                               "message": f"{type(exc).__name__}: {first}",
+                               "log": str(log) if log else None}))
+    raise typer.Exit(EXIT_INTERNAL)
+
+
+def _guarded(fn):
+    """Exit codes for every command: CaseError -> 2 with its message (and a JSON error
+    object with --json), any other exception -> 3 with a log file, never a traceback."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        as_json = bool(kwargs.get("as_json", False))
+        try:
+            return fn(*args, **kwargs)
+        except (typer.Exit, click.exceptions.Exit, click.exceptions.Abort,
+                click.ClickException):
+            raise
+        except CaseError as exc:
+            _bad_input(exc, as_json)
+        except KeyboardInterrupt:
+            _err("interrupted")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        except RecursionError:
+            _bad_input(CaseError("input nested too deeply"), as_json)
+        except Exception as exc:  # noqa: BLE001
+            _internal_error(exc, as_json)
+    return wrapper
 
 
 def _warn(lines, quiet: bool):
@@ -52,46 +117,57 @@ class _Progress:
 
 
 @app.command()
+@_guarded
 def run(
     case_file: Path = typer.Argument(..., help="case file (TOML)"),
     out: Optional[Path] = typer.Option(None, "--out", help="results folder "
-                                       "(default results/<study.name>)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace existing results"),
+                                       "(default results/<study.name>); a new or empty "
+                                       "folder, or one vpbi made"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace existing results "
+                                   "(only files vpbi wrote are removed)"),
     resume: bool = typer.Option(False, "--resume", help="finish an interrupted run"),
-    workers: int = typer.Option(1, "--workers", min=1, help="worker processes"),
-    batch_size: int = typer.Option(256, "--batch-size", min=1, help="scenarios per batch"),
-    set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.span=30"),
+    workers: int = typer.Option(1, "--workers", min=1, max=1024, help="worker processes "
+                                "(capped by the number of batches)"),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, max=10**7,
+                                             help="scenarios per batch (default 256; on "
+                                                  "--resume the run's own)"),
+    set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.span=30 "
+                                   "(on a swept key it replaces the axis)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress or warnings"),
-    as_json: bool = typer.Option(False, "--json", help="machine-readable summary on stdout"),
-    executor: str = typer.Option("local", "--executor", help="local (processes on this "
-                                 "machine) or dask (a Dask cluster; pip install "
-                                 "'vpbi[dask]')"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable summary (or error) "
+                                 "on stdout"),
+    executor: ExecutorChoice = typer.Option(
+        ExecutorChoice.local, "--executor", help="local (processes on this machine) or dask "
+        "(a Dask cluster; pip install 'vpbi[dask]')"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler "
                                             "address, tcp://HOST:PORT (default: a "
                                             "LocalCluster of --workers processes)"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="print grid size, batches and an "
-                                 "estimated time from a quick calibration; solve nothing"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="print grid size, batches, output "
+                                 "size and an estimated time from a quick calibration; "
+                                 "solve nothing"),
+    force: bool = typer.Option(False, "--force", help="accept work beyond the safety limits "
+                               "(grid size, time steps, history size)"),
 ):
     """Expand the sweep grid, solve every scenario, write Parquet results."""
-    from .executor import EXECUTORS, dry_run as plan_dry_run, run_plan
+    from .executor import dry_run as plan_dry_run, run_plan
     from .runner import make_plan
 
+    executor = executor.value
+    loaded = load_case(case_file, set_)
+    plan = make_plan(loaded, force)
+    _warn(plan.warnings, quiet)
+    out_dir = Path(out) if out is not None else Path("results") / loaded.case.study.name
+    if dry_run:
+        info = plan_dry_run(plan, batch_size or 256, workers, executor)
+        _print_dry_run({**info, **_output_estimate(plan)}, loaded, out_dir, executor, as_json)
+        return
+    show = (not quiet) and sys.stderr.isatty()
     try:
-        if executor not in EXECUTORS:
-            raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
-        loaded = load_case(case_file, set_)
-        plan = make_plan(loaded)
-        _warn(plan.warnings, quiet)
-        out_dir = out or Path("results") / loaded.case.study.name
-        if dry_run:
-            _print_dry_run(plan_dry_run(plan, batch_size, workers, executor), loaded, out_dir,
-                           executor, as_json)
-            return
-        show = (not quiet) and sys.stderr.isatty()
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
-                           _Progress(show), executor, scheduler)
-    except CaseError as exc:
-        _bad_input(exc)
+                           _Progress(show), executor, scheduler, force)
+    except KeyboardInterrupt:
+        _interrupted(case_file, out, out_dir, set_)
+    _warn(_result_warnings(outcome.out_dir), quiet)
     info = {
         "study": loaded.case.study.name,
         "out_dir": str(outcome.out_dir),
@@ -113,7 +189,59 @@ def run(
                    f"({outcome.n_failed} failed) in {outcome.wall_time:.1f} s -> {out_dir}")
         for f in outcome.failures[:10]:
             typer.echo(f"  case {f['case_id']}: {f['reason']}", err=True)
-    raise typer.Exit(1 if outcome.n_failed else 0)
+    raise typer.Exit(EXIT_FAILED if outcome.n_failed else EXIT_OK)
+
+
+def _interrupted(case_file, out, out_dir: Path, set_):
+    from .store import ResultStore
+
+    try:
+        man = ResultStore(out_dir).read_manifest() or {}
+    except CaseError:
+        man = {}
+    done, total = len(man.get("batches_done", [])), man.get("batches_total", "?")
+    cmd = " ".join(["vpbi run", str(case_file)] + [f"--set {s}" for s in set_]
+                   + ([f"--out {out}"] if out is not None else []) + ["--resume"])
+    _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the run "
+         f"with: {cmd}")
+    raise typer.Exit(EXIT_INTERRUPTED)
+
+
+PLAUSIBLE_MIN_DAF = 0.5
+
+
+def _result_warnings(out_dir: Path) -> list[str]:
+    """Plausibility of the results: a DAF below 0.5 is almost always a unit or model error
+    (the dynamic peak is then less than half the static deflection)."""
+    import pandas as pd
+
+    try:
+        s = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "daf"])
+    except (OSError, KeyError, ValueError):
+        return []
+    low = s[s["daf"] < PLAUSIBLE_MIN_DAF]
+    if low.empty:
+        return []
+    return [f"{out_dir}: daf below {PLAUSIBLE_MIN_DAF} in {len(low)} scenario(s) (case_id "
+            f"{', '.join(str(int(c)) for c in low['case_id'][:5])}"
+            f"{', ...' if len(low) > 5 else ''}; min {low['daf'].min():.3g}): check the "
+            f"bridge and vehicle keys (units: EI in N m², masses in kg, speed in m/s)"]
+
+
+def _output_estimate(plan) -> dict:
+    from .runner import HISTORY_ROW_MEMORY
+
+    return {"history_rows": plan.history_rows,
+            "estimated_history_bytes": plan.history_bytes,
+            "estimated_summary_bytes": plan.n_scenarios * 8 * 40,
+            "history_memory_per_scenario_bytes": plan.max_history_rows * HISTORY_ROW_MEMORY}
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
 
 
 def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bool):
@@ -134,30 +262,33 @@ def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bo
                f"steps in {cal['seconds']:.3f} s = {cal['steps_per_second']:.3g} steps/s")
     typer.echo(f"  estimated solve time: {est:.3g} s (~{info['estimated_scenarios_per_s']:.3g}"
                f" scenarios/s; file writing and worker start-up not included)")
+    typer.echo(f"  estimated output: summary about {_fmt_bytes(info['estimated_summary_bytes'])}"
+               f", histories {_fmt_bytes(info['estimated_history_bytes'])} uncompressed "
+               f"({info['history_rows']:,} rows)")
 
 
 @app.command()
+@_guarded
 def validate(
     case_file: Path = typer.Argument(..., help="case file (TOML)"),
     set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.span=30"),
     as_json: bool = typer.Option(False, "--json", help="machine-readable result on stdout"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no warnings"),
+    force: bool = typer.Option(False, "--force", help="accept work beyond the safety limits"),
 ):
-    """Check the case (schema and physics), report grid size and estimated work; no solve."""
+    """Check the case (schema and physics), report grid size, estimated work and output size;
+    no solve."""
     from .runner import STEPS_PER_SECOND, make_plan
 
-    try:
-        loaded = load_case(case_file, set_)
-        plan = make_plan(loaded)
-    except CaseError as exc:
-        _bad_input(exc)
+    loaded = load_case(case_file, set_)
+    plan = make_plan(loaded, force)
     _warn(plan.warnings, quiet)
     est = plan.total_steps / STEPS_PER_SECOND
     info = {"case_file": str(case_file), "study": loaded.case.study.name, "valid": True,
             "grid_points": plan.grid.size, "realizations": plan.realizations,
             "scenarios": plan.n_scenarios, "axes": [a.name for a in plan.grid.axes],
             "scenario_steps": plan.total_steps, "estimated_solve_s": round(est, 2),
-            "warnings": plan.warnings}
+            **_output_estimate(plan), "warnings": plan.warnings}
     if as_json:
         typer.echo(json.dumps(info))
     else:
@@ -165,10 +296,12 @@ def validate(
         typer.echo(f"{case_file}: valid. study '{info['study']}', axes {axes} "
                    f"({plan.grid.combine}), {plan.n_scenarios} scenarios, "
                    f"{plan.total_steps:,} time steps, about {est:.1f} s of solving (rough; "
-                   f"vpbi run --dry-run calibrates on this machine)")
+                   f"vpbi run --dry-run calibrates on this machine); histories about "
+                   f"{_fmt_bytes(plan.history_bytes)} uncompressed")
 
 
 @app.command()
+@_guarded
 def report(
     results_dir: Path = typer.Argument(..., help="results folder (or a folder of them)"),
     out: Optional[Path] = typer.Option(None, "--out", help="report folder "
@@ -178,7 +311,8 @@ def report(
     metrics: Optional[str] = typer.Option(None, "--metrics", help="comma-separated metrics"),
     laws: str = typer.Option("linear,exponential,power,quadratic", "--laws",
                              help="comma-separated laws to try"),
-    fmt: str = typer.Option("md", "--format", help="md or html (html also writes md)"),
+    fmt: FormatChoice = typer.Option(FormatChoice.md, "--format",
+                                     help="md or html (html also writes md)"),
     no_histories: bool = typer.Option(False, "--no-histories",
                                       help="report without time-history plots"),
     as_json: bool = typer.Option(False, "--json", help="machine-readable summary on stdout"),
@@ -186,19 +320,12 @@ def report(
     """Fit trend laws (linear, exponential, power, quadratic), write tables, plots, report.md."""
     from .report_io import find_studies, make_report
 
-    if fmt not in ("md", "html"):
-        _err(f"--format {fmt}: allowed: md, html")
-        raise typer.Exit(2)
-    try:
-        studies = find_studies(results_dir)
-        if len(studies) > 1 and out is not None:
-            raise CaseError("--out cannot be used with a folder of several studies")
-        reports = [make_report(st, out, axis, at,
-                               metrics.split(",") if metrics else None,
-                               [x.strip() for x in laws.split(",") if x.strip()], fmt,
-                               not no_histories) for st in studies]
-    except CaseError as exc:
-        _bad_input(exc)
+    studies = find_studies(results_dir)
+    if len(studies) > 1 and out is not None:
+        raise CaseError("--out cannot be used with a folder of several studies")
+    reports = [make_report(st, out, axis, at, metrics.split(",") if metrics else None,
+                           [x.strip() for x in laws.split(",") if x.strip()], fmt.value,
+                           not no_histories) for st in studies]
     if as_json:
         typer.echo(json.dumps(reports if len(reports) > 1 else reports[0], default=str))
         return
@@ -217,6 +344,7 @@ def report(
 
 
 @app.command()
+@_guarded
 def pavement(
     source: Optional[Path] = typer.Argument(
         None, help="TOML with a [pavement] section holding [pavement.material] (a case file "
@@ -248,22 +376,21 @@ def pavement(
     rigid plate struck on the layer -> free decay), with the thin-layer estimate."""
     from .material import characterise, describe, text_lines, toml_fragment
 
-    try:
-        material, L, W, base, name = _pavement_inputs(
-            source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson, density,
-            length, width, plate_mass)
-        out_dir = out or Path("results") / f"pavement_{name}"
-        files = ["decay.png", "pavement.json"] + [
-            f"master_curve_layer{i + 1}.png" for i, lay in enumerate(material.layers)
-            if lay.dma_file is not None]
-        clash = [f for f in files if (out_dir / f).exists()]
-        if clash and not overwrite:
-            raise CaseError(f"{out_dir}: already holds {', '.join(clash)}; use --overwrite "
-                            f"to replace them or --out for another folder")
-        res, fits = characterise(material, L, W, base)
-        info = describe(res, fits, material, L, W)
-    except CaseError as exc:
-        _bad_input(exc)
+    material, L, W, base, name = _pavement_inputs(
+        source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson, density,
+        length, width, plate_mass)
+    out_dir = out or Path("results") / f"pavement_{name}"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CaseError(f"{out_dir}: exists and is not a folder; choose another --out")
+    files = ["decay.png", "pavement.json"] + [
+        f"master_curve_layer{i + 1}.png" for i, lay in enumerate(material.layers)
+        if lay.dma_file is not None]
+    clash = [f for f in files if (out_dir / f).exists()]
+    if clash and not overwrite:
+        raise CaseError(f"{out_dir}: already holds {', '.join(clash)}; use --overwrite "
+                        f"to replace them or --out for another folder")
+    res, fits = characterise(material, L, W, base)
+    info = describe(res, fits, material, L, W)
     from .plots import decay_plot, master_curve_plot
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -334,12 +461,12 @@ def _pavement_inputs(source, dma, dma_unit, elastic_modulus, viscosity, thicknes
         L0 = W0 = 0.2
         base, name = Path("."), (dma.stem if dma is not None else "layer")
     if plate_mass is not None:
-        if not plate_mass > 0:
-            raise CaseError(f"--plate-mass {plate_mass:g}: must be > 0 (kg)")
+        if not 0 < plate_mass < 1e6:
+            raise CaseError(f"--plate-mass {plate_mass:g}: allowed: 0 < mass < 1e6 kg")
         material = material.model_copy(update={"plate_mass": plate_mass})
     L, W = length if length is not None else L0, width if width is not None else W0
-    if not (L > 0 and W > 0):
-        raise CaseError(f"plate {L:g} x {W:g} m: length and width must be > 0")
+    if not (0 < L <= 10 and 0 < W <= 10):
+        raise CaseError(f"plate {L:g} x {W:g} m: allowed: 0 < length, width <= 10 m")
     return material, L, W, base, name
 
 
@@ -402,17 +529,29 @@ span = [20.0, 25.0, 30.0, 35.0, 40.0]
 
 
 @app.command()
+@_guarded
 def init(
     name: str = typer.Argument("my_case", help="case name (file NAME.toml)"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing file"),
 ):
     """Write a commented starter case file."""
+    from .case import _safe_name
+    from .store import atomic_write_bytes
+
     path = Path(name if name.endswith(".toml") else f"{name}.toml")
+    if path.is_dir() or (path.exists() and not path.is_file()):
+        raise CaseError(f"{path}: exists and is not a regular file; choose another name")
     if path.exists() and not force:
-        _err(f"{path}: already exists; use --force to overwrite it or choose another name")
-        raise typer.Exit(2)
-    stem = "".join(c if (c.isalnum() or c in "_.-") else "_" for c in path.stem) or "study"
-    path.write_text(STARTER.format(name=path.name, stem=stem))
+        raise CaseError(f"{path}: already exists; use --force to overwrite it or choose "
+                        f"another name")
+    if not path.parent.is_dir():
+        raise CaseError(f"{path}: folder {path.parent} does not exist; make it first or "
+                        f"choose another name")
+    try:
+        atomic_write_bytes(path, STARTER.format(name=path.name,
+                                                stem=_safe_name(path.stem)).encode())
+    except OSError as exc:
+        raise CaseError(f"{path}: cannot write: {exc.strerror or exc}") from None
     typer.echo(f"wrote {path}")
 
 

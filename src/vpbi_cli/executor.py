@@ -30,9 +30,9 @@ import pyarrow as pa
 from . import __version__
 from .case import CaseError
 from .grid import Grid
-from .runner import (HISTORY_COLUMNS, Plan, build_scenario, items_range, point_case,
-                     resolved_case_dict, solve_items, summary_units)
-from .store import ResultStore, with_units
+from .runner import (HISTORY_COLUMNS, Plan, build_scenario, check_batch_memory, items_range,
+                     point_case, resolved_case_dict, solve_items, summary_units)
+from .store import IntegrityError, ResultStore, with_units
 
 EXECUTORS = ("local", "dask")
 
@@ -116,11 +116,12 @@ def _dask_client(workers: int, scheduler: str | None):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
-    except OSError as exc:
+    except (OSError, ValueError, TypeError, TimeoutError) as exc:
+        # OSError/TimeoutError: nothing listens there; ValueError/TypeError: not an address
         if cluster is not None:
             cluster.close()
         raise CaseError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: "
-                        f"{exc}") from None
+                        f"{exc} (expected an address such as tcp://HOST:8786)") from None
     try:
         yield client
     finally:
@@ -154,41 +155,64 @@ class RunOutcome:
 
 
 def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1,
-             batch_size=256, progress=None, executor="local", scheduler=None) -> RunOutcome:
+             batch_size=None, progress=None, executor="local", scheduler=None,
+             force=False) -> RunOutcome:
+    """Solve the plan into ``out_dir``. ``batch_size`` None: the manifest's on --resume,
+    else DEFAULT_BATCH. Everything the user can get wrong is checked (CaseError) before
+    anything is written; the folder is locked while the run uses it."""
     if executor not in EXECUTORS:
         raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
         raise CaseError("--scheduler needs --executor dask")
+    out_dir = Path(out_dir)
+    store = ResultStore(out_dir)
+    resolved = resolved_case_dict(plan.loaded)
     # folder errors first (no cluster started for them), then the cluster, then writing
-    ResultStore(Path(out_dir)).check(overwrite, resume, resolved_case_dict(plan.loaded))
+    man = store.check(overwrite, resume, resolved, plan.data_files)
+    if batch_size is None:
+        batch_size = int((man or {}).get("batch_size", DEFAULT_BATCH))
+    check_batch_memory(plan, batch_size, force)
     opened = (_dask_client(workers, scheduler) if executor == "dask"
               else contextlib.nullcontext())
-    with opened as client:
-        return _run(plan, Path(out_dir), overwrite, resume, workers, batch_size, progress,
-                    executor, client)
+    with opened as client, store.lock() as lock:
+        return _run(plan, out_dir, overwrite, resume, workers, batch_size, progress,
+                    executor, client, lock)
 
 
-def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, executor, client):
+DEFAULT_BATCH = 256
+
+
+def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, executor, client,
+         lock):
     import tomli_w
 
     t0 = time.time()
     loaded = plan.loaded
     resolved = resolved_case_dict(loaded)
     store = ResultStore(out_dir)
-    man = store.prepare(overwrite, resume, loaded.sha256, resolved)
+    man = store.prepare(overwrite, resume, resolved, plan.data_files)
     n = plan.n_scenarios
     n_batches = math.ceil(n / batch_size)
-    done = set(man.get("batches_done", []))
-    if resume:
-        if man.get("batch_size", batch_size) != batch_size:
-            raise CaseError(f"{out_dir}: cannot resume with --batch-size {batch_size}: the run "
-                            f"was started with {man['batch_size']}")
-        done |= {b for b in store.batches_on_disk() if b < n_batches}
+    histories = loaded.case.output.histories
+    if resume and man and man.get("batch_size", batch_size) != batch_size:
+        raise CaseError(f"{out_dir}: cannot resume with --batch-size {batch_size}: the run "
+                        f"was started with {man['batch_size']} (leave --batch-size out)")
+    units = summary_units(plan.grid)
+
+    def bounds(b):
+        return b * batch_size, min((b + 1) * batch_size, n)
+
+    if resume and man.get("status") == "complete" and store.summary_complete(n):
+        store.remove_parts()  # left by a clean-up that was cut short
+        return _outcome(out_dir, n, n_batches, n_batches, t0, man.get("rows", {}))
+    done = {b for b in range(n_batches) if store.batch_complete(b, *bounds(b), histories)} \
+        if man else set()
     manifest = {
         "tool": "vpbi",
         "version": __version__,
         "case_file": str(loaded.path),
         "case_sha256": loaded.sha256,
+        "data_files": plan.data_files,
         "resolved_case": resolved,
         "grid": {"axes": {a.name: [list(v) if len(v) > 1 else v[0] for v in a.values]
                           for a in plan.grid.axes},
@@ -202,15 +226,16 @@ def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, execut
         "timings": man.get("timings", {}),
         "status": "running",
     }
-    store.write_case_toml(tomli_w.dumps(resolved))
+    if lock.stale:
+        manifest["stale_lock_taken_over"] = lock.stale
+    # the manifest first: it is what marks the folder as vpbi's
     store.write_manifest(manifest)
-    units = summary_units(plan.grid)
-    todo = [b for b in range(n_batches) if b not in done]
-    tasks = [BatchTask(b, b * batch_size, min((b + 1) * batch_size, n), plan.grid,
-                       plan.realizations, plan.base_raw, str(loaded.base_dir),
-                       str(loaded.path), str(out_dir), units,
-                       single_thread=(workers > 1 or executor == "dask"))
-             for b in todo]
+    store.write_case_toml(tomli_w.dumps(resolved))
+
+    def task(b):
+        return BatchTask(b, *bounds(b), plan.grid, plan.realizations, plan.base_raw,
+                         str(loaded.base_dir), str(loaded.path), str(out_dir), units,
+                         single_thread=(workers > 1 or executor == "dask"))
 
     def record(meta):
         done.add(meta["batch"])
@@ -220,25 +245,45 @@ def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, execut
             progress(len(done), n_batches)
 
     t_solve = time.time()
-    if client is not None:
-        _dask(client, tasks, record)
-    else:
-        _local(tasks, workers, record)
+    todo = [b for b in range(n_batches) if b not in done]
+    skipped = n_batches - len(todo)
+    for attempt in range(2):
+        tasks = [task(b) for b in todo]
+        if client is not None:
+            _dask(client, tasks, record)
+        else:
+            _local(tasks, min(workers, len(tasks)), record)
+        # every part read back against the plan; a missing or wrong one is solved again
+        todo = [b for b in range(n_batches) if not store.batch_complete(b, *bounds(b),
+                                                                         histories)]
+        if not todo:
+            break
+        done -= set(todo)
+    if todo:
+        raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
+                             f"being solved twice")
     t_solved = time.time()
-    counts = store.finalize(sorted(done), units, loaded.case.output.histories)
-    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
-    failed = summary[summary["status"] != "ok"]
+    counts = store.finalize(list(range(n_batches)), units, histories, n)
     manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
                            "total_s": round(time.time() - t0, 3)}
+    manifest["batches_done"] = list(range(n_batches))
     manifest["status"] = "complete"
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     manifest["rows"] = counts
-    manifest["failed"] = int(len(failed))
+    outcome = _outcome(out_dir, n, n_batches, skipped, t0, counts)
+    manifest["failed"] = outcome.n_failed
     store.write_manifest(manifest)
+    store.remove_parts()
+    return outcome
+
+
+def _outcome(out_dir, n, n_batches, skipped, t0, counts) -> RunOutcome:
+    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
+    failed = summary[summary["status"] != "ok"]
     return RunOutcome(out_dir, n, int(len(failed)),
                       [{"case_id": int(c), "reason": s} for c, s in
                        zip(failed["case_id"][:50], failed["status"][:50])],
-                      time.time() - t0, n_batches, n_batches - len(todo), counts)
+                      time.time() - t0, n_batches, skipped, counts)
 
 
 # ------------------------------------------------------------------------- dry run

@@ -148,8 +148,49 @@ def _path_kind(path: str, case: Case | None = None):
         return "choice"
     if typing.get_origin(ann) is list and typing.get_args(ann)[0] in (float, int):
         return "list"
-    if ann in (float, int):
+    if ann is int:
+        return "integer"
+    if ann is float:
         return "number"
+    return None
+
+
+NOT_AXES = {"roughness.realizations": "set roughness.realizations instead: every grid point "
+                                      "runs each realisation (the realization column)"}
+
+
+def _path_problem(path: str, case: Case) -> str | None:
+    """Why an axis path that names real keys would set nothing or too much, else None: a
+    list index past MAX_PARTS, '[i]' or '[*]' on a list the case does not have."""
+    from .case import MAX_PARTS
+
+    if path in NOT_AXES:
+        return f"not a sweep axis; {NOT_AXES[path]}"
+    nodes = [case]
+    for part in path.split(".")[:-1]:
+        m = _SEGMENT.fullmatch(part)
+        if m is None:
+            return None
+        name, idx = m.group(1), m.group(2)
+        nxt = []
+        for node in nodes:
+            val = getattr(node, name, None)
+            if idx is None:
+                nxt.append(val)
+                continue
+            if idx != "*" and int(idx) >= MAX_PARTS:
+                return f"index {idx} is out of range; lists hold at most {MAX_PARTS} entries"
+            if idx == "*" and not val:
+                sec = "[[traffic]]" if name == "traffic" else f"{name} entries"
+                return (f"[*] matches nothing: the case has no {sec} to set (give the "
+                        f"entries, or sweep the plain key)")
+            if name == "traffic" and idx != "*" and (val is None or int(idx) >= len(val)):
+                have = len(val) if val else 0
+                return f"the case has {have} [[traffic]] entries (0-based index {idx})"
+            nxt.extend(val if idx == "*" else [None])
+        nodes = [n for n in nxt if n is not None]
+        if not nodes:
+            return None
     return None
 
 
@@ -199,6 +240,11 @@ def build_grid(case: Case, file: str) -> Grid:
     axes = []
     for name, spec in sweep.items():
         kind = "number"
+        if not isinstance(name, str) or len(name) > 200:
+            raise CaseError(f"{file}: sweep: axis name too long")
+        problem = None if name in SHORTHANDS else _path_problem(name, case)
+        if problem:
+            raise CaseError(f"{file}: sweep.{name}: {problem}")
         if name in SHORTHANDS:
             paths = SHORTHANDS[name]
         elif _path_kind(name, case):
@@ -237,7 +283,13 @@ def build_grid(case: Case, file: str) -> Grid:
                 raise CaseError(f"{file}: sweep.{name}[{i}]: expected {shape} (got {values[i]!r})")
             for x in v:
                 if not is_finite_number(x):
-                    raise CaseError(f"{file}: sweep.{name}[{i}]: must be a number (got {x!r})")
+                    raise CaseError(f"{file}: sweep.{name}[{i}]: must be a finite number "
+                                    f"(got {x!r})")
+            if kind == "integer":
+                if not all(float(x).is_integer() for x in v):
+                    raise CaseError(f"{file}: sweep.{name}[{i}]: must be a whole number "
+                                    f"(got {values[i]!r})")
+                v = tuple(int(x) for x in v)
             tuples.append(tuple(float(x) if isinstance(x, float) else x for x in v))
         cols = AXIS_COLUMNS.get(name, (name,))
         axes.append(Axis(name, paths, tuples, cols))

@@ -10,25 +10,25 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import CaseError, MaterialCfg, PavementCfg
+from .case import CaseError, MaterialCfg, PavementCfg, read_user_file
 from .core.pavement import (Layer, MasterCurve, Prony, PronyFit, RpapResult, check_dma,
                             fit_master_curve, fit_prony, rpap)
 
 UNIT_FACTORS = {"Pa": 1.0, "kPa": 1e3, "MPa": 1e6, "GPa": 1e9}
 STEEL_DENSITY = 7850.0  # kg/m^3, default RPAP plate
 PLATE_THICKNESS = 0.02  # m
+MAX_DMA_BYTES = 10 * 2**20
 
 
 def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
     """(f [Hz], E' [Pa], E'' [Pa] or None) from a CSV of 2 or 3 numeric columns; a header
     row and '#' comments are allowed."""
+    data = read_user_file(path, "DMA file", MAX_DMA_BYTES, where)
     where = f"{where}: " if where else ""
     try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise CaseError(f"{where}DMA file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"{where}cannot read DMA file {path}: {exc}") from None
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise CaseError(f"{where}{path}: DMA file is not UTF-8 text") from None
     rows = []
     for k, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
@@ -50,6 +50,8 @@ def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
         raise CaseError(f"{where}{path}: every row needs 2 or 3 columns: frequency [Hz], "
                         f"storage modulus[, loss modulus]")
     data = np.array(rows)
+    if not np.isfinite(data).all():
+        raise CaseError(f"{where}{path}: non-finite numbers (inf or nan) in the DMA data")
     f = data[:, 0]
     Es = data[:, 1] * UNIT_FACTORS[unit]
     El = data[:, 2] * UNIT_FACTORS[unit] if data.shape[1] == 3 else None
@@ -58,6 +60,35 @@ def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
     except ValueError as exc:
         raise CaseError(f"{where}{path}: {exc}") from None
     return f, Es, El
+
+
+PLAUSIBLE_MIN_MODULUS = 1e6  # Pa: asphalt storage moduli are about 10 MPa to 30 GPa
+
+
+@functools.lru_cache(maxsize=64)
+def _dma_min_modulus(path: str, unit: str, mtime_ns: int) -> float:
+    f, Es, El = load_dma_file(Path(path), unit)
+    return float(Es.min())
+
+
+def dma_warnings(p: PavementCfg, base_dir: Path) -> list[str]:
+    """Plausibility of DMA data: storage moduli below 1 MPa are most likely a file in MPa
+    read as Pa (K_p then comes out a million times too soft)."""
+    out = []
+    for i, L in enumerate(p.material.layers if p.material is not None else []):
+        if L.dma_file is None:
+            continue
+        path = Path(L.dma_file)
+        path = path if path.is_absolute() else Path(base_dir) / path
+        try:
+            low = _dma_min_modulus(str(path), L.dma_unit, path.stat().st_mtime_ns)
+        except (CaseError, OSError):
+            continue  # the read itself reports its error where the layer is built
+        if low < PLAUSIBLE_MIN_MODULUS:
+            out.append(f"pavement.material.layers[{i}].dma_file: storage moduli down to "
+                       f"{low:.3g} Pa read with dma_unit = \"{L.dma_unit}\"; asphalt is "
+                       f"about 10 MPa to 30 GPa (is the file in MPa? set dma_unit = \"MPa\")")
+    return out
 
 
 @dataclass

@@ -4,6 +4,7 @@ a callback; failures are recorded per scenario with their reason."""
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -11,17 +12,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .case import AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, validate_dict
+from .case import (AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, read_user_file,
+                   validate_dict)
 from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
 from .core.planar import PRESETS, custom_parts, planar_vehicle
 from .core.responses import PEAK_UNITS
-from .core.roughness import Profile, iso8608_profile
+from .core.roughness import Profile, iso8608_profile, road_period
 from .core.solver import Scenario, solve
 from .core.traffic import TrafficVehicle, traffic_scenario
 from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
 from .grid import Grid, build_grid, set_path
-from .material import pavement_coefficients
+from .material import dma_warnings, pavement_coefficients
 
 HISTORY_COLUMNS = {
     "case_id": "-",
@@ -54,6 +56,15 @@ class Plan:
     base_raw: dict
     warnings: list = field(default_factory=list)
     total_steps: int = 0
+    max_steps: int = 0  # of one scenario
+    history_rows: int = 0  # of histories.parquet, all scenarios
+    max_history_rows: int = 0  # of one scenario
+    data_files: dict = field(default_factory=dict)  # path -> SHA-256 of files the case reads
+
+    @property
+    def history_bytes(self) -> int:
+        """Uncompressed size of histories.parquet [B] (the file is usually smaller)."""
+        return self.history_rows * HISTORY_ROW_BYTES
 
     @property
     def n_scenarios(self) -> int:
@@ -86,14 +97,18 @@ def resolved_base(loaded: LoadedCase) -> dict:
     return raw
 
 
-def make_plan(loaded: LoadedCase) -> Plan:
+def make_plan(loaded: LoadedCase, force: bool = False) -> Plan:
+    """Expand and check the grid (every point's schema and physics) and estimate the work.
+    Work beyond LIMITS is refused before anything runs unless ``force``."""
     file = str(loaded.path)
     case = loaded.case
     grid = build_grid(case, file)
     base = resolved_base(loaded)
     plan = Plan(loaded, grid, case.roughness.realizations, base)
-    warns = {}
-    label = {}
+    _check_limit("scenarios", plan.n_scenarios, force, file,
+                 f"{grid.size:,} grid points x {plan.realizations} realisations")
+    warns = {f"note{i}": n for i, n in enumerate(loaded.notes)}
+    label = {k: 1 for k in warns}
     bridges: dict = {}
     for g, (cols, sets) in enumerate(grid.points()):
         where = f"{file}: sweep point {g} ({_fmt_cols(cols)})" if cols else file
@@ -108,8 +123,26 @@ def make_plan(loaded: LoadedCase) -> Plan:
             warns.setdefault(key, msg)
             label[key] = label.get(key, 0) + 1
         sc = build_scenario(pc, 0, loaded.base_dir, bridges, with_profile=False)
+        _check_limit("steps_per_scenario", sc.n_steps, force, where,
+                     f"{sc.exit_time + pc.solver.free_vibration:.4g} s simulated at "
+                     f"dt = {pc.solver.dt:g} s")
         plan.total_steps += sc.n_steps * plan.realizations
+        plan.max_steps = max(plan.max_steps, sc.n_steps)
+        if pc.output.histories:
+            rows = -(-sc.n_steps // pc.output.decimate) + 1
+            plan.history_rows += rows * plan.realizations
+            plan.max_history_rows = max(plan.max_history_rows, rows)
+        road = _road_warning(pc, sc, where)
+        if road:
+            warns.setdefault("road", road)
+            label["road"] = label.get("road", 0) + 1
+    _check_limit("total_steps", plan.total_steps, force, file,
+                 f"about {plan.total_steps / STEPS_PER_SECOND / 3600:.3g} h of solving")
+    _check_limit("history_bytes", plan.history_bytes, force, file,
+                 f"{plan.history_rows:,} history rows; set output.histories = false or "
+                 f"raise output.decimate")
     _check_profile_file(case, loaded.base_dir, file)
+    plan.data_files = data_file_hashes(case, loaded.base_dir)
     if plan.realizations > 1 and case.roughness.class_ == "smooth" and \
             case.roughness.profile_file is None:
         warns["real"] = (f"{file}: roughness.realizations = {plan.realizations} on a smooth "
@@ -118,6 +151,56 @@ def make_plan(loaded: LoadedCase) -> Plan:
     plan.warnings = [msg + (f" [{label[k]} grid points]" if label[k] > 1 else "")
                      for k, msg in warns.items()]
     return plan
+
+
+# Work a run may take on without --force: each is far beyond any study the seeds describe,
+# and below what exhausts this kind of machine (disk, memory, hours).
+LIMITS = {
+    "scenarios": (1_000_000, "scenarios", "grid points x realisations"),
+    "steps_per_scenario": (20_000_000, "time steps in one scenario", "solver.dt, "
+                           "solver.free_vibration, solver.approach_length"),
+    "total_steps": (5e10, "time steps in all", "the grid and solver.dt"),
+    "history_bytes": (20 * 2**30, "bytes of histories on disk", "output.histories"),
+    "batch_memory_bytes": (4 * 2**30, "bytes of histories held per batch",
+                           "--batch-size or output.decimate"),
+}
+HISTORY_ROW_BYTES = 8 * len(HISTORY_COLUMNS)  # uncompressed, one row of histories.parquet
+HISTORY_ROW_MEMORY = 4 * HISTORY_ROW_BYTES  # kernel buffer + frames while a batch is written
+
+
+def _check_limit(name: str, value: float, force: bool, where: str, detail: str) -> None:
+    limit, what, keys = LIMITS[name]
+    if value > limit and not force:
+        raise CaseError(f"{where}: {_fmt_amount(name, value)} {what} ({detail}); allowed "
+                        f"without --force: {_fmt_amount(name, limit)} (check {keys}, or "
+                        f"pass --force if you mean it)")
+
+
+def _fmt_amount(name: str, value: float) -> str:
+    if name.endswith("bytes"):
+        return f"{value / 2**30:.3g} GiB of"
+    return f"{value:,.0f}"
+
+
+def check_batch_memory(plan: "Plan", batch_size: int, force: bool) -> None:
+    """Histories of one batch are held in memory until its part is written."""
+    mem = min(batch_size, plan.n_scenarios) * plan.max_history_rows * HISTORY_ROW_MEMORY
+    _check_limit("batch_memory_bytes", mem, force, str(plan.loaded.path),
+                 f"{min(batch_size, plan.n_scenarios)} scenarios x up to "
+                 f"{plan.max_history_rows:,} history rows")
+
+
+def _road_warning(case: Case, sc: Scenario, where: str) -> str | None:
+    rough = case.roughness
+    if rough.class_ == "smooth" or rough.profile_file is not None:
+        return None
+    lo, hi = sc.x_range()
+    period = road_period(rough.n_min)
+    if hi - lo + 2.0 > period:
+        return (f"{where}: roughness.n_min = {rough.n_min:g} cycle/m: the generated road "
+                f"repeats every {period:g} m and this scenario drives {hi - lo:.4g} m (lower "
+                f"n_min for a longer period)")
+    return None
 
 
 def _fmt_cols(cols: dict) -> str:
@@ -170,7 +253,19 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
         return errors, warns
     for veh in vehs:
         _vehicle_frequency_check(veh, s, where, warns)
+    for sec, v in sections:
+        kmh = v.speed_ms() * 3.6 if (v.speed or v.speed_kmh) else 0.0
+        if kmh > PLAUSIBLE_SPEED_KMH:
+            key = "speed_kmh" if v.speed_kmh is not None else "speed"
+            warns.append(("speed", f"{where}: {sec}.{key}: {kmh:.4g} km/h is above "
+                          f"{PLAUSIBLE_SPEED_KMH:g} km/h, faster than road traffic (is the "
+                          f"unit right? speed is m/s, speed_kmh km/h)"))
+    for msg in dma_warnings(case.pavement, base_dir):
+        warns.append(("dma", f"{where}: {msg}"))
     return errors, warns
+
+
+PLAUSIBLE_SPEED_KMH = 200.0
 
 
 def _vehicle_frequency_check(veh, s, where, warns):
@@ -204,12 +299,21 @@ def _check_profile_file(case: Case, base_dir: Path, file: str):
     load_profile_file(p, file)
 
 
+MAX_PROFILE_BYTES = 512 * 2**20
+
+
 def load_profile_file(p: Path, file: str = "") -> Profile:
+    text = read_user_file(p, "profile file", MAX_PROFILE_BYTES,
+                          f"{file}: roughness.profile_file" if file else "")
     try:
-        data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2)
+        lines = text.decode("utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise CaseError(f"{file}: roughness.profile_file: {p}: not a UTF-8 text file") from None
+    try:
+        data = np.loadtxt(lines, delimiter=",", comments="#", ndmin=2)
     except ValueError:
         try:
-            data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2, skiprows=1)
+            data = np.loadtxt(lines, delimiter=",", comments="#", ndmin=2, skiprows=1)
         except ValueError as exc:
             raise CaseError(f"{file}: roughness.profile_file: {p}: expected two numeric CSV "
                             f"columns x [m], elevation [m] ({exc})") from None
@@ -220,6 +324,22 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
         return Profile(data[:, 0], data[:, 1])
     except ValueError as exc:
         raise CaseError(f"{file}: roughness.profile_file: {p}: {exc}") from None
+
+
+def data_file_hashes(case: Case, base_dir: Path) -> dict:
+    """{absolute path: SHA-256} of the data files a case reads (profile, DMA): recorded in
+    the manifest so that a resume with changed file content is refused."""
+    paths = []
+    if case.roughness.profile_file is not None:
+        paths.append(case.roughness.profile_file)
+    if case.pavement.material is not None:
+        paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
+    out = {}
+    for p in paths:
+        full = Path(_absolute(p, base_dir))
+        out[str(full)] = hashlib.sha256(read_user_file(full, "data file",
+                                                       MAX_PROFILE_BYTES)).hexdigest()
+    return out
 
 
 # ------------------------------------------------------------------------- scenarios
@@ -281,14 +401,12 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     if rough.class_ == "smooth":
         return sc
     lo, hi = sc.x_range()
-    key = (rough.class_, rough.seed + realization, rough.n_min, rough.n_max)
-    have = cache.get(key)
-    if have is None or have.x[0] > lo or have.x[-1] < hi:
-        # profiles are anchored at x = 0: a wider regeneration gives the same road
-        lo2 = min(lo, have.x[0]) if have is not None else lo - 1.0
-        hi2 = max(hi, have.x[-1]) if have is not None else hi + 1.0
-        cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo2, hi2,
-                                     rough.n_min, rough.n_max)
+    # the window is the scenario's own (never widened for another scenario of the batch),
+    # so its road samples and their running integral do not depend on batch composition
+    key = (rough.class_, rough.seed + realization, rough.n_min, rough.n_max, lo, hi)
+    if key not in cache:
+        cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo - 1.0,
+                                     hi + 1.0, rough.n_min, rough.n_max)
     return replace(sc, profile=cache[key])
 
 
@@ -368,29 +486,69 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str):
         try:
             pc = point_case(base_raw, sets, file)
             sc = build_scenario(pc, r, Path(base_dir), cache)
-        except (CaseError, ValueError) as exc:
-            row.update({"speed": np.nan, "span": np.nan, "pavement_stiffness": np.nan,
-                        "pavement_damping": np.nan, "status": f"failed: {exc}"})
-            row.update({k: np.nan for k in PEAK_UNITS})
+            rigid = pc.pavement.model == "rigid"
+            kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement,
+                                                                         Path(base_dir))
+        except Exception as exc:  # noqa: BLE001 - one bad grid point must not stop the rest
+            _fail(row, exc)
             rows.append(row)
             continue
-        rigid = pc.pavement.model == "rigid"
-        kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, Path(base_dir))
         row.update({"speed": sc.speed, "span": sc.bridge.length, "pavement_stiffness": kp,
                     "pavement_damping": cp})
         scen.append(sc)
         meta.append(row)
         rows.append(row)
     hist = []
-    if scen:
-        results = solve(scen)
-        for row, res in zip(meta, results):
-            row["status"] = "ok" if res.ok else f"failed: {res.message}"
-            row.update(res.peaks)
-            if res.ok and res.history is not None:
-                hist.append(_history_frame(row["case_id"], res))
+    for row, res in zip(meta, _solve_each_on_error(scen)):
+        if isinstance(res, BaseException):
+            _fail(row, res)
+            continue
+        row["status"] = "ok" if res.ok else f"failed: {res.message}"
+        row.update(res.peaks)
+        bad = [k for k, v in res.peaks.items() if np.isinf(v)] if res.ok else []
+        if bad or (res.ok and not _history_finite(res)):
+            _fail(row, ArithmeticError(f"non-finite response ({', '.join(bad) or 'history'}); "
+                                       f"the model is degenerate (check stiffness and "
+                                       f"mass values)"))
+            continue
+        if res.ok and res.history is not None:
+            hist.append(_history_frame(row["case_id"], res))
     rows.sort(key=lambda r: r["case_id"])
     return rows, (pd.concat(hist, ignore_index=True) if hist else None)
+
+
+def _solve_each_on_error(scen: list) -> list:
+    """solve() over the batch; if the batch raises, each scenario alone, so the exception
+    is recorded against the scenario that caused it (the others' results are unchanged:
+    the kernel solves scenarios independently)."""
+    if not scen:
+        return []
+    try:
+        return solve(scen)
+    except Exception:  # noqa: BLE001
+        out = []
+        for sc in scen:
+            try:
+                out.append(solve([sc])[0])
+            except Exception as exc:  # noqa: BLE001
+                out.append(exc)
+        return out
+
+
+def _history_finite(res) -> bool:
+    h = res.history
+    return h is None or all(np.isfinite(v).all() for v in h.values())
+
+
+def _fail(row: dict, exc: BaseException) -> None:
+    """Mark a summary row failed with the reason (NaN peaks)."""
+    reason = str(exc).splitlines()[0] if str(exc) else ""
+    if not isinstance(exc, (CaseError, ValueError, ArithmeticError)) or not reason:
+        reason = f"{type(exc).__name__}: {reason}" if reason else type(exc).__name__
+    for k in ("speed", "span", "pavement_stiffness", "pavement_damping"):
+        row.setdefault(k, np.nan)
+    row["status"] = f"failed: {reason}"
+    row.update({k: np.nan for k in PEAK_UNITS})
 
 
 def summary_units(grid: Grid) -> dict:

@@ -8,6 +8,10 @@ results/<study>/
   parts/summary/part-NNNNNN.parquet, parts/histories/part-NNNNNN.parquet
                      one Parquet dataset per table while a run is in progress, each batch
                      written by whichever process solved it (removed at the end)
+  .vpbi.lock         the lock a run holds on the folder
+
+vpbi writes only into a new or empty folder or one holding its own manifest.json, and
+removes only files it writes, by name (anything else in the folder stays).
 
 Every file is written to a temporary name in the same folder and renamed into place, so a
 reader never sees half a file and an interrupted run leaves only whole parts behind.
@@ -17,11 +21,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
+import re
 import tempfile
+import time
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute  # noqa: F401  (pa.compute.unique)
 import pyarrow.parquet as pq
 
 from .case import CaseError
@@ -31,6 +37,7 @@ HISTORIES = "histories.parquet"
 MANIFEST = "manifest.json"
 CASE_TOML = "case.toml"
 PARTS = "parts"
+LOCK = ".vpbi.lock"
 
 
 def _umask() -> int:
@@ -85,64 +92,191 @@ def with_units(table: pa.Table, units: dict) -> pa.Table:
     return table.cast(pa.schema(fields, metadata=meta))
 
 
+class FolderLock:
+    """An exclusive OS lock (flock) on RESULTS/.vpbi.lock, held while a run uses the folder.
+
+    The kernel drops it when the process dies, so a crashed run never blocks the next one;
+    the file keeps the holder's pid and start time for the message a second run gets, and
+    is emptied on a clean release, so content found on taking the lock means the last
+    holder died (a stale lock, reported in ``stale``). The file itself is never removed:
+    unlinking a lock file lets two processes lock two different files."""
+
+    def __init__(self, root: Path):
+        self.path = Path(root) / LOCK
+        self.fd = None
+        self.stale = None
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+        import socket
+
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = _read_fd(fd)
+            os.close(fd)
+            raise CaseError(f"{self.path.parent}: in use by another vpbi run "
+                            f"({holder or 'holder unknown'}); wait for it to finish or use "
+                            f"another --out") from None
+        self.stale = _read_fd(fd) or None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
+                      f"{time.strftime('%Y-%m-%dT%H:%M:%S%z')}".encode(), 0)
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        if self.fd is not None:
+            import fcntl
+
+            os.ftruncate(self.fd, 0)
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def _read_fd(fd: int) -> str:
+    try:
+        return os.pread(fd, 300, 0).decode("utf-8", "replace").strip()
+    except OSError:
+        return ""
+
+
 class ResultStore:
+    """A results folder that vpbi owns: it writes only into a new or empty folder or one
+    holding its own manifest, and removes only the files it writes (by name)."""
+
     def __init__(self, root: Path):
         self.root = Path(root)
         self.parts = self.root / PARTS
 
-    # -- lifecycle ---------------------------------------------------------------------
-    def exists(self) -> bool:
-        return self.root.exists() and any(
-            (self.root / n).exists() for n in (MANIFEST, SUMMARY, HISTORIES, PARTS))
+    # -- ownership ---------------------------------------------------------------------
+    def state(self) -> str:
+        """'absent', 'empty' (nothing but vpbi's lock), 'vpbi' (holds a vpbi manifest),
+        'file' (the path is not a folder) or 'foreign' (anything else)."""
+        if not self.root.exists() and not self.root.is_symlink():
+            return "absent"
+        if not self.root.is_dir():
+            return "file"
+        names = {p.name for p in self.root.iterdir()}
+        if names <= {LOCK}:
+            return "empty"
+        if MANIFEST in names and self._manifest_or_none() is not None:
+            return "vpbi"
+        return "foreign"
 
-    def check(self, overwrite: bool, resume: bool, resolved: dict) -> dict | None:
+    def _manifest_or_none(self) -> dict | None:
+        try:
+            man = json.loads(read_small(self.root / MANIFEST))
+        except (OSError, ValueError, CaseError):
+            return None
+        return man if isinstance(man, dict) and man.get("tool") == "vpbi" else None
+
+    def check(self, overwrite: bool, resume: bool, resolved: dict,
+              data_files: dict | None = None) -> dict | None:
         """Raise CaseError if the folder cannot be used as asked; writes nothing. Returns
         the manifest to continue from when resuming, else None."""
         if resume and overwrite:
             raise CaseError("--resume and --overwrite cannot be used together")
-        if not self.exists():
+        state = self.state()
+        if state == "file":
+            raise CaseError(f"{self.root}: exists and is not a folder; choose another --out")
+        if state == "foreign":
+            what = ("its manifest.json is not a vpbi manifest (unreadable or another tool's)"
+                    if (self.root / MANIFEST).exists() else "no vpbi manifest.json")
+            raise CaseError(f"{self.root}: folder is not empty and was not made by vpbi "
+                            f"({what}); vpbi writes only into a new or empty folder or its "
+                            f"own results folder, and never deletes what it did not write: "
+                            f"choose another --out")
+        if state in ("absent", "empty"):
             return None
         if resume:
-            man = self.read_manifest()
-            if man is None:
-                raise CaseError(f"{self.root}: cannot resume: no {MANIFEST} found")
+            man = self._manifest_or_none()
             if man.get("resolved_case") != json.loads(json.dumps(resolved, default=str)):
                 raise CaseError(f"{self.root}: cannot resume: the results were made from "
                                 f"a different case (hash {man.get('case_sha256', '?')[:12]}"
                                 f"); use --overwrite or another --out")
+            old = man.get("data_files", {})
+            for path, sha in (data_files or {}).items():
+                if old.get(path, sha) != sha:
+                    raise CaseError(f"{self.root}: cannot resume: {path} has changed since "
+                                    f"the run started (SHA-256 {old[path][:12]} then, "
+                                    f"{sha[:12]} now); use --overwrite to start again")
             return man
         if not overwrite:
             raise CaseError(f"{self.root}: results already exist; use --resume to finish "
                             f"an interrupted run, --overwrite to replace them, or --out")
         return None
 
-    def prepare(self, overwrite: bool, resume: bool, case_sha: str, resolved: dict) -> dict:
-        """Create or reopen the folder; returns the manifest to continue from ({} if new)."""
-        man = self.check(overwrite, resume, resolved)
+    def prepare(self, overwrite: bool, resume: bool, resolved: dict,
+                data_files: dict | None = None) -> dict:
+        """Under the lock: check again (another run may have got there first), clear on
+        --overwrite, drop stale temporary files. Returns the manifest to continue from ({}
+        if new)."""
+        man = self.check(overwrite, resume, resolved, data_files)
         if man is not None:
+            self.clean_tmp()
             return man
-        if self.exists():
+        if self.state() == "vpbi":
             self._clear()  # check() allowed it: --overwrite
         self.root.mkdir(parents=True, exist_ok=True)
         self.parts.mkdir(exist_ok=True)
         return {}
 
+    def lock(self) -> FolderLock:
+        """Make the folder (and its parents); the lock is taken on entering the returned
+        context (CaseError if another run holds it)."""
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CaseError(f"{self.root}: cannot make the results folder: "
+                            f"{exc.strerror or exc}") from None
+        return FolderLock(self.root)
+
     def _clear(self):
+        """Remove vpbi's own files only (by name); other files in the folder stay."""
         for name in (SUMMARY, HISTORIES, MANIFEST, CASE_TOML):
             p = self.root / name
-            if p.exists():
+            if p.is_file():
                 p.unlink()
-        if self.parts.exists():
-            shutil.rmtree(self.parts)
-        report = self.root / "report"
-        if report.exists():
-            shutil.rmtree(report)
+        self.remove_parts()
+        clear_report(self.root / "report")
+        self.clean_tmp()
+
+    def clean_tmp(self) -> None:
+        """Temporary files of an interrupted write (vpbi's names: .NAME.XXXX.tmp)."""
+        for folder in (self.root, self.parts / "summary", self.parts / "histories"):
+            if folder.is_dir():
+                for p in folder.glob(".*.tmp"):
+                    if p.is_file() and _is_vpbi_tmp(p.name):
+                        p.unlink()
+
+    def remove_parts(self) -> None:
+        for kind in ("summary", "histories"):
+            folder = self.parts / kind
+            if not folder.is_dir():
+                continue
+            for p in folder.iterdir():
+                if p.is_file() and (_is_part(p.name) or _is_vpbi_tmp(p.name)):
+                    p.unlink()
+            _rmdir_if_empty(folder)
+        _rmdir_if_empty(self.parts)
 
     def read_manifest(self) -> dict | None:
         p = self.root / MANIFEST
         if not p.exists():
             return None
-        return json.loads(p.read_text())
+        man = self._manifest_or_none()
+        if man is None:
+            raise CaseError(f"{p}: not a readable vpbi manifest (truncated or edited?)")
+        return man
 
     def write_manifest(self, manifest: dict) -> None:
         atomic_write_bytes(self.root / MANIFEST,
@@ -162,16 +296,35 @@ class ResultStore:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_table(path, table)
 
-    def batches_on_disk(self) -> set[int]:
-        """Batches whose summary part exists (the summary is written last: complete)."""
-        folder = self.parts / "summary"
-        if not folder.exists():
-            return set()
-        return {int(f.stem.split("-")[1]) for f in folder.glob("part-*.parquet")}
+    def batch_complete(self, batch: int, start: int, stop: int, histories: bool) -> bool:
+        """True if the batch's parts hold exactly scenarios start..stop-1: the summary part
+        (written last) reads back with those case_ids in order, and the histories part
+        (when asked for) holds those of its rows that are ok. A part that is missing,
+        truncated, or holds another batch's rows is removed, so the batch is solved again."""
+        s_path, h_path = self.part_path("summary", batch), self.part_path("histories", batch)
+        try:
+            t = pq.read_table(s_path, columns=["case_id", "status"])
+            ids = t.column("case_id").to_pylist()
+            if ids != list(range(start, stop)):
+                raise ValueError("rows of another batch")
+            ok = {c for c, st in zip(ids, t.column("status").to_pylist()) if st == "ok"}
+            if histories and ok:
+                h = pq.read_table(h_path, columns=["case_id"]).column("case_id")
+                if set(pa.compute.unique(h).to_pylist()) != ok:
+                    raise ValueError("histories of other scenarios")
+            return True
+        except (OSError, ValueError, KeyError, pa.ArrowException):
+            for p in (s_path, h_path):
+                if p.is_file():
+                    p.unlink()
+            return False
 
-    def finalize(self, batches: list[int], units: dict, histories: bool) -> dict:
-        """Merge the parts into summary.parquet / histories.parquet (streamed), then drop
-        the parts. Returns row counts."""
+    def finalize(self, batches: list[int], units: dict, histories: bool,
+                 n_scenarios: int) -> dict:
+        """Merge the parts into summary.parquet / histories.parquet (streamed; the parts
+        stay until the manifest says complete). The summary must hold every scenario once:
+        anything else raises IntegrityError and nothing final is replaced. Returns row
+        counts."""
         counts = {}
         for kind, name, wanted in (("summary", SUMMARY, True), ("histories", HISTORIES,
                                                                  histories)):
@@ -179,12 +332,11 @@ class ResultStore:
             files = [f for f in files if f.exists()]
             if not wanted or not files:
                 continue
-            counts[kind] = self._merge(files, self.root / name, units)
-        if self.parts.exists():
-            shutil.rmtree(self.parts)
+            counts[kind] = self._merge(files, self.root / name, units,
+                                       n_scenarios if kind == "summary" else None)
         return counts
 
-    def _merge(self, files, target: Path, units: dict) -> int:
+    def _merge(self, files, target: Path, units: dict, expect_rows: int | None) -> int:
         fd, tmp = _tmp_beside(target)
         os.close(fd)
         rows = 0
@@ -198,19 +350,83 @@ class ResultStore:
             schema = pa.schema(list(fields.values()),
                                metadata=pq.read_schema(files[0]).metadata)
             writer = pq.ParquetWriter(tmp, schema)
+            next_id = 0
             for f in files:
                 t = pq.read_table(f)
                 for fld in schema:
                     if fld.name not in t.column_names:
                         t = t.append_column(fld, pa.nulls(t.num_rows, fld.type))
                 t = t.select(schema.names).cast(schema)
+                if expect_rows is not None:
+                    ids = t.column("case_id").to_pylist()
+                    if ids != list(range(next_id, next_id + len(ids))):
+                        raise IntegrityError(f"{f}: case_id {ids[:1]}... where {next_id} "
+                                             f"was expected")
+                    next_id += len(ids)
                 writer.write_table(t)
                 rows += t.num_rows
-            if writer is not None:
-                writer.close()
+            writer.close()
+            if expect_rows is not None and rows != expect_rows:
+                raise IntegrityError(f"{target.name}: {rows} rows merged, the plan has "
+                                     f"{expect_rows} scenarios")
             os.replace(tmp, target)
         except BaseException:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
         return rows
+
+    def summary_complete(self, n_scenarios: int) -> bool:
+        """summary.parquet holds case_ids 0..n-1 once each, in order."""
+        try:
+            ids = pq.read_table(self.root / SUMMARY, columns=["case_id"]).column("case_id")
+            return ids.to_pylist() == list(range(n_scenarios))
+        except (OSError, ValueError, KeyError, pa.ArrowException):
+            return False
+
+
+class IntegrityError(RuntimeError):
+    """The parts on disk do not add up to the plan (not the user's input: exit 3)."""
+
+
+def _is_part(name: str) -> bool:
+    return re.fullmatch(r"part-\d{6,}\.parquet", name) is not None
+
+
+def _is_vpbi_tmp(name: str) -> bool:
+    """Names made by _tmp_beside: '.' + a vpbi file name + '.' + mkstemp's 8 chars + .tmp"""
+    return re.fullmatch(r"\.(summary\.parquet|histories\.parquet|manifest\.json|case\.toml|"
+                        r"part-\d{6,}\.parquet|[\w.-]+\.(png|csv|json|md|html))\.[\w]{8}"
+                        r"\.tmp", name) is not None
+
+
+def _rmdir_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # not empty (a file vpbi did not write stays) or gone
+
+
+REPORT_LISTING = ".vpbi-report.json"
+
+
+def clear_report(folder: Path) -> None:
+    """Remove the files a report listed as its own (REPORT_LISTING); others stay."""
+    listing = folder / REPORT_LISTING
+    try:
+        names = json.loads(read_small(listing)).get("files", [])
+    except (OSError, ValueError, CaseError, AttributeError):
+        return
+    for name in names:
+        p = folder / str(name)
+        if p.parent == folder and p.is_file():
+            p.unlink()
+    listing.unlink()
+    _rmdir_if_empty(folder)
+
+
+def read_small(path: Path, limit: int = 64 * 2**20) -> bytes:
+    """A vpbi-written file (manifest, listing) of bounded size, regular files only."""
+    from .case import read_user_file
+
+    return read_user_file(path, "file", limit)

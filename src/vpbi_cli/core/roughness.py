@@ -11,6 +11,7 @@ G_d(n) = G_d(n0) (n / n0)^-w, n0 = 0.1 cycle/m, w = 2.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,6 +108,38 @@ class Profile:
         return rbar, d1, d2
 
 
+MIN_PERIOD = 1024.0  # m: shortest road period generated (the road repeats after it)
+SAMPLES_PER_WAVELENGTH = 16
+
+
+def _period_exponent(n_min: float) -> int:
+    """m of the road period 2^m / n_min: at least 16 / n_min (m >= 4) and MIN_PERIOD.
+
+    It depends on n_min alone, never on the length a scenario needs, so one seed is one road
+    whatever else is solved beside it (a road longer than the period repeats)."""
+    m = 4
+    while (2**m) / n_min < MIN_PERIOD:
+        m += 1
+    return m
+
+
+def road_period(n_min: float) -> float:
+    """Period [m] after which a generated road repeats."""
+    return (2 ** _period_exponent(n_min)) / n_min
+
+
+def road_samples(n_min: float, n_max: float,
+                 samples_per_wavelength: int = SAMPLES_PER_WAVELENGTH) -> int:
+    """Samples of one generated road period (a power of two; the FFT size)."""
+    need = samples_per_wavelength * n_max * road_period(n_min)
+    if not math.isfinite(need) or need > 2**62:
+        return 2**62
+    n_fft = 1
+    while n_fft < need:
+        n_fft *= 2
+    return n_fft
+
+
 @functools.lru_cache(maxsize=16)
 def _periodic_road(road_class: str, seed: int, n_min: float, n_max: float,
                    samples_per_wavelength: int, m: int):
@@ -126,9 +159,7 @@ def _periodic_road(road_class: str, seed: int, n_min: float, n_max: float,
     # ∫ G_d dn over [lo, hi] for G_d = G0 (n/n0)^-2: G0 n0² (1/lo - 1/hi)
     band_var = ISO8608_GD0[road_class] * N0**2 * (1.0 / lo - 1.0 / hi)
     amp = np.sqrt(2.0 * band_var)
-    n_fft = 1
-    while n_fft < samples_per_wavelength * n_max * period:
-        n_fft *= 2
+    n_fft = road_samples(n_min, n_max, samples_per_wavelength)
     spec = np.zeros(n_fft, dtype=complex)
     spec[idx] = amp * np.exp(1j * theta)
     r_grid = np.real(np.fft.ifft(spec)) * n_fft  # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}
@@ -143,7 +174,7 @@ def iso8608_profile(
     x_end: float,
     n_min: float = 0.01,
     n_max: float = 10.0,
-    samples_per_wavelength: int = 16,
+    samples_per_wavelength: int = SAMPLES_PER_WAVELENGTH,
 ) -> Profile:
     """ISO 8608 profile by random-phase harmonic superposition, sampled on [x_start, x_end].
 
@@ -151,18 +182,16 @@ def iso8608_profile(
     n_i = i Δn in [n_min, n_max], with A_i = sqrt(2 ∫ G_d dn) over the band of width Δn
     around n_i (= sqrt(2 G_d(n_i) Δn) for narrow bands; the band integral makes the variance
     equal ∫ G_d dn exactly instead of over-weighting the steep low-frequency end).
-    Δn = n_min / 2^m with m ≥ 4 and a period 1/Δn that covers the requested range. The
-    profile is anchored at x = 0, so the same seed gives the same road over [x_start, x_end]
-    whatever the span. The sum is evaluated exactly at the samples with one inverse FFT.
+    Δn = n_min / 2^m with m ≥ 4 and a period 1/Δn of at least MIN_PERIOD, fixed by n_min
+    alone (a longer range sees the road repeat). The profile is anchored at x = 0, so the
+    same seed gives the same road over [x_start, x_end] whatever the span or the other
+    scenarios of a batch. The sum is evaluated exactly at the samples with one inverse FFT.
     """
     if road_class.upper() not in ISO8608_GD0:
         raise ValueError(f"unknown roughness class {road_class!r}; allowed: A..H")
     if not (0 < n_min < n_max):
         raise ValueError("need 0 < n_min < n_max")
-    length = x_end - x_start
-    m = 4
-    while (2**m) / n_min < length:
-        m += 1
+    m = _period_exponent(n_min)
     r_grid, period = _periodic_road(road_class.upper(), int(seed), float(n_min), float(n_max),
                                     int(samples_per_wavelength), m)
     n_fft = r_grid.size
