@@ -52,6 +52,8 @@ MAX_SPANS = 100
 MAX_FE_ELEMENTS = 2000
 MAX_ROAD_SAMPLES = 2**23  # one generated road period (64 MiB of float64)
 MAX_CASE_BYTES = 10 * 2**20
+MAX_MODULUS = 1e12  # Pa (steel is 2.1e11)
+MAX_DENSITY = 25000.0  # kg/m^3 (the densest metals are about 22600)
 
 
 def check_study_name(name: str) -> str:
@@ -216,17 +218,19 @@ class TrafficCfg(VehicleCfg):
 class PronyCfg(_Model):
     """A Young's-modulus Prony series E(t) = e_inf + Σ moduli_i exp(-t / taus_i)."""
 
-    e_inf: float = Field(ge=0, description="Pa, long-term modulus")
-    moduli: list[float] = Field(description="Pa, one per relaxation time")
-    taus: list[float] = Field(description="s, relaxation times")
+    e_inf: float = Field(ge=0, le=MAX_MODULUS, description="Pa, long-term modulus")
+    moduli: list[float] = Field(max_length=200, description="Pa, one per relaxation time")
+    taus: list[float] = Field(max_length=200, description="s, relaxation times")
 
     @model_validator(mode="after")
     def _pairs(self):
         if len(self.moduli) != len(self.taus):
             raise ValueError(f"moduli ({len(self.moduli)}) and taus ({len(self.taus)}) need "
                              f"the same length")
-        if any(m < 0 for m in self.moduli) or any(not t > 0 for t in self.taus):
-            raise ValueError("moduli must be >= 0 and taus > 0")
+        if any(not 0 <= m <= MAX_MODULUS for m in self.moduli) or any(
+                not 1e-15 <= t <= 1e15 for t in self.taus):
+            raise ValueError(f"moduli must lie in [0, {MAX_MODULUS:g}] Pa and taus in "
+                             f"[1e-15, 1e15] s")
         if self.e_inf + sum(self.moduli) <= 0:
             raise ValueError("the series needs a positive modulus")
         return self
@@ -238,10 +242,10 @@ class LayerCfg(_Model):
 
     thickness: float = Field(gt=0, le=5.0, description="m")
     poisson: float = Field(default=0.35, gt=-1, lt=0.5, description="-")
-    density: float = Field(default=2400.0, ge=0, description="kg/m^3")
-    elastic_modulus: Optional[float] = Field(default=None, gt=0,
+    density: float = Field(default=2400.0, ge=0, le=MAX_DENSITY, description="kg/m^3")
+    elastic_modulus: Optional[float] = Field(default=None, gt=0, le=MAX_MODULUS,
                                              description="Pa; an elastic layer")
-    viscosity: float = Field(default=0.0, ge=0,
+    viscosity: float = Field(default=0.0, ge=0, le=MAX_MODULUS,
                              description="Pa s; Kelvin-Voigt 1-D viscosity with "
                                          "elastic_modulus (stress M ε + η dε/dt)")
     dma_file: Optional[str] = Field(
@@ -480,13 +484,16 @@ def format_validation_error(path: str, err: ValidationError, model_cls=None,
         where = f"{path}: {loc or '(top level)'}"
         for key, item in (overrides or {}).items():
             if loc == key or loc.startswith(key + ".") or loc.startswith(key + "["):
-                where = f"--set {item}: {loc}"
+                where = f"--set {_short_repr(item)[1:-1]}: {loc}"
                 break
         if e["type"] == "extra_forbidden":
             allowed = _allowed_keys(model_cls, e["loc"])
             lines.append(f"{where}: unknown key; allowed here: {', '.join(allowed)}")
         elif e["type"] == "missing":
             lines.append(f"{where}: required key is missing")
+        elif e["type"] in ("model_type", "dict_type", "model_attributes_type"):
+            lines.append(f"{where}: must be a table (a [section] or {{ key = value, ... }}) "
+                         f"(got {_short_repr(e.get('input'))})")
         else:
             msg = e["msg"].removeprefix("Value error, ")
             got = e.get("input")
@@ -525,9 +532,12 @@ def apply_overrides(raw: dict, overrides: list[str], path: str) -> tuple[dict, d
         parts = [p.strip() for p in key.strip().split(".")]
         if parts[0] == "sweep" and len(parts) > 1:
             parts = ["sweep", ".".join(parts[1:])]
-        if not all(parts) or len(item) > 10000:
+        if not all(parts):
             raise CaseError(f"--set {_short_repr(item)}: expected KEY=VALUE with a dotted "
                             f"key such as bridge.span")
+        if len(item) > MAX_CASE_BYTES:
+            raise CaseError(f"--set {_short_repr(item)}: value longer than "
+                            f"{MAX_CASE_BYTES // 2**20} MiB")
         node = raw
         for i, p in enumerate(parts[:-1]):
             node = node.setdefault(p, {})

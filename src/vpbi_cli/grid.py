@@ -217,11 +217,14 @@ def _expand_values(name: str, spec, file: str) -> list:
             num = spec["num"]
             if not isinstance(num, int) or num < 1:
                 raise CaseError(f"{where}.num: must be an integer >= 1 (got {num!r})")
+            _check_axis_length(where, num)
             return [float(v) for v in np.linspace(start, stop, num)]
         step = float(spec["step"])
         if step == 0 or (stop - start) * step < 0:
             raise CaseError(f"{where}.step: must be non-zero and go from start towards stop "
                             f"(got start={start}, stop={stop}, step={step})")
+        n_float = (stop - start) / step + 1
+        _check_axis_length(where, n_float)
         n = int(math.floor((stop - start) / step + 1e-9)) + 1
         return [round(start + i * step, 12) for i in range(n)]
     if isinstance(spec, list):
@@ -230,6 +233,16 @@ def _expand_values(name: str, spec, file: str) -> list:
         return spec
     raise CaseError(f"{where}: expected a list of values or a {{start, stop, step}} table "
                     f"(got {spec!r})")
+
+
+MAX_AXIS_VALUES = 1_000_000
+
+
+def _check_axis_length(where: str, n: float) -> None:
+    """A range is expanded into a list: bound it before it is made."""
+    if n > MAX_AXIS_VALUES:
+        raise CaseError(f"{where}: the range has {n:,.0f} values; allowed: at most "
+                        f"{MAX_AXIS_VALUES:,} per axis (a larger step or a smaller num)")
 
 
 def build_grid(case: Case, file: str) -> Grid:

@@ -143,6 +143,10 @@ def characterise(material: MaterialCfg, length: float, width: float, base_dir: P
     except ValueError as exc:
         raise CaseError(f"{where}pavement.material: {exc}") from None
     for i, fit in fits.items():
+        if fit.data[1].min() < PLAUSIBLE_MIN_MODULUS:
+            res.notes.append(f"layer {i + 1}: storage moduli down to {fit.data[1].min():.3g} "
+                             f"Pa; asphalt is about 10 MPa to 30 GPa (is the DMA file in MPa? "
+                             f"give its unit: dma_unit or --dma-unit)")
         lo, hi = fit.master.f_min, fit.master.f_max
         if not lo <= res.frequency <= hi:
             res.notes.append(

@@ -18,6 +18,7 @@ from .case import CaseError
 from .report import (DEFAULT_METRICS, LAWS, UNITS, aggregate, axis_step, fit_all,
                      relative_table)
 from .runner import AXIS_UNITS
+from .store import REPORT_LISTING, atomic_write_bytes
 
 HISTORY_RESPONSES = ["midspan_displacement", "body_acceleration", "tire_force",
                      "pavement_deformation"]
@@ -153,6 +154,7 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
                         f"nothing to fit")
     fixed = _parse_at(at, summary, where)
     out = Path(out) if out else results / "report"
+    _check_report_folder(out, explicit=out != results / "report")
     out.mkdir(parents=True, exist_ok=True)
     units = {**UNITS, **AXIS_UNITS}
     all_fits, sections, best_rows, files = [], [], [], []
@@ -208,9 +210,36 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     if fmt == "html":
         (out / "report.html").write_text(_html(md, out))
         files.append("report.html")
+    _write_listing(out, files)
     return {"study": manifest.get("resolved_case", {}).get("study", {}).get("name",
                                                                             results.name),
             "out_dir": str(out), "files": files, "best": best_rows}
+
+
+def _check_report_folder(out: Path, explicit: bool) -> None:
+    """A report goes into a new or empty folder, one it made before (its listing), or the
+    default RESULTS/report; a --out folder holding other files is refused, so no file the
+    user made is replaced."""
+    if out.exists() and not out.is_dir():
+        raise CaseError(f"{out}: exists and is not a folder; choose another --out")
+    if explicit and out.is_dir() and any(out.iterdir()) and not (out / REPORT_LISTING).exists():
+        raise CaseError(f"{out}: folder is not empty and holds no vpbi report; choose a new "
+                        f"or empty folder for --out")
+
+
+def _write_listing(out: Path, files: list) -> None:
+    """The files this report wrote (and earlier ones listed), so --overwrite of the results
+    removes exactly these."""
+    listing = out / REPORT_LISTING
+    old = []
+    if listing.exists():
+        try:
+            old = json.loads(listing.read_text()).get("files", [])
+        except (OSError, ValueError, AttributeError):
+            old = []
+    names = sorted(set(old) | set(files))
+    atomic_write_bytes(listing, json.dumps({"tool": "vpbi report", "files": names},
+                                           indent=1).encode())
 
 
 def _json_default(o):

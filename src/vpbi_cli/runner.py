@@ -477,7 +477,14 @@ def _history_frame(case_id: int, res) -> pd.DataFrame:
 
 
 def solve_items(items, base_raw: dict, base_dir: str, file: str):
-    """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df)."""
+    """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df).
+    A scenario that cannot be built or solved is a failed row with its reason; numpy's
+    overflow warnings are silenced because such rows are marked failed instead."""
+    with np.errstate(all="ignore"):
+        return _solve_items(items, base_raw, base_dir, file)
+
+
+def _solve_items(items, base_raw: dict, base_dir: str, file: str):
     cache: dict = {}
     scen, meta, rows = [], [], []
     for cid, r, cols, sets in items:
@@ -543,7 +550,7 @@ def _history_finite(res) -> bool:
 def _fail(row: dict, exc: BaseException) -> None:
     """Mark a summary row failed with the reason (NaN peaks)."""
     reason = str(exc).splitlines()[0] if str(exc) else ""
-    if not isinstance(exc, (CaseError, ValueError, ArithmeticError)) or not reason:
+    if type(exc) not in (CaseError, ValueError, ArithmeticError) or not reason:
         reason = f"{type(exc).__name__}: {reason}" if reason else type(exc).__name__
     for k in ("speed", "span", "pavement_stiffness", "pavement_damping"):
         row.setdefault(k, np.nan)

@@ -126,6 +126,24 @@ class FolderLock:
         self.fd = fd
         return self
 
+    def holder(self) -> str | None:
+        """Who holds the lock now ('pid N on HOST since T'), or None if nobody does."""
+        import fcntl
+
+        if not self.path.is_file():
+            return None
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return _read_fd(fd) or "holder unknown"
+        finally:
+            os.close(fd)  # closing drops a shared lock taken just now
+        return None
+
     def release(self) -> None:
         if self.fd is not None:
             import fcntl
@@ -180,11 +198,17 @@ class ResultStore:
         return man if isinstance(man, dict) and man.get("tool") == "vpbi" else None
 
     def check(self, overwrite: bool, resume: bool, resolved: dict,
-              data_files: dict | None = None) -> dict | None:
+              data_files: dict | None = None, locked: bool = False) -> dict | None:
         """Raise CaseError if the folder cannot be used as asked; writes nothing. Returns
         the manifest to continue from when resuming, else None."""
         if resume and overwrite:
             raise CaseError("--resume and --overwrite cannot be used together")
+        # a run in progress first (its folder may not look like vpbi's yet); ``locked``:
+        # the caller holds the lock itself
+        busy = FolderLock(self.root).holder() if self.root.is_dir() and not locked else None
+        if busy:
+            raise CaseError(f"{self.root}: in use by another vpbi run ({busy}); wait for it "
+                            f"to finish or use another --out")
         state = self.state()
         if state == "file":
             raise CaseError(f"{self.root}: exists and is not a folder; choose another --out")
@@ -220,14 +244,13 @@ class ResultStore:
         """Under the lock: check again (another run may have got there first), clear on
         --overwrite, drop stale temporary files. Returns the manifest to continue from ({}
         if new)."""
-        man = self.check(overwrite, resume, resolved, data_files)
+        man = self.check(overwrite, resume, resolved, data_files, locked=True)
         if man is not None:
             self.clean_tmp()
             return man
         if self.state() == "vpbi":
             self._clear()  # check() allowed it: --overwrite
         self.root.mkdir(parents=True, exist_ok=True)
-        self.parts.mkdir(exist_ok=True)
         return {}
 
     def lock(self) -> FolderLock:

@@ -1,0 +1,583 @@
+"""Issue 11: results folders vpbi owns, resume integrity, bounded work, strict input, exit
+codes. Each test names the failure it guards against."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from conftest import Interrupt, interrupt_after
+
+from vpbi_cli.case import load_case
+from vpbi_cli.cli import app
+from vpbi_cli.executor import run_plan
+from vpbi_cli.runner import make_plan
+from vpbi_cli.store import FolderLock, ResultStore
+
+runner = CliRunner()
+
+BASE = """
+[study]
+name = "safe"
+[vehicle]
+speed_kmh = 72.0
+[bridge]
+span = 20.0
+modes = 4
+[solver]
+dt = 0.001
+[output]
+histories = {histories}
+"""
+SWEEP = '[sweep]\nspan = { start = 10.0, stop = 28.0, step = 2.0 }\n'  # 10 points
+
+
+def write(folder: Path, text: str, name: str = "case.toml") -> Path:
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def case_text(histories: str = "false", extra: str = "") -> str:
+    return BASE.format(histories=histories) + extra
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def no_traceback(r) -> bool:
+    out = (r.stdout or "") + (r.stderr or "")
+    return "Traceback" not in out and (r.exception is None or isinstance(r.exception,
+                                                                         SystemExit))
+
+
+def tree(folder: Path) -> dict:
+    """Every file under a folder with its bytes (to prove nothing changed)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+# ------------------------------------------------------------------ folders vpbi owns
+
+@pytest.mark.parametrize("how", ["name", "set", "stem", "dot"])
+def test_study_name_cannot_escape_results(how, tmp_path, monkeypatch):
+    # 1. name ".." used to write into (and delete from) the working folder
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "mine.txt").write_text("keep")
+    if how == "name":
+        p = write(tmp_path, case_text().replace('name = "safe"', 'name = ".."'))
+        args = []
+    elif how == "dot":
+        p = write(tmp_path, case_text().replace('name = "safe"', 'name = "."'))
+        args = []
+    elif how == "set":
+        p = write(tmp_path, case_text())
+        args = ["--set", "study.name=.."]
+    else:  # a file called ...toml has the stem '..'
+        p = write(tmp_path, case_text().replace('name = "safe"\n', ''), "...toml")
+        args = []
+    before = tree(tmp_path)
+    r = invoke("run", p, "-q", *args)
+    if how == "stem":  # the stem is made safe: results/study
+        assert r.exit_code == 0, r.stderr
+        assert (tmp_path / "results" / "study" / "summary.parquet").exists()
+        after = {k: v for k, v in tree(tmp_path).items() if not k.startswith("results")}
+        assert after == before
+        return
+    assert r.exit_code == 2 and "study.name" in r.stderr and "not a usable folder" in r.stderr
+    assert tree(tmp_path) == before
+    if how == "set":
+        assert r.stderr.startswith("error: --set study.name=..")
+
+
+def test_overwrite_refuses_a_folder_vpbi_did_not_make(tmp_path):
+    # 2. --overwrite used to delete parts/ and report/ of any folder with a manifest.json
+    p = write(tmp_path, case_text())
+    out = tmp_path / "theirs"
+    (out / "parts").mkdir(parents=True)
+    (out / "parts" / "data.bin").write_bytes(b"x")
+    (out / "report").mkdir()
+    (out / "report" / "notes.md").write_text("mine")
+    (out / "manifest.json").write_text(json.dumps({"tool": "other"}))
+    (out / "summary.parquet").write_bytes(b"not ours")
+    before = tree(out)
+    for extra in ([], ["--overwrite"], ["--resume"]):
+        r = invoke("run", p, "--out", out, "-q", *extra)
+        assert r.exit_code == 2 and "not made by vpbi" in r.stderr, r.stderr
+        assert tree(out) == before
+
+
+def test_overwrite_removes_only_vpbi_files(tmp_path):
+    p = write(tmp_path, case_text("true", SWEEP))
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    assert invoke("report", out, "--json").exit_code == 0
+    (out / "my_notes.txt").write_text("keep me")
+    (out / "report" / "my_plot.png").write_bytes(b"keep me too")
+    r = invoke("run", p, "--out", out, "-q", "--overwrite", "--set", "vehicle.speed_kmh=90")
+    assert r.exit_code == 0, r.stderr
+    assert (out / "my_notes.txt").read_text() == "keep me"
+    assert sorted(os.listdir(out / "report")) == ["my_plot.png"]  # the old report is gone
+    assert (pd.read_parquet(out / "summary.parquet")["speed"] == 25.0).all()
+
+
+@pytest.mark.parametrize("target", [".", "", "case.toml", "other"])
+def test_out_onto_cwd_a_file_or_a_foreign_folder_is_exit_2(target, tmp_path, monkeypatch):
+    # 3. --out . replaced the input case.toml
+    monkeypatch.chdir(tmp_path)
+    p = write(tmp_path, case_text())
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x.csv").write_text("1,2\n")
+    before = tree(tmp_path)
+    r = invoke("run", p, "--out", target, "-q")
+    assert r.exit_code == 2, r.stderr
+    assert "not made by vpbi" in r.stderr or "not a folder" in r.stderr
+    assert tree(tmp_path) == before
+
+
+def test_empty_existing_folder_is_fine(tmp_path):
+    p = write(tmp_path, case_text())
+    (tmp_path / "empty").mkdir()
+    assert invoke("run", p, "--out", tmp_path / "empty", "-q").exit_code == 0
+
+
+# ------------------------------------------------------------------ resume integrity
+
+def _plan(p, sets=()):
+    return make_plan(load_case(p, list(sets)))
+
+
+def _run_interrupted(p, out, after, batch_size=2, sets=()):
+    with pytest.raises(Interrupt):
+        run_plan(_plan(p, sets), out, batch_size=batch_size, progress=interrupt_after(after))
+
+
+def _reference(tmp_path, p, sets=()):
+    ref = tmp_path / "ref"
+    run_plan(_plan(p, sets), ref, batch_size=2)
+    return pd.read_parquet(ref / "summary.parquet")
+
+
+def test_missing_part_listed_in_manifest_is_solved_again(tmp_path):
+    # 4. a manifest listing batches whose parts are missing gave a 20-of-40-row summary
+    p = write(tmp_path, case_text("true", SWEEP))
+    ref = _reference(tmp_path, p)
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 3)
+    store = ResultStore(out)
+    store.part_path("summary", 1).unlink()
+    store.part_path("histories", 0).unlink()
+    man = json.loads((out / "manifest.json").read_text())
+    assert {0, 1} <= set(man["batches_done"])
+    r = invoke("run", p, "--out", out, "-q", "--resume", "--json")
+    assert r.exit_code == 0, r.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet"), ref)
+    h = pd.read_parquet(out / "histories.parquet")
+    assert sorted(h["case_id"].unique()) == list(range(10))
+
+
+def test_crash_in_final_clean_up_then_resume_is_complete(tmp_path, monkeypatch):
+    p = write(tmp_path, case_text("false", SWEEP))
+    ref = _reference(tmp_path, p)
+    out = tmp_path / "o"
+    real = ResultStore.remove_parts
+
+    def boom(self):
+        raise OSError("disk went away")
+
+    monkeypatch.setattr(ResultStore, "remove_parts", boom)
+    with pytest.raises(OSError):
+        run_plan(_plan(p), out, batch_size=2)
+    monkeypatch.setattr(ResultStore, "remove_parts", real)
+    r = invoke("run", p, "--out", out, "-q", "--resume", "--json")
+    assert r.exit_code == 0 and json.loads(r.stdout)["failed"] == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet"), ref)
+    assert not (out / "parts").exists()
+
+
+def test_crash_inside_the_merge_then_resume_is_complete(tmp_path, monkeypatch):
+    p = write(tmp_path, case_text("false", SWEEP))
+    ref = _reference(tmp_path, p)
+    out = tmp_path / "o"
+    calls = []
+    real = ResultStore._merge
+
+    def flaky(self, files, target, units, expect):
+        calls.append(1)
+        raise MemoryError("merge died")
+
+    monkeypatch.setattr(ResultStore, "_merge", flaky)
+    with pytest.raises(MemoryError):
+        run_plan(_plan(p), out, batch_size=2)
+    monkeypatch.setattr(ResultStore, "_merge", real)
+    assert not (out / "summary.parquet").exists()
+    r = invoke("run", p, "--out", out, "-q", "--resume")
+    assert r.exit_code == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet"), ref)
+
+
+def test_part_copied_over_another_or_truncated_is_solved_again(tmp_path):
+    # 7. a part copied over another batch's part merged with duplicated and missing ids
+    p = write(tmp_path, case_text("false", SWEEP))
+    ref = _reference(tmp_path, p)
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 4)
+    store = ResultStore(out)
+    store.part_path("summary", 2).write_bytes(store.part_path("summary", 0).read_bytes())
+    data = store.part_path("summary", 1).read_bytes()
+    store.part_path("summary", 1).write_bytes(data[:len(data) // 2])
+    leftover = store.parts / "summary" / ".part-000003.parquet.abcd1234.tmp"
+    leftover.write_bytes(b"half")
+    assert invoke("run", p, "--out", out, "-q", "--resume").exit_code == 0
+    s = pd.read_parquet(out / "summary.parquet")
+    assert s["case_id"].tolist() == list(range(10))
+    pd.testing.assert_frame_equal(s, ref)
+    assert not leftover.exists()
+
+
+def test_resuming_a_complete_folder_changes_nothing(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    before = tree(out)
+    r = invoke("run", p, "--out", out, "--resume", "--json", "-q")
+    assert r.exit_code == 0
+    assert json.loads(r.stdout)["scenarios"] == 10
+    assert tree(out) == before
+
+
+def test_truncated_manifest_on_resume_is_exit_2(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 2)
+    text = (out / "manifest.json").read_text()
+    (out / "manifest.json").write_text(text[:len(text) // 2])
+    r = invoke("run", p, "--out", out, "--resume")
+    assert r.exit_code == 2 and no_traceback(r) and "manifest.json" in r.stderr
+
+
+def test_resume_with_changed_profile_content_is_refused(tmp_path):
+    # 7. 10 rows from the old road and 30 from the new were merged
+    x = np.linspace(-5, 40, 200)
+    (tmp_path / "road.csv").write_text("x,r\n" + "\n".join(
+        f"{a},{0.002 * np.sin(a)}" for a in x))
+    p = write(tmp_path, case_text("false", SWEEP + "")
+              + '[roughness]\nprofile_file = "road.csv"\n')
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 2)
+    (tmp_path / "road.csv").write_text("x,r\n" + "\n".join(
+        f"{a},{0.003 * np.sin(a)}" for a in x))
+    r = invoke("run", p, "--out", out, "--resume")
+    assert r.exit_code == 2 and "road.csv has changed" in r.stderr
+
+
+def test_resume_takes_the_batch_size_from_the_manifest(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 1, batch_size=3)
+    r = invoke("run", p, "--out", out, "--resume", "--json", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads((out / "manifest.json").read_text())["batch_size"] == 3
+    assert json.loads(r.stdout)["skipped_batches"] == 1
+
+
+# ------------------------------------------------------------------ the folder lock
+
+def test_a_second_run_on_a_locked_folder_is_exit_2_with_the_pid(tmp_path):
+    # 5. two runs into one folder: one died with a traceback, the other kept a partial summary
+    p = write(tmp_path, case_text())
+    out = tmp_path / "o"
+    out.mkdir()
+    with FolderLock(out):
+        r = invoke("run", p, "--out", out, "-q", "--overwrite")
+        assert r.exit_code == 2 and f"pid {os.getpid()}" in r.stderr
+        assert "in use by another vpbi run" in r.stderr
+    assert not (out / "manifest.json").exists()
+    # a lock whose holder died (content left, no flock held) is stale: taken over
+    (out / ".vpbi.lock").write_text("pid 999999 on elsewhere since then")
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["stale_lock_taken_over"].startswith("pid 999999")
+
+
+def test_two_concurrent_overwrite_runs_never_leave_a_partial_summary(tmp_path):
+    p = write(tmp_path, case_text("true", '[sweep]\nspan = { start = 10.0, stop = 48.0, '
+                                          'step = 2.0 }\n'))  # 20 points
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "vpbi_cli.cli", "run", str(p), "--out", str(out),
+           "--overwrite", "-q", "--batch-size", "2"]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                              text=True) for _ in range(2)]
+    results = [(pr.wait(timeout=300), pr.stderr.read()) for pr in procs]
+    codes = sorted(rc for rc, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    for rc, err in results:
+        assert "Traceback" not in err
+        if rc == 2:
+            assert "in use by another vpbi run (pid" in err
+    s = pd.read_parquet(out / "summary.parquet")
+    assert s["case_id"].tolist() == list(range(20))
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+
+
+# ------------------------------------------------------------------ roads and batches
+
+def test_roads_do_not_depend_on_the_batch_size(tmp_path):
+    # 6. a longer scenario first in the batch used to regenerate a longer road period
+    p = write(tmp_path, case_text("true", '[sweep]\nspan = [10.0, 40.0, 25.0, 10.0, 15.0]\n'
+                                          '[roughness]\nclass = "C"\nn_min = 0.5\n'
+                                          'realizations = 2\n'))
+    frames = []
+    for bs in (1, 2, 7):
+        out = tmp_path / f"bs{bs}"
+        r = invoke("run", p, "--out", out, "-q", "--batch-size", bs)
+        assert r.exit_code == 0, r.stderr
+        frames.append((pd.read_parquet(out / "summary.parquet"),
+                       pd.read_parquet(out / "histories.parquet")))
+    for s, h in frames[1:]:
+        pd.testing.assert_frame_equal(s, frames[0][0], check_exact=True)
+        pd.testing.assert_frame_equal(h, frames[0][1], check_exact=True)
+    s = frames[0][0]
+    # span 10 m appears twice in the grid: the same road gives the same numbers
+    a, b = s[(s.span == 10.0) & (s.realization == 0)]["max_tire_force"].tolist()
+    assert a == b
+
+
+# ------------------------------------------------------------------ exit codes
+
+CRASHERS = [
+    ("inf span", "", ["--set", "bridge.span=inf"], "finite number"),
+    ("inf speed", "", ["--set", "vehicle.speed_kmh=inf"], "finite number"),
+    ("nan approach", "", ["--set", "solver.approach_length=nan"], "finite number"),
+    ("study = 5", None, [], "must be a table"),
+    ("profile = .", '[roughness]\nprofile_file = "."\n', [], "is a folder"),
+    ("5000 digits", "", ["--set", "vehicle.speed_kmh=" + "9" * 5000], "valid number"),
+    ("deep arrays", "\n[sweep]\nspan = " + "[" * 3000 + "]" * 3000 + "\n", [],
+     "nested too deeply"),
+    ("bad scheduler", "", ["--executor", "dask", "--scheduler", "foo://bar"],
+     "cannot reach the Dask scheduler"),
+    ("bool speed", "", ["--set", "vehicle.speed_kmh=true"], "valid number"),
+    ("bool modes", "", ["--set", "bridge.modes=true"], "valid integer"),
+    ("string bool", "", ["--set", 'output.histories="off"'], "valid boolean"),
+    ("spam key", "", ["--set", "bridge.spam=1"], "--set bridge.spam=1: bridge.spam: unknown"),
+    ("traffic star", '[sweep]\n"traffic[*].speed_kmh" = [40, 120]\n', [], "matches nothing"),
+    ("axles star", '[sweep]\n"vehicle.axles[*].mass" = [400, 500]\n', [], "matches nothing"),
+    ("huge index", '[sweep]\n"vehicle.axles[999999999].mass" = [1, 2]\n', [], "out of range"),
+    ("realizations axis", '[sweep]\n"roughness.realizations" = [1, 3]\n', [],
+     "not a sweep axis"),
+    ("10000 spans", "", ["--set", "bridge.spans=[" + ",".join(["10"] * 10000) + "]"],
+     "at most 100"),
+    ("free vibration", "", ["--set", "solver.free_vibration=1e9"], "less than or equal"),
+    ("n_min", '[roughness]\nclass = "B"\nn_min = 1e-6\n', [], "samples per road period"),
+    ("1e9 points", '[sweep]\nspan = { start = 10, stop = 1e4, num = 1000 }\n'
+                   'speed_kmh = { start = 10, stop = 100, num = 1000 }\n'
+                   '"bridge.mass_per_length" = { start = 1e4, stop = 2e4, num = 1000 }\n',
+     [], "allowed without --force"),
+    ("dt 1e-9 on 200 m", "", ["--set", "solver.dt=1e-9", "--set", "bridge.span=200"],
+     "time steps in one scenario"),
+    ("histories too big", '[sweep]\n"bridge.mass_per_length" = { start = 1e4, stop = 2e4, '
+                          'num = 20 }\n',
+     ["--set", "solver.dt=1e-5", "--set", "output.histories=true",
+      "--set", "solver.free_vibration=150"], "GiB of bytes of histories on disk"),
+]
+
+
+@pytest.mark.parametrize("name,extra,args,expect", CRASHERS, ids=[c[0] for c in CRASHERS])
+def test_bad_input_is_exit_2_never_a_traceback(name, extra, args, expect, tmp_path):
+    # 9, 11, 12: these ended in tracebacks, ran unbounded or were coerced
+    if extra is None:
+        text = "study = 5\n" + case_text().replace('[study]\nname = "safe"\n', "")
+    else:
+        text = case_text() + extra
+    p = write(tmp_path, text)
+    out = tmp_path / "o"
+    r = invoke("run", p, "--out", out, *args)
+    assert r.exit_code == 2, (r.exit_code, r.stderr, r.exception)
+    assert no_traceback(r)
+    if expect:
+        assert expect in r.stderr, r.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_limits_are_checked_by_validate_and_dry_run_too(tmp_path):
+    p = write(tmp_path, case_text())
+    r = invoke("validate", p, "--set", "solver.dt=1e-9", "--set", "bridge.span=200")
+    assert r.exit_code == 2 and "time steps in one scenario" in r.stderr
+    r = invoke("validate", p, "--json")
+    info = json.loads(r.stdout)
+    assert info["estimated_history_bytes"] == 0  # histories off
+    p2 = write(tmp_path, case_text("true"), "h.toml")
+    info = json.loads(invoke("validate", p2, "--json").stdout)
+    # 20 m + 0.2 m patch at 20 m/s, dt = 1 ms: 1010 steps + the first row, 11 columns
+    assert info["history_rows"] == 1011
+    assert info["estimated_history_bytes"] == 1011 * 11 * 8
+    r = invoke("run", p2, "--dry-run", "--json", "--out", tmp_path / "d")
+    assert r.exit_code == 0 and json.loads(r.stdout)["estimated_history_bytes"] == 1011 * 88
+    # --force lets a user who means it past a limit (validate only: nothing runs)
+    r = invoke("validate", p, "--set", "solver.dt=2e-7", "--set", "bridge.span=200", "--force")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_batch_memory_limit_names_batch_size(tmp_path):
+    p = write(tmp_path, case_text("true", '[sweep]\nspan = [200.0, 190.0]\n'))
+    r = invoke("run", p, "--out", tmp_path / "o", "--set", "solver.dt=1e-5",
+               "--set", "solver.free_vibration=100", "--batch-size", "2")
+    assert r.exit_code == 2 and "--batch-size" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo", "folder"])
+def test_case_file_that_is_not_a_regular_file_is_exit_2(special, tmp_path):
+    if special == "fifo":
+        path = tmp_path / "case.toml"
+        os.mkfifo(path)  # opening it would block forever
+    elif special == "folder":
+        path = tmp_path
+    else:
+        path = Path(special)
+    r = invoke("validate", path)
+    assert r.exit_code == 2 and no_traceback(r)
+
+
+def test_other_commands_bad_input_is_exit_2(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = invoke("init", "nodir/case")
+    assert r.exit_code == 2 and "does not exist" in r.stderr and not (tmp_path / "nodir").exists()
+    r = invoke("pavement", "--thickness", "1e300", "--elastic-modulus", "1e9")
+    assert r.exit_code == 2 and "thickness" in r.stderr and no_traceback(r)
+    r = invoke("pavement", "--thickness", "0.1", "--elastic-modulus", "1e300")
+    assert r.exit_code == 2 and no_traceback(r)
+    write(tmp_path, "x", "afile")
+    r = invoke("run", write(tmp_path, case_text()), "--out", "afile/sub")
+    assert r.exit_code == 2 and no_traceback(r)
+
+
+def test_internal_error_is_exit_3_with_a_log(tmp_path, monkeypatch):
+    import vpbi_cli.runner as runner_mod
+
+    def broken(*a, **k):
+        raise RuntimeError("kernel exploded")
+
+    monkeypatch.setattr(runner_mod, "make_plan", broken)
+    r = invoke("run", write(tmp_path, case_text()), "--out", tmp_path / "o", "--json")
+    assert r.exit_code == 3 and no_traceback(r)
+    err = json.loads(r.stdout)
+    assert err["exit_code"] == 3 and "kernel exploded" in err["message"]
+    assert "RuntimeError" in Path(err["log"]).read_text()
+    assert len(r.stderr.strip().splitlines()) == 1 and "not in your input" in r.stderr
+
+
+def test_json_error_object_on_exit_2(tmp_path):
+    r = invoke("run", write(tmp_path, case_text()), "--json", "--set", "bridge.span=-1")
+    assert r.exit_code == 2
+    err = json.loads(r.stdout)
+    assert err["exit_code"] == 2 and "bridge.span" in err["messages"][0]
+
+
+# ------------------------------------------------------------------ degenerate points
+
+def test_degenerate_grid_points_fail_alone(tmp_path):
+    # 10, 12: Kp = 1e-300 aborted the run; EI = 1e-308 put inf in an "ok" row
+    p = write(tmp_path, case_text("true", '[sweep]\nKp = [1e-300, 1.27e10]\n'))
+    r = invoke("run", p, "--out", tmp_path / "a", "--json", "-q")
+    assert r.exit_code == 1, r.stderr
+    s = pd.read_parquet(tmp_path / "a" / "summary.parquet")
+    assert s.loc[0, "status"].startswith("failed:") and s.loc[1, "status"] == "ok"
+    p = write(tmp_path, case_text("false", '[sweep]\n"bridge.flexural_rigidity" = '
+                                           '[1e-308, 4.87e10]\n'), "ei.toml")
+    r = invoke("run", p, "--out", tmp_path / "b", "--json", "-q")
+    assert r.exit_code == 1
+    s = pd.read_parquet(tmp_path / "b" / "summary.parquet")
+    assert s.loc[0, "status"].startswith("failed: non-finite")
+    ok = s[s.status == "ok"].select_dtypes("number")
+    assert np.isfinite(ok.fillna(0).to_numpy()).all()
+
+
+def test_implausible_physics_warns_with_the_key(tmp_path):
+    p = write(tmp_path, case_text().replace("speed_kmh = 72.0", "speed = 1000.0"))
+    r = invoke("run", p, "--out", tmp_path / "o", "--json")
+    assert "vehicle.speed: 3600 km/h is above 200 km/h" in r.stderr
+    assert "daf below 0.5" in r.stderr  # the vehicle is gone before the deck responds
+    # a DMA file in MPa read as Pa
+    f = np.logspace(-1, 2, 12)
+    E = 200 + 19000 / (1 + np.exp(-1.2 - 0.9 * np.log10(f)))  # MPa
+    (tmp_path / "mpa.csv").write_text("f,E\n" + "\n".join(f"{a},{b}" for a, b in zip(f, E)))
+    text = case_text() + ('[[pavement.material.layers]]\nthickness = 0.1\n'
+                          'dma_file = "mpa.csv"\n')
+    r = invoke("validate", write(tmp_path, text, "dma.toml"))
+    assert r.exit_code == 0 and 'set dma_unit = "MPa"' in r.stderr
+
+
+# ------------------------------------------------------------------ the command line
+
+def test_help_keeps_square_brackets_and_lists_choices():
+    def text(*args):
+        return " ".join(invoke(*args).stdout.split())
+
+    run_help = text("run", "--help")
+    assert "pip install 'vpbi[dask]'" in run_help and "--executor <local|dask>" in run_help
+    assert "--install-completion" in text("--help")
+    assert "[pavement.material]" in text("pavement", "--help")
+    assert "--format <md|html>" in text("report", "--help")
+    r = invoke("report", ".", "--format", "pdf")
+    assert r.exit_code == 2 and "'pdf' is not one of" in r.stderr
+
+
+def test_set_on_a_swept_key_replaces_the_axis(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    r = invoke("run", p, "--out", tmp_path / "o", "--set", "bridge.span=30", "--json")
+    assert r.exit_code == 0
+    assert "--set bridge.span=30 replaces the axis sweep.span" in r.stderr
+    s = pd.read_parquet(tmp_path / "o" / "summary.parquet")
+    assert len(s) == 1 and s["span"].iloc[0] == 30.0
+    p = write(tmp_path, case_text("false", "[sweep]\ncontact_patch = [[0.1, 0.1], [0.2, 0.2]]\n"),
+              "cp.toml")
+    r = invoke("validate", p, "--set", "pavement.contact_length=0.3")
+    assert r.exit_code == 2 and "sweep.contact_patch" in r.stderr
+
+
+def test_ctrl_c_says_how_to_resume(tmp_path, monkeypatch):
+    import vpbi_cli.cli as cli
+
+    def interrupt(self, done, total):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli._Progress, "__call__", interrupt)
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    r = invoke("run", p, "--out", out, "--batch-size", "3")
+    assert r.exit_code == 130
+    assert "1 of 4 batches are saved" in r.stderr and "--resume" in r.stderr
+    monkeypatch.undo()
+    assert invoke("run", p, "--out", out, "--resume", "-q").exit_code == 0
+
+
+def test_workers_are_capped_by_the_batches(tmp_path, monkeypatch):
+    import vpbi_cli.executor as ex
+
+    seen = []
+    real = ex._local
+    monkeypatch.setattr(ex, "_local", lambda tasks, workers, record: (
+        seen.append(workers), real(tasks, 1, record))[1])
+    p = write(tmp_path, case_text("false", SWEEP))
+    assert invoke("run", p, "--out", tmp_path / "o", "--workers", "16",
+                  "--batch-size", "4", "-q").exit_code == 0
+    assert seen == [3]
+
+
+def test_fifo_profile_does_not_hang(tmp_path):
+    os.mkfifo(tmp_path / "road.csv")
+    p = write(tmp_path, case_text() + '[roughness]\nprofile_file = "road.csv"\n')
+    t = time.time()
+    r = invoke("validate", p)
+    assert r.exit_code == 2 and "not a regular file" in r.stderr and time.time() - t < 30
