@@ -215,7 +215,7 @@ BAD = [
     ("dt too long", MINIMAL.replace("dt = 0.001", "dt = 0.01"), "solver.dt: 0.01 s cannot"),
     ("unknown class", MINIMAL + '[roughness]\nclass = "Q"\n', "roughness.class"),
     ("missing profile", MINIMAL + '[roughness]\nprofile_file = "nope.csv"\n',
-     "roughness.profile_file: file not found"),
+     "profile file not found"),
     ("zip unequal", MINIMAL.replace('speed_kmh = 72.0', '') +
      '[sweep]\ncombine = "zip"\nspan = [10.0, 20.0]\nspeed_kmh = [36.0]\n', "equal length"),
     ("unknown axis", MINIMAL + '[sweep]\n"bridge.colour" = [1.0]\n', "sweep.bridge.colour"),

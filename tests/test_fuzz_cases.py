@@ -14,6 +14,8 @@ from typer.testing import CliRunner
 from vpbi_cli.cli import app
 
 runner = CliRunner()
+# VPBI_FUZZ_SCALE=25 runs 25 times the examples (a deeper search than CI's default)
+SCALE = int(os.environ.get("VPBI_FUZZ_SCALE", "1"))
 
 BASE = {
     "study": {"name": "fz"},
@@ -81,7 +83,7 @@ def _files(folder: Path) -> dict:
             if "results" not in p.relative_to(folder).parts}
 
 
-@settings(max_examples=120, deadline=None,
+@settings(max_examples=120 * SCALE, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=4))
 def test_mutated_case_files_validate_without_crashing(edits, tmp_path_factory):
@@ -100,7 +102,7 @@ def test_mutated_case_files_validate_without_crashing(edits, tmp_path_factory):
     assert "Traceback" not in r.stderr
 
 
-@settings(max_examples=30, deadline=None,
+@settings(max_examples=30 * SCALE, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=3))
 def test_mutated_case_files_run_and_write_only_into_results(edits, tmp_path_factory,
@@ -128,7 +130,7 @@ set_values = st.one_of(st.text(max_size=30), st.sampled_from([
     "..", "-1", "0", "\"\"", "1979-05-27"]))
 
 
-@settings(max_examples=80, deadline=None,
+@settings(max_examples=80 * SCALE, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(key=st.sampled_from(PATHS + ["", ".", "a..b", "bridge.", "sweep."]), value=set_values)
 def test_set_values_never_crash(key, value, tmp_path_factory):

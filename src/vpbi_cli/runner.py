@@ -294,9 +294,7 @@ def _check_profile_file(case: Case, base_dir: Path, file: str):
     if pf is None:
         return
     p = (base_dir / pf) if not Path(pf).is_absolute() else Path(pf)
-    if not p.exists():
-        raise CaseError(f"{file}: roughness.profile_file: file not found: {p}")
-    load_profile_file(p, file)
+    load_profile_file(p, file)  # not found, not a regular file, unreadable: CaseError
 
 
 MAX_PROFILE_BYTES = 512 * 2**20
