@@ -172,6 +172,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
     if batch_size is None:
         batch_size = int((man or {}).get("batch_size", DEFAULT_BATCH))
     check_batch_memory(plan, batch_size, force)
+    # no more worker processes (local or a LocalCluster) than there are batches
+    workers = max(1, min(workers, math.ceil(plan.n_scenarios / batch_size)))
     opened = (_dask_client(workers, scheduler) if executor == "dask"
               else contextlib.nullcontext())
     with opened as client, store.lock() as lock:

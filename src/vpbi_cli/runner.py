@@ -399,13 +399,19 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     if rough.class_ == "smooth":
         return sc
     lo, hi = sc.x_range()
-    # the window is the scenario's own (never widened for another scenario of the batch),
-    # so its road samples and their running integral do not depend on batch composition
+    # the window is the scenario's own, rounded out to whole ROAD_BLOCKs (never widened for
+    # another scenario of the batch), so its road samples and their running integral do not
+    # depend on batch composition; scenarios with the same rounded window share one Profile
+    lo = math.floor((lo - 1.0) / ROAD_BLOCK) * ROAD_BLOCK
+    hi = math.ceil((hi + 1.0) / ROAD_BLOCK) * ROAD_BLOCK
     key = (rough.class_, rough.seed + realization, rough.n_min, rough.n_max, lo, hi)
     if key not in cache:
-        cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo - 1.0,
-                                     hi + 1.0, rough.n_min, rough.n_max)
+        cache[key] = iso8608_profile(rough.class_, rough.seed + realization, lo, hi,
+                                     rough.n_min, rough.n_max)
     return replace(sc, profile=cache[key])
+
+
+ROAD_BLOCK = 64.0  # m
 
 
 def traffic_items(case: Case, base_dir: Path = Path(".")) -> list:
