@@ -106,7 +106,8 @@ def test_failing_scenario_recorded_exit_1(tmp_path):
     # β = 0 (explicit) at dt = 1 ms cannot integrate the stiff contact plate: that point
     # fails, the other finishes
     p = write(tmp_path, MINIMAL + '[sweep]\n"solver.newmark_beta" = [0.25, 0.0]\n')
-    r = invoke("run", p, "--out", tmp_path / "o", "--json", "-q")
+    r = invoke("run", p, "--out", tmp_path / "o", "--json", "-q", "--set",
+               "solver.scheme=newmark")
     assert r.exit_code == 1
     info = json.loads(r.stdout)
     assert info["failed"] == 1 and info["failures"][0]["case_id"] == 1

@@ -409,12 +409,42 @@ class RoughnessCfg(_Model):
 
 class SolverCfg(_Model):
     dt: float = Field(default=0.001, gt=0, description="s")
-    newmark_gamma: float = Field(default=0.5, ge=0.5, le=1.0)
-    newmark_beta: float = Field(default=0.25, ge=0.0, le=0.5)
+    scheme: Literal["generalized_alpha", "newmark"] = Field(
+        default="generalized_alpha",
+        description="time integrator: generalized_alpha (Chung & Hulbert 1993, second order, "
+                    "damps unresolved high frequencies to rho_inf per step) or newmark "
+                    "(newmark_gamma, newmark_beta)")
+    rho_inf: float = Field(default=0.8, ge=0.0, le=1.0,
+                           description="generalized_alpha: spectral radius at infinite "
+                                       "frequency (1 = average acceleration, no damping)")
+    newmark_gamma: float = Field(default=0.5, ge=0.5, le=1.0,
+                                 description="scheme = newmark only")
+    newmark_beta: float = Field(default=0.25, ge=0.0, le=0.5,
+                                description="scheme = newmark only")
     approach_length: float = Field(default=0.0, ge=0, le=1e5,
                                    description="m of road before the deck")
     free_vibration: float = Field(default=0.0, ge=0, le=1e5,
                                   description="s after the vehicle leaves")
+
+    @model_validator(mode="after")
+    def _scheme_keys(self):
+        given = [k for k in ("newmark_gamma", "newmark_beta") if k in self.model_fields_set]
+        if self.scheme == "generalized_alpha" and given:
+            raise ValueError(f"{', '.join(given)} apply to scheme = \"newmark\"; "
+                             f"generalized_alpha takes rho_inf")
+        if self.scheme == "newmark" and "rho_inf" in self.model_fields_set:
+            raise ValueError("rho_inf applies to scheme = \"generalized_alpha\"")
+        return self
+
+    def integrator(self) -> dict:
+        """Scenario keywords gamma, beta, alpha_m, alpha_f of the chosen scheme."""
+        if self.scheme == "newmark":
+            return dict(gamma=self.newmark_gamma, beta=self.newmark_beta, alpha_m=0.0,
+                        alpha_f=0.0)
+        from .core.newmark import generalized_alpha
+
+        am, af, g, b = generalized_alpha(self.rho_inf)
+        return dict(gamma=g, beta=b, alpha_m=am, alpha_f=af)
 
 
 class OutputCfg(_Model):

@@ -376,16 +376,16 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     bridge = bridge_cached(case, cache)
     pts, labels = output_points(case, bridge)
     if case.traffic:
-        sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt, gamma=s.newmark_gamma,
-                              beta=s.newmark_beta, approach_length=s.approach_length,
+        sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt,
+                              **s.integrator(), approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
                               decimate=o.decimate, output_points=pts, output_labels=labels)
     else:
         sc = Scenario(bridge, vehicle_from(case, None, base_dir), case.vehicle.speed_ms(),
-                      None, s.dt,
-                      s.newmark_gamma, s.newmark_beta, s.approach_length, s.free_vibration,
-                      output_points=pts, output_labels=labels,
-                      record_history=o.histories, decimate=o.decimate)
+                      None, s.dt, approach_length=s.approach_length,
+                      free_vibration=s.free_vibration, output_points=pts,
+                      output_labels=labels, record_history=o.histories, decimate=o.decimate,
+                      **s.integrator())
     if not with_profile:
         return sc
     rough = case.roughness
@@ -596,6 +596,11 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
             for k in AXLE_SCALARS:
                 if k not in cfg.model_fields_set:
                     out.pop(k, None)
+    # only the keys of the chosen integrator (the others are refused beside it)
+    unused = (("newmark_gamma", "newmark_beta") if case.solver.scheme == "generalized_alpha"
+              else ("rho_inf",))
+    for k in unused:
+        data["solver"].pop(k, None)
     data["sweep"] = {k: v for k, v in loaded.case.sweep.items()}
     if not data["sweep"]:
         data.pop("sweep")

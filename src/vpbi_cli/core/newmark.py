@@ -149,6 +149,29 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
     return ch
 
 
+@njit(cache=True)
+def _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb):
+    """After a generalized-α step: B_{n+1} = c_a (M a)_{n+1} + c_b B_n. A moving mass (rigid
+    contact) is mass too: its inertia m φ̄ φ̄ᵀ q̈ is scaled by μ in the step (V), so its part
+    of (M a) is added here and the contact force is restored to the physical one."""
+    for j in range(nv):
+        acc = 0.0
+        for m in range(nv):
+            acc += Mv[s, j, m] * a_v[m]
+        Bv[j] = ca * acc + cb * Bv[j]
+    for n in range(nb):
+        Bb[n] = cb * Bb[n] + ca * Mb[s, n] * qdd[n]
+    for i in range(nc):
+        if ckind[s, i] == 1:
+            wdd = 0.0
+            for n in range(nb):
+                wdd += PH[i, n] * qdd[n]
+            inert = cm[s, i] * wdd
+            F[i] += (mu - 1.0) * inert  # the step used μ m φ̄·q̈; the deck feels m φ̄·q̈
+            for n in range(nb):
+                Bb[n] += ca * PH[i, n] * inert
+
+
 @njit(cache=True, inline="always")
 def _stat(stats, s, c, val, t, hist, hrow, write, use):
     if use:
@@ -162,8 +185,40 @@ def _stat(stats, s, c, val, t, hist, hrow, write, use):
         hist[hrow, c] = val
 
 
+def generalized_alpha(rho_inf: float) -> tuple[float, float, float, float]:
+    """(α_m, α_f, γ, β) of the generalized-α method (Chung & Hulbert 1993) with spectral
+    radius ρ∞ at infinite frequency: α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ + 1),
+    γ = 1/2 − α_m + α_f, β = (1 − α_m + α_f)²/4 (second order, unconditionally stable)."""
+    if not 0.0 <= rho_inf <= 1.0:
+        raise ValueError(f"rho_inf must lie in [0, 1], got {rho_inf}")
+    if rho_inf == 1.0:
+        # α_m = α_f = 1/2 by the formulas: the same method on a linear system that starts in
+        # balance, but an unbalanced start then alternates for ever; α_m = α_f = 0 (average
+        # acceleration, also ρ∞ = 1) balances it at the first step
+        return 0.0, 0.0, 0.5, 0.25
+    am = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+    af = rho_inf / (rho_inf + 1.0)
+    g = 0.5 - am + af
+    return am, af, g, 0.25 * (1.0 - am + af) ** 2
+
+
+def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float]:
+    """(μ, c_a, c_b, b_0) of the step form used by the kernel.
+
+    Generalized-α balances (1 − α_m) M a_{n+1} + α_m M a_n + (1 − α_f) R_{n+1} + α_f R_n = 0,
+    R = C v + K u − f with every time-varying term (moving contacts) at its own step. Divided
+    by 1 − α_f this is a Newmark step with the mass scaled by μ = (1 − α_m)/(1 − α_f) and a
+    load −B_n carried from the last step, B_n = (α_m M a_n + α_f R_n)/(1 − α_f). The step
+    equation gives R_{n+1}, so B_{n+1} = c_a (M a)_{n+1} + c_b B_n with
+    c_a = (α_m − α_f μ)/(1 − α_f), c_b = −α_f/(1 − α_f); a start in equilibrium
+    (R_0 = −M a_0) gives B_0 = b_0 (M a)_0, b_0 = (α_m − α_f)/(1 − α_f). Newmark is α_m = α_f
+    = 0: μ = 1 and B ≡ 0 (the same arithmetic as without the α terms)."""
+    mu = (1.0 - am) / (1.0 - af)
+    return mu, (am - af * mu) / (1.0 - af), -af / (1.0 - af), (am - af) / (1.0 - af)
+
+
 @njit(cache=True, parallel=True)
-def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
+def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
@@ -197,6 +252,12 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         h = dt[s]
         g = gamma[s]
         b = beta[s]
+        # generalized-α in step form (alpha_coefficients): mass scale and carried load
+        one_f = 1.0 - alpha_f[s]
+        mu = (1.0 - alpha_m[s]) / one_f
+        ca = (alpha_m[s] - alpha_f[s] * mu) / one_f
+        cb = -alpha_f[s] / one_f
+        galpha = alpha_m[s] != 0.0 or alpha_f[s] != 0.0
         k0 = step_off[s]
         nsteps = step_off[s + 1] - k0 - 1
         n_small = nv + nc
@@ -214,7 +275,16 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
         rb = np.zeros(nb)
         Dinv = np.empty(nb)
         for n in range(nb):
-            Dinv[n] = 1.0 / (Mb[s, n] + g * h * Cb[s, n] + b * h * h * Kb[s, n])
+            Dinv[n] = 1.0 / (mu * Mb[s, n] + g * h * Cb[s, n] + b * h * h * Kb[s, n])
+        Bv = np.zeros(nv)  # carried load B_n on the vehicle DOFs and the modes
+        Bb = np.zeros(nb)
+        if galpha:
+            b0 = (alpha_m[s] - alpha_f[s]) / one_f
+            for j in range(nv):
+                acc = 0.0
+                for m in range(nv):
+                    acc += Mv[s, j, m] * a_v[m]
+                Bv[j] = b0 * acc  # the bridge starts at rest: its B_0 = 0
         PH = np.zeros((nc, nb))
         DPH = np.zeros((nc, nb))
         D2PH = np.zeros((nc, nb))
@@ -268,9 +338,9 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
             for n in range(nb):
                 qt[n] = q[n] + h * qd[n] + c1 * qdd[n]
                 qdt[n] = qd[n] + c2 * qdd[n]
-                rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n]
+                rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n] - Bb[n]
             for j in range(nv):
-                acc = fv[s, j]
+                acc = fv[s, j] - Bv[j]
                 for m in range(nv):
                     acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
                 rv[j] = acc
@@ -319,7 +389,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                     Ft[i] = cw[s, i] + mm * (D2RBi[i] - 2.0 * p1 - p2)
                     alpha[i] = 0.0
                     for n in range(nb):
-                        V[i, n] = mm * (PH[i, n] + 2.0 * g * h * DPH[i, n]
+                        V[i, n] = mm * (mu * PH[i, n] + 2.0 * g * h * DPH[i, n]
                                         + b * h * h * D2PH[i, n])
                 acc = 0.0
                 for n in range(nb):
@@ -365,6 +435,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, decim,
                 for i in range(nc):
                     acc += PH[i, n] * F[i]
                 qdd[n] = Dinv[n] * acc
+            if galpha:
+                _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb)
             # Newmark correctors
             bh2 = b * h * h
             gh = g * h

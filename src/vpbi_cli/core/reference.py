@@ -72,11 +72,17 @@ def assemble(sc: Scenario, t: float):
 
 
 def integrate_dense(sc: Scenario):
-    """Newmark-β with full matrices; returns dict of t, u (T, n), a (T, n)."""
+    """Newmark-β (or generalized-α) with full matrices; returns dict of t, u (T, n), a (T, n).
+
+    Generalized-α in the textbook balance with every matrix at its own step,
+    (1 − α_m) M_{n+1} a_{n+1} + α_m M_n a_n + (1 − α_f) R_{n+1} + α_f R_n = 0,
+    R = C v + K u − f, R_n evaluated from the assembled matrices (the kernel instead carries
+    it as a load from the step equation); the start is taken in balance, R_0 = −M_0 a_0."""
     veh = sc.vehicle
     nv, nb = veh.n_dof, sc.bridge.omega.size
     n = nv + nb
     h, g, be = sc.dt, sc.gamma, sc.beta
+    am, af = sc.alpha_m, sc.alpha_f
     N = sc.n_steps
     u = np.zeros(n)
     acc = np.zeros(n)
@@ -85,14 +91,19 @@ def integrate_dense(sc: Scenario):
     U = np.zeros((N + 1, n))
     A = np.zeros((N + 1, n))
     U[0] = u
+    M_old = assemble(sc, 0.0)[0]
+    R_old = -M_old @ acc
     for k in range(1, N + 1):
         M, C, K, f = assemble(sc, k * h)
         ut = u + h * vel + (0.5 - be) * h * h * acc
         vt = vel + (1 - g) * h * acc
-        S = M + g * h * C + be * h * h * K
-        acc = np.linalg.solve(S, f - C @ vt - K @ ut)
+        S = (1 - am) * M + (1 - af) * (g * h * C + be * h * h * K)
+        rhs = (1 - af) * (f - C @ vt - K @ ut) - am * (M_old @ acc) - af * R_old
+        acc = np.linalg.solve(S, rhs)
         u = ut + be * h * h * acc
         vel = vt + g * h * acc
+        R_old = C @ vel + K @ u - f
+        M_old = M
         U[k] = u
         A[k] = acc
     return {"t": np.arange(N + 1) * h, "u": U, "a": A, "nv": nv}

@@ -31,6 +31,8 @@ class Scenario:
     dt: float = 1e-3
     gamma: float = 0.5
     beta: float = 0.25
+    alpha_m: float = 0.0  # generalized-α weights (newmark.generalized_alpha); 0, 0: Newmark
+    alpha_f: float = 0.0
     approach_length: float = 0.0
     free_vibration: float = 0.0
     output_points: tuple | None = None
@@ -180,6 +182,8 @@ def solve(scenarios):
     dt = np.array([sc.dt for sc in scenarios])
     gamma = np.array([sc.gamma for sc in scenarios])
     beta = np.array([sc.beta for sc in scenarios])
+    alpha_m = np.array([sc.alpha_m for sc in scenarios])
+    alpha_f = np.array([sc.alpha_f for sc in scenarios])
     Mv = np.zeros((S, NV, NV))
     Cv = np.zeros((S, NV, NV))
     Kv = np.zeros((S, NV, NV))
@@ -260,7 +264,8 @@ def solve(scenarios):
         Cv[s, :v_, :v_] = veh.damping
         Kv[s, :v_, :v_] = veh.stiffness
         fv[s, :v_] = veh.gravity_load
-        S_vv = veh.mass + g * h * veh.damping + be * h * h * veh.stiffness
+        mu = nm.alpha_coefficients(sc.alpha_m, sc.alpha_f)[0]
+        S_vv = mu * veh.mass + g * h * veh.damping + be * h * h * veh.stiffness
         mn = br.modal_mass
         om = br.omega
         Mb[s, :b_] = mn
@@ -313,7 +318,7 @@ def solve(scenarios):
     hist = np.zeros((max(int(hist_off[-1]), 1), n_ch))
     status = np.zeros(S, dtype=np.int64)
     last = np.zeros(S, dtype=np.int64)
-    nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, decim, nv, nb, nc, no, nl,
+    nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,

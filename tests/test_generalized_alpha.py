@@ -1,0 +1,123 @@
+"""Generalized-α integrator (issue 12, item 1): spectral radius, order, equivalence with the
+average-acceleration Newmark scheme at ρ∞ = 1, and agreement with an independent dense
+implementation of the textbook balance."""
+
+import numpy as np
+import pytest
+
+from conftest import EI, MBAR, qcar
+from vpbi_cli.case import SolverCfg
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.newmark import alpha_coefficients, generalized_alpha
+from vpbi_cli.core.reference import integrate_dense
+from vpbi_cli.core.roughness import iso8608_profile
+from vpbi_cli.core.solver import Scenario, solve
+from vpbi_cli.core.vehicles import moving_mass
+
+
+def amplification(omega_h: float, rho: float) -> np.ndarray:
+    """Closed-form amplification matrix of generalized-α on ü + ω²u = 0 (Chung & Hulbert
+    1993), state (u, h u̇, h² ü), written out from the three relations
+      (1 − α_m) a₁ + α_m a₀ + Ω²[(1 − α_f) u₁ + α_f u₀] = 0   (u scaled by 1/h²),
+      u₁ = u₀ + v₀ + (1/2 − β) a₀ + β a₁,   v₁ = v₀ + (1 − γ) a₀ + γ a₁."""
+    am, af, g, b = generalized_alpha(rho)
+    if rho == 1.0:
+        am = af = 0.5  # the formulas' own values (same spectrum as average acceleration)
+        g, b = 0.5, 0.25
+    # unknowns x = (u1, v1, a1): L x = R (u0, v0, a0); the balance row divided by Ω², so
+    # Ω = inf is the limit itself (1/Ω² = 0)
+    e = 0.0 if np.isinf(omega_h) else 1.0 / omega_h ** 2
+    L = np.array([[1 - af, 0.0, e * (1 - am)],
+                  [1.0, 0.0, -b],
+                  [0.0, 1.0, -g]])
+    R = np.array([[-af, 0.0, -e * am],
+                  [1.0, 1.0, 0.5 - b],
+                  [0.0, 1.0, 1 - g]])
+    return np.linalg.solve(L, R)
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.3, 0.5, 0.8, 1.0])
+def test_spectral_radius_at_infinite_frequency_is_rho_inf(rho):
+    # ωΔt → ∞ (a double root there: at finite Ω the radius approaches ρ∞ as Ω^(-2/3))
+    radius = max(abs(np.linalg.eigvals(amplification(np.inf, rho))))
+    assert radius == pytest.approx(rho, abs=1e-5)  # a double root: eigvals to sqrt(eps)
+    assert max(abs(np.linalg.eigvals(amplification(1e6, rho)))) == pytest.approx(rho, abs=2e-4)
+    # and at a resolved frequency (ωh = 0.1) hardly any numerical damping: |λ| > 0.9999
+    assert max(abs(np.linalg.eigvals(amplification(0.1, rho)))) > 0.9999
+
+
+def test_rho_inf_one_is_average_acceleration():
+    cfg = SolverCfg(scheme="generalized_alpha", rho_inf=1.0)
+    assert cfg.integrator() == dict(gamma=0.5, beta=0.25, alpha_m=0.0, alpha_f=0.0)
+    assert alpha_coefficients(0.0, 0.0) == (1.0, 0.0, -0.0, 0.0)
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    prof = iso8608_profile("C", 2, -10, 40)
+    sc = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, approach_length=2.0)
+    ga = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, approach_length=2.0,
+                  **cfg.integrator())
+    a, b = solve([sc, ga])
+    assert a.peaks == b.peaks  # bitwise: the α terms vanish
+
+
+@pytest.mark.parametrize("vehicle", ["quarter_car", "moving_mass"])
+def test_kernel_equals_the_dense_textbook_balance(vehicle):
+    """The kernel carries the previous step's balance as a load (alpha_coefficients); the
+    dense reference evaluates R_n = C_n v_n + K_n u_n − f_n from the matrices assembled at
+    t_n (moving contacts, a moving mass's inertia). Same method, other algebra: 1e-12."""
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    prof = iso8608_profile("B", 3, -10, 40)
+    veh = qcar() if vehicle == "quarter_car" else moving_mass(5150.0, contact_length=0.2,
+                                                              contact_width=0.2)
+    am, af, g, b = generalized_alpha(0.6)
+    sc = Scenario(br, veh, speed=20.0, profile=prof, dt=1e-3, gamma=g, beta=b, alpha_m=am,
+                  alpha_f=af, approach_length=2.0)
+    res = solve([sc])[0]
+    ref = integrate_dense(sc)
+    w = ref["u"][:, ref["nv"]:] @ br.shape(np.array([10.0]))[0]
+    assert res.ok
+    assert res.peaks["max_midspan_displacement"] == pytest.approx(w.max(), rel=1e-12)
+
+
+def test_observed_order_two_on_a_resolved_case():
+    """Moving mass on a smooth road over a 4-mode beam (every frequency resolved at these
+    steps): error of the mid-span history at common times against dt/16, ratio 4 per
+    halving of dt (order 2)."""
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    veh = moving_mass(5150.0, contact_length=0.2, contact_width=0.2)
+    am, af, g, b = generalized_alpha(0.5)
+
+    def history(dt):
+        sc = Scenario(br, veh, speed=20.0, dt=dt, gamma=g, beta=b, alpha_m=am, alpha_f=af,
+                      free_vibration=0.2)
+        out = integrate_dense(sc)
+        return out["t"], out["u"][:, out["nv"]:] @ br.shape(np.array([10.0]))[0]
+
+    t_ref, w_ref = history(1e-3 / 16)
+    errs = []
+    for dt in (4e-3, 2e-3, 1e-3):
+        t, w = history(dt)
+        common = np.arange(0.0, t[-1] - 1e-9, 8e-3)
+        errs.append(np.max(np.abs(np.interp(common, t, w) - np.interp(common, t_ref, w_ref))))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 1.8) & (orders < 2.3)), orders
+
+
+def test_an_unresolved_contact_root_decays_instead_of_ringing():
+    """The contact plate on C_p is overdamped with a time constant m_c/(C_p A) of a few µs:
+    at dt = 1 ms its root sits at ωΔt → ∞. With average acceleration its start imbalance
+    flips sign every step without decaying; generalized-α shrinks it by ρ∞ per step.
+    Measured on the step-to-step alternation of the pavement force at entry on class C."""
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    prof = iso8608_profile("C", 5, -5, 40)
+
+    def alternation(**kw):
+        sc = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, **kw)
+        res = solve([sc])[0]
+        f = res.history["contact_force_0"][:40]
+        return np.abs(f[1:-1] - 0.5 * (f[:-2] + f[2:]))
+
+    newmark = alternation()
+    am, af, g, b = generalized_alpha(0.8)
+    galpha = alternation(gamma=g, beta=b, alpha_m=am, alpha_f=af)
+    assert newmark[-5:].mean() > 0.3 * newmark[:5].mean()  # rings on
+    assert galpha[25:].max() < 0.02 * galpha[:3].max()  # decayed: 0.8^25 ≈ 0.004
