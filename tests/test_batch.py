@@ -51,7 +51,7 @@ def test_batched_equals_single_for_every_member():
 
 def test_structured_kernel_equals_dense_newmark():
     """The Schur-complement step solves the same equations as np.linalg.solve on the full
-    PHYSICS.md matrices (rounding-level agreement)."""
+    docs/theory.md matrices (rounding-level agreement)."""
     for sc in mixed_batch():
         res = solve([sc])[0]
         dense = integrate_dense(sc)

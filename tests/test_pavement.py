@@ -97,7 +97,7 @@ def test_decay_fit_recovers_a_damped_sinusoid():
     d = fit_free_decay(t, y, 0.0)
     assert d.omega_d == pytest.approx(wd, rel=1e-6)
     assert d.log_decrement == pytest.approx(delta, rel=1e-6)
-    # PHYSICS.md: ζ = δ / √(4π² + δ²), ω_n = ω_d / √(1 - ζ²)
+    # docs/theory.md: ζ = δ / √(4π² + δ²), ω_n = ω_d / √(1 - ζ²)
     K, C, zeta, wn = coefficients_from_decay(wd, delta, 10.0, 0.04)
     assert zeta == pytest.approx(0.4 / np.sqrt(4 * np.pi ** 2 + 0.16), rel=1e-12)
     assert K == pytest.approx(10.0 * wn ** 2 / 0.04, rel=1e-12)

@@ -16,7 +16,7 @@ Contract (every modal model implements it, the integrator only sees these arrays
 - ``static_deflection(x_obs, x_load)`` deflection at x_obs per unit downward point load at
   x_load, from the exact static solution (not the mode series) [m/N].
 
-Displacements are positive downward (PHYSICS.md conventions).
+Displacements are positive downward (docs/theory.md conventions).
 """
 
 from __future__ import annotations

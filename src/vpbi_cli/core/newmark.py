@@ -2,7 +2,7 @@
 
 State per scenario: vehicle DOFs u_v (nv, downward, absolute) and modal coordinates q (nb).
 The coupled effective matrix of each step, S = M + γΔt C + βΔt² K, is a constant vehicle
-block S_vv, a constant diagonal modal block D, and one low-rank term per contact (PHYSICS.md
+block S_vv, a constant diagonal modal block D, and one low-rank term per contact (docs/theory.md
 "Coupled equations"). Writing the contact force of contact i as
 
     F_i = F̃_i + α_i ü_{j(i)} - V_iᵀ q̈          (F̃_i from the Newmark predictors)

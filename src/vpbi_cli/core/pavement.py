@@ -1,5 +1,5 @@
 """Pavement characterisation: K_p and C_p of an asphalt layer from its material (the RPAP
-method of seed 000; formulas in PHYSICS.md "Pavement equivalent coefficients").
+method of seed 000; formulas in docs/theory.md "Pavement equivalent coefficients").
 
 Pipeline, arrays in and numbers out:
 
@@ -426,7 +426,7 @@ def fit_free_decay(t, y, t_start: float, max_cycles: int = 8) -> Decay:
 
 
 def coefficients_from_decay(omega_d: float, log_decrement: float, mass: float, area: float):
-    """(K_p [N/m³], C_p [N s/m³], ζ, ω_n [rad/s]) of PHYSICS.md's RPAP formulas."""
+    """(K_p [N/m³], C_p [N s/m³], ζ, ω_n [rad/s]) of docs/theory.md's RPAP formulas."""
     zeta = log_decrement / math.sqrt(4 * math.pi ** 2 + log_decrement ** 2)
     omega_n = omega_d / math.sqrt(1 - zeta ** 2)
     return mass * omega_n ** 2 / area, 2 * zeta * mass * omega_n / area, zeta, omega_n

@@ -1,6 +1,6 @@
 """Plain dense reference integrator (one scenario, full matrices, np.linalg.solve per step).
 
-Assembles M, C, K, f of PHYSICS.md "Coupled equations" literally at every step and solves the
+Assembles M, C, K, f of docs/theory.md "Coupled equations" literally at every step and solves the
 Newmark effective system densely. It is slow on purpose: it is the yardstick that the
 structured batched kernel is checked against (tests) and timed against (benchmarks).
 Returns the same quantities as the kernel for the first output point: deflection history and

@@ -1,6 +1,6 @@
 """Scenarios in, responses out: builds the batched arrays and calls the Newmark kernel.
 
-Kinematics (PHYSICS.md "Time integration"): at t = 0 the front of the leading patch is at
+Kinematics (docs/theory.md "Time integration"): at t = 0 the front of the leading patch is at
 x = -approach_length, so the leading contact point is at x0 = -approach - a0/2; contact i is
 ``offset_i`` behind it, x_i(t) = x0 + v t - offset_i (v > 0, travel in +x). The run ends
 when the rear of the last patch has left the deck, plus ``free_vibration`` seconds. The
@@ -129,7 +129,7 @@ class ScenarioResult:
 
 
 def _initial_state(veh: Vehicle, rb0, drb0):
-    """Start on the approach (PHYSICS.md): velocities zero, springs at their static
+    """Start on the approach (docs/theory.md): velocities zero, springs at their static
     compression including the profile under each contact,
 
         (K + Σ k_i e eᵀ) u0 = f - Σ e k_i r̄_i,
