@@ -1,4 +1,4 @@
-"""Peak responses and derived indices (docs/theory.md "Responses").
+"""Peak responses and derived indices (docs/theory.md "Derived indices").
 
 - static reference: the exact static influence line of the bridge under the vehicle's static
   contact loads, maximised over vehicle positions (point loads P_i at the patch centres);

@@ -1,6 +1,6 @@
 """Scenarios in, responses out: builds the batched arrays and calls the Newmark kernel.
 
-Kinematics (docs/theory.md "Time integration"): at t = 0 the front of the leading patch is at
+Kinematics (docs/theory.md "Start and end"): at t = 0 the front of the leading patch is at
 x = -approach_length, so the leading contact point is at x0 = -approach - a0/2; contact i is
 ``offset_i`` behind it, x_i(t) = x0 + v t - offset_i (v > 0, travel in +x). The run ends
 when the rear of the last patch has left the deck, plus ``free_vibration`` seconds. The
