@@ -581,3 +581,105 @@ def test_fifo_profile_does_not_hang(tmp_path):
     t = time.time()
     r = invoke("validate", p)
     assert r.exit_code == 2 and "not a regular file" in r.stderr and time.time() - t < 30
+
+
+# ------------------------------------------------------------------ found by a fuzz run
+
+MORE_BAD = [
+    ("axle on a missing body", '',
+     "body that does not exist"),
+    ("tiny continuous span", '', "at least 0.1 m"),
+    ("huge pulse", '[[pavement.material.layers]]\nthickness = 0.04\nelastic_modulus = 1.4e9\n'
+                   '[pavement.material]\npulse_duration = 1e6\n', "pulse_duration"),
+    ("huge tyre stiffness", '', "tire_stiffness"),
+    ("vehicle beside traffic", '[[traffic]]\nspeed_kmh = 60.0\n', "exclude each other"),
+    ("span and spans", '', "not both"),
+    ("preset with model", '', "remove model"),
+    ("Kp on rigid", '[pavement]\nmodel = "rigid"\n[sweep]\nKp = [1e9, 1e10]\n', "no effect"),
+    ("span on spans", '[sweep]\nspan = [20.0, 30.0]\n', "sweep \\\"bridge.spans\\\""),
+]
+MORE_SETS = {
+    "axle on a missing body": ["--set", "vehicle.preset=hs20", "--set",
+                               "vehicle.axles=[{body = 7}]"],
+    "tiny continuous span": ["--set", "bridge.spans=[20.0, 0.001]"],
+    "huge tyre stiffness": ["--set", "vehicle.tire_stiffness=1e300"],
+    "span and spans": ["--set", "bridge.spans=[20.0, 20.0]"],
+    "preset with model": ["--set", "vehicle.preset=hs20", "--set", "vehicle.model=moving_force"],
+    "span on spans": ["--set", "bridge.spans=[20.0, 20.0]"],
+}
+
+
+@pytest.mark.parametrize("name,extra,expect", MORE_BAD, ids=[c[0] for c in MORE_BAD])
+def test_more_bad_inputs_are_exit_2(name, extra, expect, tmp_path):
+    text = case_text() + extra
+    if name in ("span on spans", "tiny continuous span"):
+        text = text.replace("span = 20.0\n", "")
+    p = write(tmp_path, text)
+    r = invoke("validate", p, *MORE_SETS.get(name, []))
+    assert r.exit_code == 2, (r.exit_code, r.stderr)
+    assert no_traceback(r) and expect.replace("\\", "") in r.stderr, r.stderr
+
+
+def test_resolved_cases_of_the_new_rules_rerun(tmp_path):
+    """case.toml leaves out the keys the stricter rules refuse (vehicle beside traffic, K_p on
+    a rigid pavement, span beside spans, model beside a preset, gap of a single vehicle)."""
+    text = ('[study]\nname = "rr"\n[[traffic]]\npreset = "hs20"\nspeed_kmh = 60.0\n'
+            '[pavement]\nmodel = "rigid"\n[bridge]\nspans = [15.0, 15.0]\nmodes = 4\n'
+            '[solver]\ndt = 0.002\n[output]\nhistories = false\n')
+    p = write(tmp_path, text)
+    assert invoke("run", p, "--out", tmp_path / "a", "-q").exit_code == 0
+    r = invoke("validate", tmp_path / "a" / "case.toml")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_set_cannot_index_a_list(tmp_path):
+    r = invoke("validate", write(tmp_path, case_text()), "--set",
+               "pavement.material.layers[0].thickness=0.1")
+    assert r.exit_code == 2 and "does not index lists" in r.stderr
+
+
+def test_report_on_corrupt_results_is_exit_2(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    man = (out / "manifest.json").read_text()
+    (out / "manifest.json").write_text("{")
+    r = invoke("report", out, "--no-histories")
+    assert r.exit_code == 2 and "manifest.json" in r.stderr
+    (out / "manifest.json").write_text(man)
+    good = (out / "summary.parquet").read_bytes()
+    (out / "summary.parquet").write_bytes(good[:500])
+    r = invoke("report", out, "--no-histories")
+    assert r.exit_code == 2 and "not a readable Parquet file" in r.stderr
+    pd.DataFrame({"a": [1, 2]}).to_parquet(out / "summary.parquet")
+    r = invoke("report", out, "--no-histories")
+    assert r.exit_code == 2 and "not a vpbi summary" in r.stderr
+    (out / "summary.parquet").write_bytes(good)
+    (tmp_path / "afile").write_text("x")
+    r = invoke("report", out, "--no-histories", "--out", tmp_path / "afile" / "x")
+    assert r.exit_code == 2 and no_traceback(r)
+
+
+def test_pavement_writes_only_into_its_own_folders(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    user = tmp_path / "userdir"
+    user.mkdir()
+    (user / "pavement.json").write_text('{"mine": 1}')
+    (user / "decay.png").write_text("precious")
+    before = tree(user)
+    args = ["pavement", "--elastic-modulus", "1e9", "--thickness", "0.1"]
+    for extra in ([], ["--overwrite"]):
+        r = invoke(*args, "--out", user, *extra)
+        assert r.exit_code == 2 and "holds no vpbi pavement results" in r.stderr
+    assert tree(user) == before
+    (tmp_path / "afile").write_text("x")
+    r = invoke(*args, "--out", tmp_path / "afile" / "x")
+    assert r.exit_code == 2 and no_traceback(r)
+    assert invoke(*args, "--out", "mine").exit_code == 0
+    assert invoke(*args, "--out", "mine", "--overwrite").exit_code == 0  # its own folder
+
+
+def test_init_needs_a_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = invoke("init", "")
+    assert r.exit_code == 2 and not list(tmp_path.iterdir())

@@ -53,6 +53,9 @@ MAX_FE_ELEMENTS = 2000
 MAX_ROAD_SAMPLES = 2**23  # one generated road period (64 MiB of float64)
 MAX_CASE_BYTES = 10 * 2**20
 MAX_MODULUS = 1e12  # Pa (steel is 2.1e11)
+MAX_MASS = 1e7  # kg of one vehicle part
+MAX_STIFFNESS = 1e12  # N/m of a vehicle spring
+MAX_DAMPING = 1e10  # N s/m of a vehicle damper
 MAX_DENSITY = 25000.0  # kg/m^3 (the densest metals are about 22600)
 
 
@@ -88,8 +91,8 @@ class BodyCfg(_Model):
     """A rigid body of a planar vehicle (bounce and pitch). With a preset, keys left out keep
     the preset's value."""
 
-    mass: Optional[float] = Field(default=None, gt=0, description="kg")
-    pitch_inertia: Optional[float] = Field(default=None, gt=0,
+    mass: Optional[float] = Field(default=None, gt=0, le=MAX_MASS, description="kg")
+    pitch_inertia: Optional[float] = Field(default=None, gt=0, le=MAX_MASS * 1e4,
                                            description="kg m^2 about the centre of mass")
 
 
@@ -99,11 +102,15 @@ class AxleCfg(_Model):
     body: Optional[int] = Field(default=None, ge=0, description="index of its body (0-based)")
     x: Optional[float] = Field(default=None,
                                description="m, forward of the body's centre of mass")
-    mass: Optional[float] = Field(default=None, gt=0, description="kg, unsprung")
-    suspension_stiffness: Optional[float] = Field(default=None, gt=0, description="N/m")
-    suspension_damping: Optional[float] = Field(default=None, ge=0, description="N s/m")
-    tire_stiffness: Optional[float] = Field(default=None, gt=0, description="N/m")
-    tire_damping: Optional[float] = Field(default=None, ge=0, description="N s/m")
+    mass: Optional[float] = Field(default=None, gt=0, le=MAX_MASS, description="kg, unsprung")
+    suspension_stiffness: Optional[float] = Field(default=None, gt=0, le=MAX_STIFFNESS,
+                                                  description="N/m")
+    suspension_damping: Optional[float] = Field(default=None, ge=0, le=MAX_DAMPING,
+                                                description="N s/m")
+    tire_stiffness: Optional[float] = Field(default=None, gt=0, le=MAX_STIFFNESS,
+                                            description="N/m")
+    tire_damping: Optional[float] = Field(default=None, ge=0, le=MAX_DAMPING,
+                                          description="N s/m")
 
 
 class HingeCfg(_Model):
@@ -130,14 +137,16 @@ class VehicleCfg(_Model):
     speed_kmh: Optional[float] = Field(default=None, gt=0, le=MAX_SPEED * 3.6,
                                        description="km/h")
     body_mass: Optional[float] = Field(
-        default=None, gt=0,
+        default=None, gt=0, le=MAX_MASS,
         description="kg; sprung mass (quarter_car, sprung_mass) or total mass (moving_*); "
                     "default 4500 (seed 004), 5150 for moving_* models")
-    axle_mass: float = Field(default=650.0, gt=0, description="kg, unsprung mass")
-    suspension_stiffness: float = Field(default=5.7e5, gt=0, description="N/m")
-    suspension_damping: float = Field(default=2.1e4, ge=0, description="N s/m")
-    tire_stiffness: float = Field(default=3.0e6, gt=0, description="N/m")
-    tire_damping: float = Field(default=0.0, ge=0, description="N s/m")
+    axle_mass: float = Field(default=650.0, gt=0, le=MAX_MASS, description="kg, unsprung mass")
+    suspension_stiffness: float = Field(default=5.7e5, gt=0, le=MAX_STIFFNESS,
+                                        description="N/m")
+    suspension_damping: float = Field(default=2.1e4, ge=0, le=MAX_DAMPING,
+                                      description="N s/m")
+    tire_stiffness: float = Field(default=3.0e6, gt=0, le=MAX_STIFFNESS, description="N/m")
+    tire_damping: float = Field(default=0.0, ge=0, le=MAX_DAMPING, description="N s/m")
     bodies: Optional[list[BodyCfg]] = Field(
         default=None, max_length=MAX_PARTS, description="planar vehicle bodies; with a preset, entry i overrides "
                                   "body i (missing keys keep the preset's)")
@@ -156,6 +165,11 @@ class VehicleCfg(_Model):
                              f"({', '.join(PLANAR_PRESETS)})")
         if self.model == "planar" and self.preset is None:
             _check_complete(self)
+        if self.preset is not None and "model" in self.model_fields_set:
+            fits = "planar" if self.preset in PLANAR_PRESETS else "quarter_car"
+            if self.model != fits:
+                raise ValueError(f"preset {self.preset!r} is a {fits} vehicle; remove model "
+                                 f"= {self.model!r} (or the preset)")
         if self.preset in PLANAR_PRESETS and self.body_mass is not None:
             raise ValueError(f"body_mass does not apply to preset {self.preset!r}; override a "
                              f"body with bodies = [{{mass = ...}}, ...]")
@@ -273,19 +287,19 @@ class MaterialCfg(_Model):
     layers: list[LayerCfg] = Field(min_length=1, max_length=MAX_PARTS,
                                    description="top layer first")
     plate_mass: Optional[float] = Field(
-        default=None, gt=0, description="kg; default a 20 mm steel plate the size of the "
+        default=None, gt=0, le=1e6, description="kg; default a 20 mm steel plate the size of the "
                                         "contact patch (7850 kg/m^3)")
-    pulse_force: Optional[float] = Field(default=None, gt=0,
+    pulse_force: Optional[float] = Field(default=None, gt=0, le=1e8,
                                          description="N; default 0.7 MPa on the plate")
     pulse_duration: Optional[float] = Field(
-        default=None, gt=0, description="s; default a quarter of the estimated period")
+        default=None, gt=0, le=1.0, description="s; default a quarter of the estimated period")
     elements_per_layer: int = Field(default=8, ge=1, le=200)
 
 
 class PavementCfg(_Model):
     model: Literal["spring_damper", "rigid"] = "spring_damper"
-    stiffness: float = Field(default=1.27e10, gt=0, description="K_p, N/m^3")
-    damping: float = Field(default=5.0e7, ge=0, description="C_p, N s/m^3")
+    stiffness: float = Field(default=1.27e10, gt=0, le=1e18, description="K_p, N/m^3")
+    damping: float = Field(default=5.0e7, ge=0, le=1e16, description="C_p, N s/m^3")
     contact_length: float = Field(default=0.2, ge=0, description="m along travel; 0 = point")
     contact_width: float = Field(default=0.2, ge=0, description="m across travel")
     contact_mass: Optional[float] = Field(
@@ -336,19 +350,22 @@ class BridgeCfg(_Model):
         default=None, max_length=MAX_SPANS, description="N/m; elastic intermediate supports (one per support)")
     elements_per_span: int = Field(default=24, ge=4, le=400,
                                    description="FE elements per span (continuous beams)")
-    flexural_rigidity: Optional[float] = Field(default=None, gt=0,
+    flexural_rigidity: Optional[float] = Field(default=None, gt=0, le=1e16,
                                                description="EI, N m^2 (default 4.87e10)")
     elastic_modulus: Optional[float] = Field(default=None, gt=0, description="E, Pa")
     second_moment: Optional[float] = Field(default=None, gt=0, description="I, m^4")
-    mass_per_length: float = Field(default=18358.0, gt=0, description="kg/m")
+    mass_per_length: float = Field(default=18358.0, gt=0, le=1e7, description="kg/m")
     damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
     modes: int = Field(default=10, ge=1, le=200, description="number of modes")
 
     @model_validator(mode="after")
     def _one_rigidity(self):
         if self.spans is not None:
-            if not self.spans or min(self.spans) <= 0:
-                raise ValueError("spans must be a non-empty list of positive lengths")
+            if not self.spans or min(self.spans) < 0.1:
+                raise ValueError("spans must be a non-empty list of lengths of at least 0.1 m")
+            if "span" in self.model_fields_set:
+                raise ValueError("give span (a simple span) or spans (a continuous beam), "
+                                 "not both")
             n_el = len(self.spans) * self.elements_per_span
             if n_el > MAX_FE_ELEMENTS:
                 raise ValueError(f"{len(self.spans)} spans x elements_per_span "
@@ -464,13 +481,21 @@ class Case(_Model):
     solver: SolverCfg = SolverCfg()
     output: OutputCfg = OutputCfg()
     traffic: Optional[list[TrafficCfg]] = Field(
-        default=None, max_length=MAX_PARTS, description="several vehicles in one scenario (replaces [vehicle]); "
-                                  "sweep their keys as \"traffic[0].speed_kmh\" (0-based)")
+        default=None, max_length=MAX_PARTS,
+        description="several vehicles in one scenario (replaces [vehicle]); sweep their keys "
+                    "as \"traffic[0].speed_kmh\" (0-based)")
     sweep: dict[str, Union[list, dict, str]] = Field(
         default_factory=dict,
         description="axes: span, speed, speed_kmh, contact_patch, Kp, Cp or any numeric "
                     "dotted key path; values as a list or {start, stop, step|num}; "
                     "combine = 'product' | 'zip'")
+
+    @model_validator(mode="after")
+    def _vehicle_or_traffic(self):
+        if self.traffic is not None and "vehicle" in self.model_fields_set:
+            raise ValueError("[vehicle] and [[traffic]] exclude each other: with [[traffic]] "
+                             "each entry is a vehicle (move the [vehicle] keys into them)")
+        return self
 
 
 # ---------------------------------------------------------------------------- loading
@@ -565,6 +590,10 @@ def apply_overrides(raw: dict, overrides: list[str], path: str) -> tuple[dict, d
         if not all(parts):
             raise CaseError(f"--set {_short_repr(item)}: expected KEY=VALUE with a dotted "
                             f"key such as bridge.span")
+        if parts[0] != "sweep" and any("[" in p for p in parts):
+            raise CaseError(f"--set {_short_repr(item)[1:-1]}: --set does not index lists; "
+                            f"edit the entry in the case file, or sweep it: [sweep] "
+                            f"\"{key.strip()}\" = [...]")
         if len(item) > MAX_CASE_BYTES:
             raise CaseError(f"--set {_short_repr(item)}: value longer than "
                             f"{MAX_CASE_BYTES // 2**20} MiB")

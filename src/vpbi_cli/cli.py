@@ -380,8 +380,7 @@ def pavement(
         source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson, density,
         length, width, plate_mass)
     out_dir = out or Path("results") / f"pavement_{name}"
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CaseError(f"{out_dir}: exists and is not a folder; choose another --out")
+    _check_pavement_folder(out_dir)
     files = ["decay.png", "pavement.json"] + [
         f"master_curve_layer{i + 1}.png" for i, lay in enumerate(material.layers)
         if lay.dma_file is not None]
@@ -390,10 +389,13 @@ def pavement(
         raise CaseError(f"{out_dir}: already holds {', '.join(clash)}; use --overwrite "
                         f"to replace them or --out for another folder")
     res, fits = characterise(material, L, W, base)
-    info = describe(res, fits, material, L, W)
+    info = {"tool": PAVEMENT_TOOL, **describe(res, fits, material, L, W)}
     from .plots import decay_plot, master_curve_plot
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CaseError(f"{out_dir}: cannot make the folder: {exc.strerror or exc}") from None
     r = res.response
     decay_plot(out_dir / "decay.png", r.t, r.y, res.decay, r.pulse_end,
                f"RPAP free decay: K_p = {info['stiffness_N_m3']:.3e} N/m³, "
@@ -414,6 +416,25 @@ def pavement(
         for line in text_lines(info):
             typer.echo(line)
         typer.echo(f"plots and figures: {out_dir}")
+
+
+PAVEMENT_TOOL = "vpbi pavement"
+
+
+def _check_pavement_folder(out_dir: Path) -> None:
+    """Figures go into a new or empty folder, or one an earlier `vpbi pavement` wrote (its
+    pavement.json says so): never among files vpbi did not write."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CaseError(f"{out_dir}: exists and is not a folder; choose another --out")
+    if not out_dir.is_dir() or not any(out_dir.iterdir()):
+        return
+    try:
+        mine = json.loads((out_dir / "pavement.json").read_text()).get("tool") == PAVEMENT_TOOL
+    except (OSError, ValueError, AttributeError):
+        mine = False
+    if not mine:
+        raise CaseError(f"{out_dir}: folder is not empty and holds no vpbi pavement results; "
+                        f"choose a new or empty folder for --out")
 
 
 def _pavement_inputs(source, dma, dma_unit, elastic_modulus, viscosity, thickness, poisson,
@@ -539,6 +560,8 @@ def init(
     from .store import atomic_write_bytes
 
     path = Path(name if name.endswith(".toml") else f"{name}.toml")
+    if not path.stem or path.name.startswith("."):
+        raise CaseError(f"{name!r}: give a case name such as my_case (the file my_case.toml)")
     if path.is_dir() or (path.exists() and not path.is_file()):
         raise CaseError(f"{path}: exists and is not a regular file; choose another name")
     if path.exists() and not force:

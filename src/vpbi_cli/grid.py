@@ -166,6 +166,11 @@ def _path_problem(path: str, case: Case) -> str | None:
 
     if path in NOT_AXES:
         return f"not a sweep axis; {NOT_AXES[path]}"
+    if path == "bridge.span" and case.bridge.spans is not None:
+        return "the bridge is continuous (bridge.spans): sweep \"bridge.spans\" instead"
+    if path in ("pavement.stiffness", "pavement.damping") and case.pavement.model == "rigid" \
+            and "pavement.model" not in case.sweep:
+        return "the pavement is rigid (pavement.model = \"rigid\"): K_p, C_p have no effect"
     nodes = [case]
     for part in path.split(".")[:-1]:
         m = _SEGMENT.fullmatch(part)
@@ -255,7 +260,8 @@ def build_grid(case: Case, file: str) -> Grid:
         kind = "number"
         if not isinstance(name, str) or len(name) > 200:
             raise CaseError(f"{file}: sweep: axis name too long")
-        problem = None if name in SHORTHANDS else _path_problem(name, case)
+        problem = _path_problem(SHORTHANDS[name][0] if name in SHORTHANDS and len(
+            SHORTHANDS[name]) == 1 else name, case)
         if problem:
             raise CaseError(f"{file}: sweep.{name}: {problem}")
         if name in SHORTHANDS:

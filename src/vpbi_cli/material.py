@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import CaseError, MaterialCfg, PavementCfg, read_user_file
+from .case import MAX_MODULUS, CaseError, MaterialCfg, PavementCfg, read_user_file
 from .core.pavement import (Layer, MasterCurve, Prony, PronyFit, RpapResult, check_dma,
                             fit_master_curve, fit_prony, rpap)
 
@@ -52,6 +52,9 @@ def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
     data = np.array(rows)
     if not np.isfinite(data).all():
         raise CaseError(f"{where}{path}: non-finite numbers (inf or nan) in the DMA data")
+    if np.abs(data[:, 1:]).max() * UNIT_FACTORS[unit] > MAX_MODULUS:
+        raise CaseError(f"{where}{path}: moduli up to {np.abs(data[:, 1:]).max():.3g} "
+                        f"{unit}; allowed: at most {MAX_MODULUS:g} Pa (check dma_unit)")
     f = data[:, 0]
     Es = data[:, 1] * UNIT_FACTORS[unit]
     El = data[:, 2] * UNIT_FACTORS[unit] if data.shape[1] == 3 else None

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__, plots
@@ -116,15 +117,29 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     results = Path(results)
     where = str(results)
     summary_path = results / "summary.parquet"
-    summary = pd.read_parquet(summary_path)
+    try:
+        summary = pd.read_parquet(summary_path)
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        raise CaseError(f"{summary_path}: not a readable Parquet file ({exc}); run the study "
+                        f"again with --overwrite") from None
+    missing = [c for c in ("case_id", "status") if c not in summary.columns]
+    if missing:
+        raise CaseError(f"{summary_path}: not a vpbi summary (no {', '.join(missing)} "
+                        f"column)")
     if summary.empty:
         raise CaseError(f"{where}: summary.parquet has no rows; nothing to report")
     ok = summary[summary["status"] == "ok"]
     if ok.empty:
         raise CaseError(f"{where}: every scenario failed (see the status column); nothing to "
                         f"report")
-    manifest = json.loads((results / "manifest.json").read_text()) \
-        if (results / "manifest.json").exists() else {}
+    manifest = {}
+    if (results / "manifest.json").exists():
+        try:
+            manifest = json.loads((results / "manifest.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise CaseError(f"{results / 'manifest.json'}: not readable JSON ({exc})") from None
+        if not isinstance(manifest, dict):
+            raise CaseError(f"{results / 'manifest.json'}: not a vpbi manifest")
     hist_path = results / "histories.parquet"
     if histories and not hist_path.exists():
         raise CaseError(f"{where}: no histories.parquet (the case had output.histories = "
@@ -155,7 +170,11 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     fixed = _parse_at(at, summary, where)
     out = Path(out) if out else results / "report"
     _check_report_folder(out, explicit=out != results / "report")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CaseError(f"{out}: cannot make the report folder: {exc.strerror or exc}") \
+            from None
     units = {**UNITS, **AXIS_UNITS}
     all_fits, sections, best_rows, files = [], [], [], []
     for name, col in chosen.items():

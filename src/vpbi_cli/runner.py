@@ -4,6 +4,7 @@ a callback; failures are recorded per scenario with their reason."""
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, field, replace
@@ -223,9 +224,13 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
     b, s = case.bridge, case.solver
     N, L = b.modes, (b.span if b.spans is None else min(b.spans))
     try:
-        omega_max = float(bridge_cached(case, {} if cache is None else cache).omega.max())
-    except ValueError as exc:
+        with np.errstate(all="ignore"):
+            omega_max = float(bridge_cached(case, {} if cache is None else cache).omega.max())
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return [f"{where}: bridge: {exc}"], warns
+    if not (math.isfinite(omega_max) and omega_max > 0):
+        return [f"{where}: bridge: the modal model is degenerate (highest frequency "
+                f"{omega_max:g} rad/s); check spans, support_stiffness, EI and mass"], warns
     T = 2 * math.pi / omega_max
     if s.dt > T / 2:
         errors.append(
@@ -262,6 +267,11 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
                           f"unit right? speed is m/s, speed_kmh km/h)"))
     for msg in dma_warnings(case.pavement, base_dir):
         warns.append(("dma", f"{where}: {msg}"))
+    prof = _cached_profile(case, base_dir)
+    if prof is not None and np.abs(prof.r).max() > PLAUSIBLE_PROFILE_ELEVATION:
+        warns.append(("profile", f"{where}: roughness.profile_file: elevations up to "
+                      f"{np.abs(prof.r).max():.3g} m; road profiles are millimetres to "
+                      f"centimetres (is the file in mm? the column is metres)"))
     return errors, warns
 
 
@@ -289,6 +299,22 @@ def _vehicle_frequency_check(veh, s, where, warns):
                               f"Newmark stays stable and treats it quasi-statically"))
 
 
+def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
+    pf = case.roughness.profile_file
+    if pf is None:
+        return None
+    p = (base_dir / pf) if not Path(pf).is_absolute() else Path(pf)
+    try:
+        return _profile_by_path(str(p), p.stat().st_mtime_ns)
+    except (CaseError, OSError):
+        return None  # reported by _check_profile_file
+
+
+@functools.lru_cache(maxsize=8)
+def _profile_by_path(path: str, mtime_ns: int) -> Profile:
+    return load_profile_file(Path(path))
+
+
 def _check_profile_file(case: Case, base_dir: Path, file: str):
     pf = case.roughness.profile_file
     if pf is None:
@@ -298,6 +324,8 @@ def _check_profile_file(case: Case, base_dir: Path, file: str):
 
 
 MAX_PROFILE_BYTES = 512 * 2**20
+MAX_PROFILE_ELEVATION = 10.0  # m: a road profile, not a terrain
+PLAUSIBLE_PROFILE_ELEVATION = 0.1  # m: above it, most likely millimetres read as metres
 
 
 def load_profile_file(p: Path, file: str = "") -> Profile:
@@ -318,6 +346,10 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
     if data.shape[1] != 2 or data.shape[0] < 2:
         raise CaseError(f"{file}: roughness.profile_file: {p}: expected two CSV columns "
                         f"x [m], elevation [m] and at least two rows")
+    if np.abs(data[:, 1]).max(initial=0.0) > MAX_PROFILE_ELEVATION:
+        raise CaseError(f"{file}: roughness.profile_file: {p}: elevations up to "
+                        f"{np.abs(data[:, 1]).max():.3g} m; allowed: at most "
+                        f"{MAX_PROFILE_ELEVATION:g} m (the column is metres, up +)")
     try:
         return Profile(data[:, 0], data[:, 1])
     except ValueError as exc:
@@ -357,9 +389,13 @@ def vehicle_from(case: Case, v=None, base_dir: Path = Path(".")):
         def dump(items):
             return [it.model_dump() for it in items] if items is not None else None
 
-        parts = custom_parts(base, dump(v.bodies), dump(v.axles), dump(v.hinges),
-                             v.axle_overrides())
-        return planar_vehicle(*parts, name=v.preset or "planar", **pav)
+        try:
+            parts = custom_parts(base, dump(v.bodies), dump(v.axles), dump(v.hinges),
+                                 v.axle_overrides())
+            return planar_vehicle(*parts, name=v.preset or "planar", **pav)
+        except (KeyError, IndexError) as exc:
+            raise ValueError(f"a part refers to a body that does not exist (index {exc}); "
+                             f"bodies are numbered from 0 in [[vehicle.bodies]] order") from None
     if v.model == "quarter_car":
         return quarter_car(body, v.axle_mass, v.suspension_stiffness, v.suspension_damping,
                            v.tire_stiffness, v.tire_damping, **pav)
@@ -596,6 +632,20 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
             for k in AXLE_SCALARS:
                 if k not in cfg.model_fields_set:
                     out.pop(k, None)
+    # keys that do not apply are refused beside the ones that do: leave them out
+    if case.traffic is not None:
+        data.pop("vehicle", None)
+    if case.pavement.model == "rigid":
+        for k in ("stiffness", "damping"):
+            data["pavement"].pop(k, None)
+    if case.bridge.spans is not None:
+        data["bridge"].pop("span", None)
+    for cfg, out in [(case.vehicle, data.get("vehicle"))] + list(
+            zip(case.traffic or [], data.get("traffic", []))):
+        if out is None:
+            continue
+        if cfg.preset is not None and "model" not in cfg.model_fields_set:
+            out.pop("model", None)
     # only the keys of the chosen integrator (the others are refused beside it)
     unused = (("newmark_gamma", "newmark_beta") if case.solver.scheme == "generalized_alpha"
               else ("rho_inf",))

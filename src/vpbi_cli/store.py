@@ -38,6 +38,7 @@ MANIFEST = "manifest.json"
 CASE_TOML = "case.toml"
 PARTS = "parts"
 LOCK = ".vpbi.lock"
+LOCK_TRIES = 25  # x 20 ms
 
 
 def _umask() -> int:
@@ -111,14 +112,20 @@ class FolderLock:
         import socket
 
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = _read_fd(fd)
-            os.close(fd)
-            raise CaseError(f"{self.path.parent}: in use by another vpbi run "
-                            f"({holder or 'holder unknown'}); wait for it to finish or use "
-                            f"another --out") from None
+        for attempt in range(LOCK_TRIES):
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                holder = _read_fd(fd)
+                # an empty file: another run's holder() probe (a shared lock held for
+                # microseconds) or a run that has just taken it; look again shortly
+                if holder or attempt == LOCK_TRIES - 1:
+                    os.close(fd)
+                    raise CaseError(f"{self.path.parent}: in use by another vpbi run "
+                                    f"({holder or 'holder unknown'}); wait for it to finish "
+                                    f"or use another --out") from None
+                time.sleep(0.02)
         self.stale = _read_fd(fd) or None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
