@@ -64,7 +64,8 @@ def test_quarter_car_vpbi_matches_solve_ivp():
         return np.concatenate([y[3 + N:], acc, qdd])
 
     y0 = np.zeros(2 * (3 + N))
-    y0[:3] = initial_vehicle_state(sc)
+    # the model's start (docs/theory.md): static compression, the plate following the road
+    y0[:3], y0[3 + N:6 + N], _ = initial_vehicle_state(sc, with_acceleration=True)
     t_eval = np.arange(sc.n_steps + 1) * sc.dt
     sol = solve_ivp(rhs, (0, t_eval[-1]), y0, method="LSODA", t_eval=t_eval, rtol=1e-9,
                     atol=1e-12, max_step=2e-3)
@@ -117,7 +118,11 @@ def test_patch_length_to_zero_reproduces_point_contact():
         r = solve([Scenario(br, qcar(contact_length=a, contact_area=0.04), 25.0, prof,
                             approach_length=5.0 - a / 2)])[0]
         n = point.history["t"].size
-        diffs.append(np.max(np.abs(r.history["tire_force_0"][:n] - point.history["tire_force_0"])))
+        # on the deck (where vehicle peaks are taken): the start differs a little with the
+        # patch (the axle starts at the patch-averaged road rate -v r̄′) and decays on the run-up
+        on = point.history["x"] > 0.0
+        diffs.append(np.max(np.abs(r.history["tire_force_0"][:n]
+                                   - point.history["tire_force_0"])[on]))
         rel = abs(r.peaks["max_midspan_displacement"] - point.peaks["max_midspan_displacement"])
         assert rel / point.peaks["max_midspan_displacement"] < 2e-3
     # the patch filters the profile (sinc(πa/λ) - 1 ~ a²) but point contact sees the

@@ -104,20 +104,49 @@ def test_observed_order_two_on_a_resolved_case():
 
 def test_an_unresolved_contact_root_decays_instead_of_ringing():
     """The contact plate on C_p is overdamped with a time constant m_c/(C_p A) of a few µs:
-    at dt = 1 ms its root sits at ωΔt → ∞. With average acceleration its start imbalance
-    flips sign every step without decaying; generalized-α shrinks it by ρ∞ per step.
-    Measured on the step-to-step alternation of the pavement force at entry on class C."""
+    at dt = 1 ms its root sits at ωΔt → ∞. A 5 mm ramp on the approach jolts it (the damper
+    term c_p v r̄′ switches on and off). With average acceleration the jolt then flips sign
+    every step without decaying; generalized-α shrinks it by ρ∞ per step. Measured on the
+    step-to-step alternation of the pavement force on the flat road after the ramp."""
+    from vpbi_cli.core.roughness import Profile
+
     br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
-    prof = iso8608_profile("C", 5, -5, 40)
+    prof = Profile(np.array([-20.0, -8.0, -7.99, 40.0]), np.array([0.0, 0.0, 5e-3, 5e-3]))
 
     def alternation(**kw):
-        sc = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, **kw)
-        res = solve([sc])[0]
-        f = res.history["contact_force_0"][:40]
+        sc = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, approach_length=10.0,
+                      **kw)
+        f = solve([sc])[0].history["contact_force_0"][:160]
         return np.abs(f[1:-1] - 0.5 * (f[:-2] + f[2:]))
 
     newmark = alternation()
     am, af, g, b = generalized_alpha(0.8)
     galpha = alternation(gamma=g, beta=b, alpha_m=am, alpha_f=af)
-    assert newmark[-5:].mean() > 0.3 * newmark[:5].mean()  # rings on
-    assert galpha[25:].max() < 0.02 * galpha[:3].max()  # decayed: 0.8^25 ≈ 0.004
+    # the patch is on the ramp at steps 80-88 (centre from x = -10.1 m at 25 m/s)
+    jolt, late = slice(79, 88), slice(120, 130)
+    assert newmark[jolt].max() > 2e4 and galpha[jolt].max() > 2e4  # both feel the ramp
+    assert newmark[late].min() > 1e3  # 40 steps on: still alternating by > 1 kN
+    assert galpha[late].max() < 0.01 * galpha[jolt].max()  # decayed (measured 0.1 %)
+
+
+def test_clean_start_no_damper_kick_on_a_rough_road():
+    """Issue 12, item 5: at t = 0 the plate on the pavement follows the road, u̇_c = −v r̄′,
+    so the pavement damper c_p (ẏ_c + v r̄′) is not stretched (a start at rest put a 1.36 MN
+    swing into the pavement force on class C). With no run-up, the pavement force stays
+    within 15 % of the tyre force."""
+    from vpbi_cli.core.reference import initial_vehicle_state
+
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    prof = iso8608_profile("C", 7, -5, 40)
+    am, af, g, b = generalized_alpha(0.8)
+    sc = Scenario(br, qcar(), speed=25.0, profile=prof, dt=1e-3, gamma=g, beta=b,
+                  alpha_m=am, alpha_f=af)
+    u0, v0, a0 = initial_vehicle_state(sc, with_acceleration=True)
+    _, slope, _ = prof.patch_average(np.array([sc.x0]), 0.2)
+    # plate and axle follow the road, the body starts at rest
+    np.testing.assert_allclose(v0[1:], -25.0 * slope[0], rtol=1e-12)
+    assert v0[0] == 0.0
+    res = solve([sc])[0]
+    assert res.peaks["max_pavement_force"] / res.peaks["max_tire_force"] < 1.15
+    f = res.history["contact_force_0"]
+    assert abs(f[1] - f[0]) < 0.05 * f[0]  # no kick at the first step

@@ -224,7 +224,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
-                   u0, a0, obs_w, obs_m, Lout, record,
+                   u0, v0, a0, obs_w, obs_m, Lout, record,
                    stats, hist, status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
@@ -262,7 +262,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
         nsteps = step_off[s + 1] - k0 - 1
         n_small = nv + nc
         u_v = u0[s, :nv].copy()
-        v_v = np.zeros(nv)
+        v_v = v0[s, :nv].copy()
         a_v = a0[s, :nv].copy()
         ut_v = np.zeros(nv)
         vt_v = np.zeros(nv)

@@ -86,8 +86,8 @@ def integrate_dense(sc: Scenario):
     N = sc.n_steps
     u = np.zeros(n)
     acc = np.zeros(n)
-    u[:nv], acc[:nv] = initial_vehicle_state(sc, with_acceleration=True)
     vel = np.zeros(n)
+    u[:nv], vel[:nv], acc[:nv] = initial_vehicle_state(sc, with_acceleration=True)
     U = np.zeros((N + 1, n))
     A = np.zeros((N + 1, n))
     U[0] = u
@@ -110,7 +110,7 @@ def integrate_dense(sc: Scenario):
 
 
 def initial_vehicle_state(sc: Scenario, with_acceleration=False):
-    """Vehicle displacements (and accelerations) at the start, as the kernel's start."""
+    """Vehicle displacements (and velocities, accelerations) at the start, as the kernel's."""
     veh = sc.vehicle
     rb0, drb0 = [], []
     xs0 = sc.contact_positions(np.array([0.0]))[0]
@@ -122,8 +122,8 @@ def initial_vehicle_state(sc: Scenario, with_acceleration=False):
         else:
             rb0.append(0.0)
             drb0.append(0.0)
-    u0, a0 = _initial_state(veh, np.array(rb0), np.array(drb0))
-    return (u0, a0) if with_acceleration else u0
+    u0, v0, a0 = _initial_state(veh, np.array(rb0), np.array(drb0))
+    return (u0, v0, a0) if with_acceleration else u0
 
 
 def midspan_peak_dense(sc: Scenario) -> float:

@@ -129,32 +129,40 @@ class ScenarioResult:
 
 
 def _initial_state(veh: Vehicle, rb0, drb0):
-    """Start on the approach (docs/theory.md): velocities zero, springs at their static
-    compression including the profile under each contact,
+    """(u0, u̇0, ü0): the vehicle moving on its road at t = 0 (docs/theory.md "Start and
+    end"), the bridge at rest and unloaded.
 
-        (K + Σ k_i e eᵀ) u0 = f - Σ e k_i r̄_i,
-
-    and the initial accelerations from the equation of motion, M ü0 = f - K u0 - Σ e F_i(0),
-    whose only residual is the pavement damper term -c_i v r̄'_i on a sloping profile
-    (zero on a smooth road). Massless DOFs get ü0 = 0; the first step restores their balance.
+    Displacements: springs at their static compression including the profile r̄_i under
+    each contact, (K + Σ k_i e eᵀ) u0 = f − Σ e k_i r̄_i. Velocities: what stands on the
+    road follows it, u̇0 = −v r̄′_i: the DOF on each contact spring (so the contact damper,
+    the pavement's c_p or a tyre on a rigid deck, is not stretched: no start kick) and, on a
+    spring-damper pavement, the DOF its plate hangs from (the axle), so that a stiff
+    pavement starts as the rigid one does; bodies start at rest. Accelerations from the
+    equation of motion,
+    M ü0 = −C u̇0 (the springs are in balance; what is left is the other dampers' small
+    share); massless DOFs get ü0 = 0 and are balanced at the first step.
     """
     nv = veh.n_dof
     if nv == 0:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0)
     K = veh.stiffness.copy()
     f = veh.gravity_load.copy()
-    resid = np.zeros(nv)
+    v0 = np.zeros(nv)
     for i, c in enumerate(veh.contacts):
         if c.kind == SPRING:
             K[c.dof, c.dof] += c.stiffness
             f[c.dof] -= c.stiffness * rb0[i]
-            resid[c.dof] -= c.damping * drb0[i]
+            v0[c.dof] = -drb0[i]
+            if veh.pavement == "spring_damper":  # the plate's own support: tyre / suspension
+                above = np.flatnonzero(veh.stiffness[c.dof] != 0.0)
+                v0[above[above != c.dof]] = -drb0[i]
     u0 = np.linalg.solve(K, f)
+    resid = -veh.damping @ v0
     live = np.diag(veh.mass) > 0
     a0 = np.zeros(nv)
     if live.any():
         a0[live] = np.linalg.solve(veh.mass[np.ix_(live, live)], resid[live])
-    return u0, a0
+    return u0, v0, a0
 
 
 def solve(scenarios):
@@ -190,6 +198,7 @@ def solve(scenarios):
     Svv = np.zeros((S, NV, NV))
     fv = np.zeros((S, NV))
     u0 = np.zeros((S, NV))
+    v0 = np.zeros((S, NV))
     a0 = np.zeros((S, NV))
     Mb = np.ones((S, NB))
     Cb = np.zeros((S, NB))
@@ -301,7 +310,7 @@ def solve(scenarios):
             for i, con in enumerate(veh.contacts):
                 r_, d_, _ = sc.profile.patch_average(xs0[i:i + 1], con.length)
                 rb0[i], drb0[i] = r_[0], sc.speeds[i] * d_[0]
-        u0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
+        u0[s, :v_], v0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
         xp, _ = pts[s]
         obs_w[s, :no[s], :b_] = br.shape(xp)
         obs_m[s, :no[s], :b_] = br.moment_shape(xp)
@@ -322,7 +331,7 @@ def solve(scenarios):
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
-                      u0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
+                      u0, v0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
     del PHI, DPHI, D2PHI
     results = []
     for s, sc in enumerate(scenarios):
