@@ -683,3 +683,29 @@ def test_init_needs_a_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = invoke("init", "")
     assert r.exit_code == 2 and not list(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------ validate --convergence
+
+def test_convergence_check_reports_the_change_against_a_refined_run(tmp_path):
+    """Issue 12, item 3: corners solved at the case's settings and at dt/4, 2x modes; the
+    reported change equals the one from two explicit runs; exit 1 beyond the tolerance."""
+    p = write(tmp_path, case_text("false", '[sweep]\nspan = [15.0, 20.0, 25.0]\n')
+              .replace("dt = 0.001", "dt = 0.002").replace("modes = 4", "modes = 2"))
+    r = invoke("validate", p, "--convergence", "--json", "-q")
+    assert r.exit_code == 1, r.stderr
+    rep = json.loads(r.stdout)
+    assert [pt["grid_point"] for pt in rep["points"]] == [0, 2]
+    assert not rep["converged"] and rep["points"][0]["beyond_tolerance"]
+    coarse = tmp_path / "c"
+    fine = tmp_path / "f"
+    assert invoke("run", p, "--out", coarse, "-q", "--set", "sweep.span=[15.0]").exit_code == 0
+    assert invoke("run", p, "--out", fine, "-q", "--set", "sweep.span=[15.0]", "--set",
+                  "solver.dt=0.0005", "--set", "bridge.modes=4").exit_code == 0
+    a = pd.read_parquet(coarse / "summary.parquet")["max_midspan_displacement"][0]
+    b = pd.read_parquet(fine / "summary.parquet")["max_midspan_displacement"][0]
+    got = rep["points"][0]["changes"]["max_midspan_displacement"]
+    assert got == pytest.approx(abs(a - b) / abs(b), rel=1e-9)
+    # a loose tolerance passes: exit 0, and the text form says so
+    r = invoke("validate", p, "--convergence", "--tolerance", "0.9", "-q")
+    assert r.exit_code == 0 and "converged" in r.stdout

@@ -275,14 +275,22 @@ def validate(
     as_json: bool = typer.Option(False, "--json", help="machine-readable result on stdout"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no warnings"),
     force: bool = typer.Option(False, "--force", help="accept work beyond the safety limits"),
+    convergence: bool = typer.Option(False, "--convergence", help="solve the grid's corner "
+                                     "points at the case's settings and refined (dt/4, 2x "
+                                     "modes); exit 1 if a peak changes by more than "
+                                     "--tolerance"),
+    tolerance: float = typer.Option(0.005, "--tolerance", min=1e-9, max=1.0,
+                                    help="relative change allowed by --convergence"),
 ):
     """Check the case (schema and physics), report grid size, estimated work and output size;
-    no solve."""
+    no solve (with --convergence: a convergence check on a few points)."""
     from .runner import STEPS_PER_SECOND, make_plan
 
     loaded = load_case(case_file, set_)
     plan = make_plan(loaded, force)
     _warn(plan.warnings, quiet)
+    if convergence:
+        _convergence(plan, tolerance, as_json)
     est = plan.total_steps / STEPS_PER_SECOND
     info = {"case_file": str(case_file), "study": loaded.case.study.name, "valid": True,
             "grid_points": plan.grid.size, "realizations": plan.realizations,
@@ -298,6 +306,33 @@ def validate(
                    f"{plan.total_steps:,} time steps, about {est:.1f} s of solving (rough; "
                    f"vpbi run --dry-run calibrates on this machine); histories about "
                    f"{_fmt_bytes(plan.history_bytes)} uncompressed")
+
+
+def _convergence(plan, tolerance: float, as_json: bool):
+    from .convergence import check
+
+    rep = check(plan, tolerance)
+    if as_json:
+        typer.echo(json.dumps(rep))
+    else:
+        typer.echo(f"convergence of {len(rep['points'])} grid points against "
+                   f"{rep['refinement']} (tolerance {100 * tolerance:g} %):")
+        for p in rep["points"]:
+            where = _fmt_axes(p["axes"]) or "the case"
+            worst = max(p["changes"].items(), key=lambda kv: kv[1], default=("-", 0.0))
+            verdict = "ok" if not p["beyond_tolerance"] else "NOT converged: " + ", ".join(
+                f"{k} {100 * p['changes'][k]:.3g} %" for k in p["beyond_tolerance"])
+            typer.echo(f"  point {p['grid_point']} ({where}; refined dt = "
+                       f"{p['refined']['solver.dt']:.3g} s, {p['refined']['bridge.modes']} "
+                       f"modes): largest change {worst[0]} {100 * worst[1]:.3g} %; {verdict}")
+        typer.echo("converged" if rep["converged"] else
+                   "not converged: reduce solver.dt or raise bridge.modes")
+    raise typer.Exit(EXIT_OK if rep["converged"] else EXIT_FAILED)
+
+
+def _fmt_axes(cols: dict) -> str:
+    return ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                     for k, v in cols.items())
 
 
 @app.command()
