@@ -20,21 +20,28 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from vpbi_cli.core.modes import SimplySupportedBeam  # noqa: E402
+from vpbi_cli.core.newmark import generalized_alpha  # noqa: E402
 from vpbi_cli.core.reference import integrate_dense  # noqa: E402
 from vpbi_cli.core.roughness import iso8608_profile  # noqa: E402
 from vpbi_cli.core.solver import Scenario, solve  # noqa: E402
 from vpbi_cli.core.vehicles import quarter_car  # noqa: E402
 
 
-def build(n):
+def build(n, integrator=None):
     br = SimplySupportedBeam(25.0, 4.87e10, 18358.0, n_modes=10, damping_ratio=0.02)
     veh = quarter_car(4500.0, 650.0, 5.7e5, 2.1e4, 3e6, 0.0, "spring_damper", 1.27e10, 5e7,
                       0.2, 0.2, 9.6)
     n_real = 10 if n >= 10 else 1
     speeds = np.linspace(10, 120, n // n_real) / 3.6
     profiles = [iso8608_profile("B", seed, -1.0, 27.0) for seed in range(n_real)]
-    return [Scenario(br, veh, float(v), p, dt=1e-3, record_history=False)
+    return [Scenario(br, veh, float(v), p, dt=1e-3, record_history=False,
+                     **(integrator or {}))
             for p in profiles for v in speeds]
+
+
+SCHEMES = {"newmark (average acceleration)": {},
+           "generalized-alpha, rho_inf 0.8 (the case-file default)": dict(
+               zip(("alpha_m", "alpha_f", "gamma", "beta"), generalized_alpha(0.8)))}
 
 
 def main():
@@ -46,16 +53,19 @@ def main():
     args = ap.parse_args()
 
     solve(build(10)[:2])  # JIT warm-up (cached compilation is loaded here)
-    times = []
-    for _ in range(args.repeat):  # best of N: the first pass also pays page faults
-        t0 = time.perf_counter()
-        scen = build(args.n)  # profile generation is part of the timed work
-        for i in range(0, len(scen), args.batch):
-            res = solve(scen[i:i + args.batch])
-            assert all(r.ok for r in res)
-        times.append(time.perf_counter() - t0)
-    t_fast = min(times)
+    rates = {}
+    for name, integ in SCHEMES.items():
+        times = []
+        for _ in range(args.repeat):  # best of N: the first pass also pays page faults
+            t0 = time.perf_counter()
+            scen = build(args.n, integ)  # profile generation is part of the timed work
+            for i in range(0, len(scen), args.batch):
+                res = solve(scen[i:i + args.batch])
+                assert all(r.ok for r in res)
+            times.append(time.perf_counter() - t0)
+        rates[name] = (min(times), float(np.median(times)))
     steps = sum(s.n_steps for s in scen)
+    t_fast = rates[list(SCHEMES)[-1]][0]
     rate_fast = len(scen) / t_fast
 
     rng = np.random.default_rng(0)
@@ -69,11 +79,14 @@ def main():
     rate_ref = len(scen) / (t_ref * steps / ref_steps)
 
     print(f"scenarios: {len(scen)}, scenario-steps: {steps}, cores: {os.cpu_count()}")
-    print(f"batched kernel : {rate_fast:10.1f} scenarios/s  (best of {args.repeat}: {t_fast:.2f} s, "
-          f"{steps / t_fast / 1e6:.2f} M scenario-steps/s)")
+    for name, (t_min, t_med) in rates.items():
+        print(f"batched kernel : {len(scen) / t_min:10.1f} scenarios/s  (best of {args.repeat}: "
+              f"{t_min:.2f} s, median {t_med:.2f} s, {steps / t_min / 1e6:.2f} M "
+              f"scenario-steps/s) {name}")
     print(f"dense reference: {rate_ref:10.3f} scenarios/s  (sample of {len(sample)}, "
           f"{t_ref:.2f} s, {ref_steps / t_ref:.0f} steps/s)")
-    print(f"speed-up       : {rate_fast / rate_ref:10.0f} x")
+    print(f"speed-up       : {rate_fast / rate_ref:10.0f} x (generalized-alpha against the dense "
+          f"reference)")
     import resource
 
     print(f"peak memory    : {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
