@@ -59,23 +59,47 @@ def test_rho_inf_one_is_average_acceleration():
     assert a.peaks == b.peaks  # bitwise: the α terms vanish
 
 
+@pytest.mark.parametrize("rho", [0.0, 0.5, 0.8])
 @pytest.mark.parametrize("vehicle", ["quarter_car", "moving_mass"])
-def test_kernel_equals_the_dense_textbook_balance(vehicle):
+def test_kernel_equals_the_dense_textbook_balance(vehicle, rho):
     """The kernel carries the previous step's balance as a load (alpha_coefficients); the
     dense reference evaluates R_n = C_n v_n + K_n u_n − f_n from the matrices assembled at
-    t_n (moving contacts, a moving mass's inertia). Same method, other algebra: 1e-12."""
+    t_n (moving contacts, a moving mass's inertia). Same method, other algebra: the whole
+    mid-span history and the contact force agree to 1e-10 (ρ∞ = 0.5 has α_m = 0)."""
     br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
     prof = iso8608_profile("B", 3, -10, 40)
     veh = qcar() if vehicle == "quarter_car" else moving_mass(5150.0, contact_length=0.2,
                                                               contact_width=0.2)
-    am, af, g, b = generalized_alpha(0.6)
+    am, af, g, b = generalized_alpha(rho)
     sc = Scenario(br, veh, speed=20.0, profile=prof, dt=1e-3, gamma=g, beta=b, alpha_m=am,
                   alpha_f=af, approach_length=2.0)
     res = solve([sc])[0]
     ref = integrate_dense(sc)
-    w = ref["u"][:, ref["nv"]:] @ br.shape(np.array([10.0]))[0]
+    nv = ref["nv"]
+    w = ref["u"][:, nv:] @ br.shape(np.array([10.0]))[0]
     assert res.ok
-    assert res.peaks["max_midspan_displacement"] == pytest.approx(w.max(), rel=1e-12)
+    scale = np.abs(w).max()
+    np.testing.assert_allclose(res.history["midspan_displacement"], w, rtol=0,
+                               atol=1e-10 * scale)
+    if vehicle == "quarter_car":  # F_p = k_p (y_c − w̄ + r̄) + c_p (ẏ_c − dw̄/dt + v r̄′)
+        d = res.history["pavement_deformation_0"]
+        yc = ref["u"][:, 2]
+        phi = np.array([br.patch_average(np.array([x]), 0.2)[0][0] for x in res.history["x"]])
+        wbar = np.einsum("tn,tn->t", ref["u"][:, nv:], phi)
+        rbar = prof.patch_average(res.history["x"], 0.2)[0]
+        np.testing.assert_allclose(d, yc - wbar + rbar, rtol=0, atol=1e-10 * d.max())
+
+
+def test_the_formula_values_at_rho_one_equal_newmark():
+    """ρ∞ = 1 by the formulas is α_m = α_f = 1/2: on a start in balance the same method as
+    average acceleration, through the α branch of the kernel (1e-9)."""
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4, damping_ratio=0.02)
+    sc = Scenario(br, qcar(), speed=25.0, dt=1e-3, approach_length=2.0)
+    half = Scenario(br, qcar(), speed=25.0, dt=1e-3, approach_length=2.0, alpha_m=0.5,
+                    alpha_f=0.5)
+    a, b = solve([sc, half])
+    for k in ("max_midspan_displacement", "max_tire_force", "max_midspan_acceleration"):
+        assert b.peaks[k] == pytest.approx(a.peaks[k], rel=1e-9), k
 
 
 def test_observed_order_two_on_a_resolved_case():
@@ -127,6 +151,9 @@ def test_an_unresolved_contact_root_decays_instead_of_ringing():
     assert newmark[jolt].max() > 2e4 and galpha[jolt].max() > 2e4  # both feel the ramp
     assert newmark[late].min() > 1e3  # 40 steps on: still alternating by > 1 kN
     assert galpha[late].max() < 0.01 * galpha[jolt].max()  # decayed (measured 0.1 %)
+    # per step by about ρ∞ (the unresolved root's amplification; measured 0.78)
+    ratio = galpha[96:107] / galpha[95:106]
+    assert np.all((ratio > 0.72) & (ratio < 0.84)), ratio
 
 
 def test_clean_start_no_damper_kick_on_a_rough_road():

@@ -709,3 +709,84 @@ def test_convergence_check_reports_the_change_against_a_refined_run(tmp_path):
     # a loose tolerance passes: exit 0, and the text form says so
     r = invoke("validate", p, "--convergence", "--tolerance", "0.9", "-q")
     assert r.exit_code == 0 and "converged" in r.stdout
+
+
+# ------------------------------------------------------------------ found by a review
+
+def test_a_symlinked_lock_file_is_never_written_through(tmp_path):
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / ".vpbi.lock").symlink_to(precious)
+    r = invoke("run", write(tmp_path, case_text()), "--out", out, "-q")
+    assert r.exit_code == 2 and "symbolic link" in r.stderr
+    assert precious.read_text() == "keep"
+
+
+def test_an_interrupted_overwrite_leaves_a_folder_vpbi_still_owns(tmp_path, monkeypatch):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+
+    def cut(folder):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("vpbi_cli.store.clear_report", cut)
+    with pytest.raises(KeyboardInterrupt):
+        run_plan(_plan(p), out, overwrite=True, batch_size=2)
+    monkeypatch.undo()
+    assert (out / "manifest.json").exists()  # removed last: the folder is still vpbi's
+    assert invoke("run", p, "--out", out, "-q", "--overwrite").exit_code == 0
+
+
+def test_parts_of_another_case_are_not_taken_as_done(tmp_path):
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    _run_interrupted(p, out, 3)
+    foreign = tmp_path / "other"
+    _run_interrupted(p, foreign, 3, sets=["vehicle.speed_kmh=90"])
+    for b in range(3):  # a stale part of another case with the right case_ids
+        ResultStore(out).part_path("summary", b).write_bytes(
+            ResultStore(foreign).part_path("summary", b).read_bytes())
+    assert invoke("run", p, "--out", out, "-q", "--resume").exit_code == 0
+    s = pd.read_parquet(out / "summary.parquet")
+    assert (s["speed"] == 20.0).all()  # 72 km/h everywhere: the stale parts were re-solved
+
+
+def test_a_data_file_edited_mid_run_stops_the_run(tmp_path, monkeypatch):
+    import vpbi_cli.executor as ex
+
+    x = np.linspace(-5, 40, 200)
+    road = tmp_path / "road.csv"
+    road.write_text("x,r\n" + "\n".join(f"{a},{0.002 * np.sin(a)}" for a in x))
+    p = write(tmp_path, case_text("false", SWEEP) + '[roughness]\nprofile_file = "road.csv"\n')
+    real = ex.run_batch
+    calls = []
+
+    def edit_after_first(task):
+        calls.append(task.batch)
+        if len(calls) == 2:
+            road.write_text(road.read_text() + "\n41,0.001")
+        return real(task)
+
+    monkeypatch.setattr(ex, "run_batch", edit_after_first)
+    r = invoke("run", p, "--out", tmp_path / "o", "--batch-size", "2")
+    assert r.exit_code == 2 and "changed while the run was using it" in r.stderr
+
+
+def test_a_fault_in_vpbi_is_exit_3_not_a_failed_row(tmp_path, monkeypatch):
+    import vpbi_cli.runner as runner_mod
+
+    def broken(*a, **k):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(runner_mod, "solve", broken)  # inside a batch, after the checks
+    r = invoke("run", write(tmp_path, case_text()), "--out", tmp_path / "o")
+    assert r.exit_code == 3 and "TypeError" in r.stderr
+
+
+def test_huge_road_band_is_exit_2(tmp_path):
+    r = invoke("validate", write(tmp_path, case_text()), "--set", "roughness.n_min=1e306",
+               "--set", "roughness.n_max=1e307", "--set", "roughness.class=B")
+    assert r.exit_code == 2 and "less than or equal" in r.stderr

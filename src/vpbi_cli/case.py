@@ -406,8 +406,8 @@ class RoughnessCfg(_Model):
         default=None, description="CSV of x [m], elevation [m, up +]; relative to the case")
     seed: int = Field(default=1, ge=0, le=2**63 - 1)
     realizations: int = Field(default=1, ge=1, le=100000)
-    n_min: float = Field(default=0.01, gt=0, description="cycle/m")
-    n_max: float = Field(default=10.0, gt=0, description="cycle/m")
+    n_min: float = Field(default=0.01, gt=0, le=100.0, description="cycle/m")
+    n_max: float = Field(default=10.0, gt=0, le=1000.0, description="cycle/m")
 
     @model_validator(mode="after")
     def _band(self):

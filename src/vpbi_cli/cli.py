@@ -1,6 +1,7 @@
 """The `vpbi` command. Each command: load -> call -> print. Exit codes: 0 ok, 1 some
-scenarios failed (recorded with reasons), 2 bad input. Machine-readable output (--json) on
-stdout; progress and warnings on stderr only."""
+scenarios failed (recorded with reasons) or a convergence check failed, 2 bad input, 3 an
+internal error (a log file holds the traceback), 130 interrupted. Machine-readable output
+(--json) on stdout; progress and warnings on stderr only."""
 
 from __future__ import annotations
 

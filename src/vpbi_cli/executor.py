@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import math
 import os
 import time
@@ -28,11 +29,11 @@ import pandas as pd
 import pyarrow as pa
 
 from . import __version__
-from .case import CaseError
+from .case import CaseError, read_user_file
 from .grid import Grid
-from .runner import (HISTORY_COLUMNS, Plan, build_scenario, check_batch_memory, items_range,
+from .runner import (HISTORY_COLUMNS, MAX_PROFILE_BYTES, Plan, build_scenario, check_batch_memory, items_range,
                      point_case, resolved_case_dict, solve_items, summary_units)
-from .store import IntegrityError, ResultStore, with_units
+from .store import IntegrityError, ResultStore, run_stamp, stamped, with_units
 
 EXECUTORS = ("local", "dask")
 
@@ -52,6 +53,8 @@ class BatchTask:
     out_dir: str
     units: dict
     single_thread: bool = False
+    stamp: str = ""  # the run's case + data fingerprint, written into every part
+    data_files: tuple = ()  # (path, SHA-256) the case reads: checked before solving
 
 
 def run_batch(task: BatchTask) -> dict:
@@ -61,17 +64,30 @@ def run_batch(task: BatchTask) -> dict:
         import numba
 
         numba.set_num_threads(1)  # processes share the cores; no threads inside each
+    _check_data_files(task)
     items = items_range(task.grid, task.realizations, task.start, task.stop)
     rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file)
     store = ResultStore(Path(task.out_dir))
     if hist is not None:
-        store.write_part("histories", task.batch, with_units(
-            pa.Table.from_pandas(hist, preserve_index=False), HISTORY_COLUMNS))
+        store.write_part("histories", task.batch, stamped(with_units(
+            pa.Table.from_pandas(hist, preserve_index=False), HISTORY_COLUMNS), task.stamp))
     table = with_units(pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False),
                        task.units)
-    store.write_part("summary", task.batch, table)
+    store.write_part("summary", task.batch, stamped(table, task.stamp))
     failed = sum(1 for r in rows if r["status"] != "ok")
     return {"batch": task.batch, "rows": len(rows), "failed": failed}
+
+
+def _check_data_files(task: BatchTask) -> None:
+    """The data files still hold what the run started with (an edit mid-run would mix
+    roads or materials between batches)."""
+    for path, sha in task.data_files:
+        now = hashlib.sha256(read_user_file(Path(path), "data file",
+                                            MAX_PROFILE_BYTES)).hexdigest()
+        if now != sha:
+            raise CaseError(f"{path}: changed while the run was using it (SHA-256 "
+                            f"{sha[:12]} at the start, {now[:12]} now); the batches solved "
+                            f"so far are kept: restore the file and --resume, or --overwrite")
 
 
 def _run_batch_in_process(task: BatchTask) -> dict:
@@ -136,8 +152,13 @@ def _dask(client, tasks, record):
     tag = uuid.uuid4().hex[:8]
     futs = [client.submit(run_batch, t, key=f"vpbi-{tag}-batch-{t.batch}", pure=False,
                           retries=1) for t in tasks]
-    for fut in as_completed(futs):
-        record(fut.result())
+    try:
+        for fut in as_completed(futs):
+            record(fut.result())
+    except BaseException:
+        # no task may go on writing parts once this run has let go of the folder
+        client.cancel(futs)
+        raise
 
 
 # ------------------------------------------------------------------------- running
@@ -207,8 +228,9 @@ def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, execut
     if resume and man.get("status") == "complete" and store.summary_complete(n):
         store.remove_parts()  # left by a clean-up that was cut short
         return _outcome(out_dir, n, n_batches, n_batches, t0, man.get("rows", {}))
-    done = {b for b in range(n_batches) if store.batch_complete(b, *bounds(b), histories)} \
-        if man else set()
+    stamp = run_stamp(resolved, plan.data_files)
+    done = {b for b in range(n_batches)
+            if store.batch_complete(b, *bounds(b), histories, stamp)} if man else set()
     manifest = {
         "tool": "vpbi",
         "version": __version__,
@@ -237,7 +259,8 @@ def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, execut
     def task(b):
         return BatchTask(b, *bounds(b), plan.grid, plan.realizations, plan.base_raw,
                          str(loaded.base_dir), str(loaded.path), str(out_dir), units,
-                         single_thread=(workers > 1 or executor == "dask"))
+                         single_thread=(workers > 1 or executor == "dask"), stamp=stamp,
+                         data_files=tuple(plan.data_files.items()))
 
     def record(meta):
         done.add(meta["batch"])
@@ -256,8 +279,8 @@ def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, execut
         else:
             _local(tasks, min(workers, len(tasks)), record)
         # every part read back against the plan; a missing or wrong one is solved again
-        todo = [b for b in range(n_batches) if not store.batch_complete(b, *bounds(b),
-                                                                         histories)]
+        todo = [b for b in range(n_batches)
+                if not store.batch_complete(b, *bounds(b), histories, stamp)]
         if not todo:
             break
         done -= set(todo)

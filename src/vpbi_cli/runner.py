@@ -295,8 +295,9 @@ def _vehicle_frequency_check(veh, s, where, warns):
             if f_max > 0 and s.dt > 1 / (10 * f_max):
                 warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
                               f"the highest vehicle/pavement frequency {f_max:.4g} Hz "
-                              f"(dt <= {1 / (10 * f_max):.3g} s would); average-acceleration "
-                              f"Newmark stays stable and treats it quasi-statically"))
+                              f"(dt <= {1 / (10 * f_max):.3g} s would); the integrator stays "
+                              f"stable and treats it quasi-statically (generalized-alpha "
+                              f"damps it)"))
 
 
 def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
@@ -536,7 +537,7 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str):
             rigid = pc.pavement.model == "rigid"
             kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement,
                                                                          Path(base_dir))
-        except Exception as exc:  # noqa: BLE001 - one bad grid point must not stop the rest
+        except SCENARIO_ERRORS as exc:  # one bad grid point must not stop the rest
             _fail(row, exc)
             rows.append(row)
             continue
@@ -572,14 +573,20 @@ def _solve_each_on_error(scen: list) -> list:
         return []
     try:
         return solve(scen)
-    except Exception:  # noqa: BLE001
+    except SCENARIO_ERRORS:
         out = []
         for sc in scen:
             try:
                 out.append(solve([sc])[0])
-            except Exception as exc:  # noqa: BLE001
+            except SCENARIO_ERRORS as exc:
                 out.append(exc)
         return out
+
+
+# what a degenerate scenario raises (a singular system, an overflow, an allocation it
+# cannot get); anything else is a fault of vpbi and goes to the exit-3 guard
+SCENARIO_ERRORS = (CaseError, ValueError, ArithmeticError, np.linalg.LinAlgError,
+                   MemoryError)
 
 
 def _history_finite(res) -> bool:

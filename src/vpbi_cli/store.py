@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import stat
 import tempfile
 import time
 from pathlib import Path
@@ -111,16 +112,16 @@ class FolderLock:
         import fcntl
         import socket
 
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        fd = _open_lock_file(self.path, os.O_RDWR | os.O_CREAT)
         for attempt in range(LOCK_TRIES):
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except OSError:
-                holder = _read_fd(fd)
-                # an empty file: another run's holder() probe (a shared lock held for
-                # microseconds) or a run that has just taken it; look again shortly
-                if holder or attempt == LOCK_TRIES - 1:
+                # another run's holder() probe holds a shared lock for microseconds: only a
+                # lock held through every try is another run's
+                if attempt == LOCK_TRIES - 1:
+                    holder = _read_fd(fd)
                     os.close(fd)
                     raise CaseError(f"{self.path.parent}: in use by another vpbi run "
                                     f"({holder or 'holder unknown'}); wait for it to finish "
@@ -137,11 +138,9 @@ class FolderLock:
         """Who holds the lock now ('pid N on HOST since T'), or None if nobody does."""
         import fcntl
 
-        if not self.path.is_file():
-            return None
         try:
-            fd = os.open(self.path, os.O_RDONLY)
-        except OSError:
+            fd = _open_lock_file(self.path, os.O_RDONLY)
+        except (OSError, CaseError):
             return None
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
@@ -165,6 +164,23 @@ class FolderLock:
 
     def __exit__(self, *exc):
         self.release()
+
+
+def _open_lock_file(path: Path, flags: int) -> int:
+    """Open the lock file itself, never through a symlink, and only a regular file (vpbi
+    truncates and writes it: it must be vpbi's own)."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW, 0o666 & ~_umask())
+    except OSError as exc:
+        if os.path.islink(path):
+            raise CaseError(f"{path}: is a symbolic link, not vpbi's lock file; remove it or "
+                            f"use another --out") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise CaseError(f"{path}: is not a regular file, not vpbi's lock file; remove it or "
+                        f"use another --out")
+    return fd
 
 
 def _read_fd(fd: int) -> str:
@@ -272,13 +288,14 @@ class ResultStore:
 
     def _clear(self):
         """Remove vpbi's own files only (by name); other files in the folder stay."""
-        for name in (SUMMARY, HISTORIES, MANIFEST, CASE_TOML):
-            p = self.root / name
-            if p.is_file():
-                p.unlink()
+        # the manifest last: an interrupted clear leaves a folder that is still vpbi's
         self.remove_parts()
         clear_report(self.root / "report")
         self.clean_tmp()
+        for name in (SUMMARY, HISTORIES, CASE_TOML, MANIFEST):
+            p = self.root / name
+            if p.is_file():
+                p.unlink()
 
     def clean_tmp(self) -> None:
         """Temporary files of an interrupted write (vpbi's names: .NAME.XXXX.tmp)."""
@@ -326,19 +343,26 @@ class ResultStore:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_table(path, table)
 
-    def batch_complete(self, batch: int, start: int, stop: int, histories: bool) -> bool:
-        """True if the batch's parts hold exactly scenarios start..stop-1: the summary part
-        (written last) reads back with those case_ids in order, and the histories part
-        (when asked for) holds those of its rows that are ok. A part that is missing,
-        truncated, or holds another batch's rows is removed, so the batch is solved again."""
+    def batch_complete(self, batch: int, start: int, stop: int, histories: bool,
+                       stamp: str) -> bool:
+        """True if the batch's parts hold exactly scenarios start..stop-1 of this case: the
+        summary part (written last) carries the run's stamp (case and data fingerprint) and
+        reads back with those case_ids in order, and the histories part (when asked for)
+        carries the stamp and holds those of its rows that are ok. A part that is missing,
+        truncated, of another case, or holds another batch's rows is removed, so the batch
+        is solved again."""
         s_path, h_path = self.part_path("summary", batch), self.part_path("histories", batch)
         try:
+            if _stamp_of(s_path) != stamp:
+                raise ValueError("a part of another case")
             t = pq.read_table(s_path, columns=["case_id", "status"])
             ids = t.column("case_id").to_pylist()
             if ids != list(range(start, stop)):
                 raise ValueError("rows of another batch")
             ok = {c for c, st in zip(ids, t.column("status").to_pylist()) if st == "ok"}
             if histories and ok:
+                if _stamp_of(h_path) != stamp:
+                    raise ValueError("histories of another case")
                 h = pq.read_table(h_path, columns=["case_id"]).column("case_id")
                 if set(pa.compute.unique(h).to_pylist()) != ok:
                     raise ValueError("histories of other scenarios")
@@ -413,6 +437,28 @@ class ResultStore:
             return ids.to_pylist() == list(range(n_scenarios))
         except (OSError, ValueError, KeyError, pa.ArrowException):
             return False
+
+
+STAMP_KEY = b"vpbi.stamp"
+
+
+def run_stamp(resolved: dict, data_files: dict) -> str:
+    """Fingerprint of what a run computes: the resolved case and its data files' hashes."""
+    import hashlib
+
+    text = json.dumps({"case": resolved, "data": data_files}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def stamped(table: pa.Table, stamp: str) -> pa.Table:
+    meta = dict(table.schema.metadata or {})
+    meta[STAMP_KEY] = stamp.encode()
+    return table.replace_schema_metadata(meta)
+
+
+def _stamp_of(path: Path) -> str:
+    meta = pq.read_schema(path).metadata or {}
+    return meta.get(STAMP_KEY, b"").decode()
 
 
 class IntegrityError(RuntimeError):

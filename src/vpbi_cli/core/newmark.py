@@ -149,7 +149,7 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
     return ch
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb):
     """After a generalized-α step: B_{n+1} = c_a (M a)_{n+1} + c_b B_n. A moving mass (rigid
     contact) is mass too: its inertia m φ̄ φ̄ᵀ q̈ is scaled by μ in the step (V), so its part
@@ -218,7 +218,7 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
 
 
 @njit(cache=True, parallel=True)
-def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
+def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
@@ -252,12 +252,12 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
         h = dt[s]
         g = gamma[s]
         b = beta[s]
-        # generalized-α in step form (alpha_coefficients): mass scale and carried load
-        one_f = 1.0 - alpha_f[s]
-        mu = (1.0 - alpha_m[s]) / one_f
-        ca = (alpha_m[s] - alpha_f[s] * mu) / one_f
-        cb = -alpha_f[s] / one_f
-        galpha = alpha_m[s] != 0.0 or alpha_f[s] != 0.0
+        # generalized-α in step form: acoef[s] = alpha_coefficients(α_m, α_f)
+        mu = acoef[s, 0]
+        ca = acoef[s, 1]
+        cb = acoef[s, 2]
+        b0 = acoef[s, 3]
+        galpha = ca != 0.0 or cb != 0.0 or b0 != 0.0
         k0 = step_off[s]
         nsteps = step_off[s + 1] - k0 - 1
         n_small = nv + nc
@@ -279,7 +279,6 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim,
         Bv = np.zeros(nv)  # carried load B_n on the vehicle DOFs and the modes
         Bb = np.zeros(nb)
         if galpha:
-            b0 = (alpha_m[s] - alpha_f[s]) / one_f
             for j in range(nv):
                 acc = 0.0
                 for m in range(nv):

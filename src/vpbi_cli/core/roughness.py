@@ -117,6 +117,8 @@ def _period_exponent(n_min: float) -> int:
 
     It depends on n_min alone, never on the length a scenario needs, so one seed is one road
     whatever else is solved beside it (a road longer than the period repeats)."""
+    if not 0 < n_min < 1e6:
+        raise ValueError(f"n_min must lie in (0, 1e6) cycle/m, got {n_min}")
     m = 4
     while (2**m) / n_min < MIN_PERIOD:
         m += 1

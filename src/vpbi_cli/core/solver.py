@@ -190,8 +190,7 @@ def solve(scenarios):
     dt = np.array([sc.dt for sc in scenarios])
     gamma = np.array([sc.gamma for sc in scenarios])
     beta = np.array([sc.beta for sc in scenarios])
-    alpha_m = np.array([sc.alpha_m for sc in scenarios])
-    alpha_f = np.array([sc.alpha_f for sc in scenarios])
+    acoef = np.array([nm.alpha_coefficients(sc.alpha_m, sc.alpha_f) for sc in scenarios])
     Mv = np.zeros((S, NV, NV))
     Cv = np.zeros((S, NV, NV))
     Kv = np.zeros((S, NV, NV))
@@ -327,7 +326,7 @@ def solve(scenarios):
     hist = np.zeros((max(int(hist_off[-1]), 1), n_ch))
     status = np.zeros(S, dtype=np.int64)
     last = np.zeros(S, dtype=np.int64)
-    nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, alpha_m, alpha_f, decim, nv, nb, nc, no, nl,
+    nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
