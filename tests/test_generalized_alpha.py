@@ -177,3 +177,28 @@ def test_clean_start_no_damper_kick_on_a_rough_road():
     assert res.peaks["max_pavement_force"] / res.peaks["max_tire_force"] < 1.15
     f = res.history["contact_force_0"]
     assert abs(f[1] - f[0]) < 0.05 * f[0]  # no kick at the first step
+
+
+def test_deck_acceleration_is_over_the_modes_up_to_the_en1990_cutoff():
+    """Issue 12, item 2 (part): deck accelerations count the modes up to max(30 Hz, 1.5 f₁,
+    f₃) (EN 1990 A2.4.4.2.1). 25 m default deck: f₁ = (π/L)²√(EI/m̄)/2π = 4.10 Hz, so the
+    cut-off is f₃ = 9 f₁ = 36.9 Hz; the kernel's peak equals the dense reference's
+    Σ_{f_n ≤ cut-off} φ_n(L/2) q̈_n, and with the cut-off it converges as modes are added."""
+    from vpbi_cli.core.solver import acceleration_cutoff
+
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=10, damping_ratio=0.02)
+    f1 = (np.pi / 25.0) ** 2 * np.sqrt(EI / MBAR) / (2 * np.pi)
+    assert f1 == pytest.approx(4.10, abs=0.01)
+    assert acceleration_cutoff(br.omega) == pytest.approx(9 * f1, rel=1e-12)
+    prof = iso8608_profile("B", 4, -10, 40)
+    sc = Scenario(br, qcar(), speed=20.0, profile=prof, dt=1e-3, approach_length=2.0)
+    res = solve([sc])[0]
+    ref = integrate_dense(sc)
+    keep = br.omega <= 2 * np.pi * acceleration_cutoff(br.omega) * (1 + 1e-12)
+    acc = ref["a"][:, ref["nv"]:][:, keep] @ br.shape(np.array([12.5]))[0][keep]
+    assert res.peaks["max_midspan_acceleration"] == pytest.approx(np.abs(acc).max(), rel=1e-9)
+    more = solve([Scenario(SimplySupportedBeam(25.0, EI, MBAR, n_modes=20, damping_ratio=0.02),
+                           qcar(), speed=20.0, profile=prof, dt=1e-3, approach_length=2.0)])[0]
+    change = abs(more.peaks["max_midspan_acceleration"] / res.peaks["max_midspan_acceleration"]
+                 - 1)
+    assert change < 5e-3, change

@@ -112,7 +112,7 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
 
 
 @njit(cache=True, inline="always")
-def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
+def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a, obs_m,
             Lout, NO, NL, NC, stats, hist, hrow, write, on_deck):
     """Update peaks (bridge channels always; vehicle and contact channels only while a patch
     is on the deck, so the run-up on the approach does not enter them) and the history."""
@@ -124,7 +124,7 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
         mom = 0.0
         for n in range(nb):
             w += obs_w[s, p, n] * q[n]
-            acc += obs_w[s, p, n] * qdd[n]
+            acc += obs_a[s, p, n] * qdd[n]
             mom += obs_m[s, p, n] * q[n]
         _stat(stats, s, p, w, t, hist, hrow, write, True)
         _stat(stats, s, NO + p, acc, t, hist, hrow, write, True)
@@ -224,7 +224,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
-                   u0, v0, a0, obs_w, obs_m, Lout, record,
+                   u0, v0, a0, obs_w, obs_a, obs_m, Lout, record,
                    stats, hist, status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
@@ -324,7 +324,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
             xi = cx0[s, i]
             if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                 on0 = True
-        _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_m,
+        _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a,
+                obs_m,
                 Lout, NO, NL, NC, stats, hist, hbase, record[s], on0)
         st = 0
         done = 0
@@ -477,7 +478,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 break
             write = record[s] and (k % decim[s] == 0)
             _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
-                    obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
+                    obs_a, obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
             done = k
         status[s] = st
         last_step[s] = done

@@ -128,6 +128,15 @@ class ScenarioResult:
         return self.stats[self.channels.index(name)]
 
 
+def acceleration_cutoff(omega: np.ndarray) -> float:
+    """Highest frequency [Hz] in the deck accelerations: max(30 Hz, 1.5 f₁, f₃) (EN 1990
+    A2.4.4.2.1, the frequency range for deck accelerations of railway bridges; under moving
+    loads the unfiltered modal acceleration does not converge as modes are added). With
+    fewer than three modes, the highest one stands in for f₃."""
+    f = np.sort(np.asarray(omega, dtype=float)) / (2 * np.pi)
+    return float(max(30.0, 1.5 * f[0], f[min(2, f.size - 1)]))
+
+
 def _initial_state(veh: Vehicle, rb0, drb0):
     """(u0, u̇0, ü0): the vehicle moving on its road at t = 0 (docs/theory.md "Start and
     end"), the bridge at rest and unloaded.
@@ -261,6 +270,7 @@ def solve(scenarios):
     else:
         pxs = pr = pslope = pcum = np.zeros(1)
     obs_w = np.zeros((S, NO, NB))
+    obs_a = np.zeros((S, NO, NB))  # deck acceleration: the modes up to the cut-off only
     obs_m = np.zeros((S, NO, NB))
     Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
 
@@ -312,6 +322,8 @@ def solve(scenarios):
         u0[s, :v_], v0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
         xp, _ = pts[s]
         obs_w[s, :no[s], :b_] = br.shape(xp)
+        obs_a[s, :no[s], :b_] = obs_w[s, :no[s], :b_] * (
+            br.omega <= 2 * np.pi * acceleration_cutoff(br.omega) * (1 + 1e-12))
         obs_m[s, :no[s], :b_] = br.moment_shape(xp)
         for r, row in enumerate(veh.outputs.values()):
             # re-pack the row from (3 nv + 3 nc) into the padded (3 NV + 3 NC) layout
@@ -330,7 +342,7 @@ def solve(scenarios):
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
-                      u0, v0, a0, obs_w, obs_m, Lout, record, stats, hist, status, last)
+                      u0, v0, a0, obs_w, obs_a, obs_m, Lout, record, stats, hist, status, last)
     del PHI, DPHI, D2PHI
     results = []
     for s, sc in enumerate(scenarios):
