@@ -790,3 +790,16 @@ def test_huge_road_band_is_exit_2(tmp_path):
     r = invoke("validate", write(tmp_path, case_text()), "--set", "roughness.n_min=1e306",
                "--set", "roughness.n_max=1e307", "--set", "roughness.class=B")
     assert r.exit_code == 2 and "less than or equal" in r.stderr
+
+
+def test_vehicle_frequency_warning_only_when_the_user_should_act(tmp_path):
+    """Issue 12: with generalized-alpha the stiff contact plate (1161 Hz here) above the
+    Nyquist frequency 1/(2 dt) is damped by design: no warning. Newmark rings on it: a
+    warning. A partly resolved vehicle mode (the axle hop near 11 Hz at dt = 20 ms, between
+    1/(10 dt) = 5 Hz and 1/(2 dt) = 25 Hz) warns with either scheme."""
+    p = write(tmp_path, case_text().replace("dt = 0.001", "dt = 0.0005"))
+    assert "vehicle/pavement frequency" not in invoke("validate", p).stderr
+    r = invoke("validate", p, "--set", "solver.scheme=newmark")
+    assert "vehicle/pavement frequency 1161 Hz" in r.stderr
+    r = invoke("validate", p, "--set", "solver.dt=0.02", "--set", "bridge.modes=1")
+    assert r.exit_code == 0 and "vehicle/pavement frequency" in r.stderr

@@ -291,13 +291,18 @@ def _vehicle_frequency_check(veh, s, where, warns):
             Kbb = K[np.ix_(~live, ~live)]
             Kc = Kaa - Kab @ np.linalg.solve(Kbb, Kab.T) if (~live).any() else Kaa
             w2 = np.linalg.eigvals(np.linalg.solve(veh.mass[np.ix_(live, live)], Kc)).real
-            f_max = math.sqrt(max(w2.max(), 0.0)) / (2 * math.pi)
+            freqs = np.sqrt(np.maximum(w2, 0.0)) / (2 * math.pi)
+            if s.scheme == "generalized_alpha" and s.rho_inf < 1.0:
+                # a root above the Nyquist frequency 1/(2 dt) is damped away by rho_inf per
+                # step (the stiff contact plate: by design); only a partly resolved one,
+                # between 1/(10 dt) and 1/(2 dt), carries a visible period error
+                freqs = freqs[freqs < 1 / (2 * s.dt)]
+            f_max = float(freqs.max(initial=0.0))
             if f_max > 0 and s.dt > 1 / (10 * f_max):
                 warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
-                              f"the highest vehicle/pavement frequency {f_max:.4g} Hz "
-                              f"(dt <= {1 / (10 * f_max):.3g} s would); the integrator stays "
-                              f"stable and treats it quasi-statically (generalized-alpha "
-                              f"damps it)"))
+                              f"the vehicle/pavement frequency {f_max:.4g} Hz (dt <= "
+                              f"{1 / (10 * f_max):.3g} s would); it is integrated with a "
+                              f"visible period error"))
 
 
 def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
