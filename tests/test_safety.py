@@ -803,3 +803,15 @@ def test_vehicle_frequency_warning_only_when_the_user_should_act(tmp_path):
     assert "vehicle/pavement frequency 1161 Hz" in r.stderr
     r = invoke("validate", p, "--set", "solver.dt=0.02", "--set", "bridge.modes=1")
     assert r.exit_code == 0 and "vehicle/pavement frequency" in r.stderr
+
+
+def test_large_grids_report_progress_while_checked(tmp_path, monkeypatch):
+    import vpbi_cli.runner as runner_mod
+
+    monkeypatch.setattr(runner_mod, "PLAN_PROGRESS_EVERY", 4)
+    calls = []
+    make_plan(load_case(write(tmp_path, case_text("false", SWEEP))),
+              progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(4, 10), (8, 10)]
+    r = invoke("validate", write(tmp_path, case_text("false", SWEEP), "b.toml"))
+    assert "checking the grid: 4 of 10 points" in r.stderr

@@ -102,6 +102,18 @@ def _warn(lines, quiet: bool):
         typer.echo(f"warning: {w}", err=True)
 
 
+def _plan_progress(quiet: bool):
+    """A line on stderr while a large grid is checked point by point (minutes at 10⁶)."""
+    if quiet:
+        return None
+
+    def report(done: int, total: int):
+        sys.stderr.write(f"checking the grid: {done:,} of {total:,} points\n")
+        sys.stderr.flush()
+
+    return report
+
+
 class _Progress:
     def __init__(self, enabled: bool):
         self.enabled = enabled
@@ -155,7 +167,7 @@ def run(
 
     executor = executor.value
     loaded = load_case(case_file, set_)
-    plan = make_plan(loaded, force)
+    plan = make_plan(loaded, force, _plan_progress(quiet))
     _warn(plan.warnings, quiet)
     out_dir = Path(out) if out is not None else Path("results") / loaded.case.study.name
     if dry_run:
@@ -288,7 +300,7 @@ def validate(
     from .runner import STEPS_PER_SECOND, make_plan
 
     loaded = load_case(case_file, set_)
-    plan = make_plan(loaded, force)
+    plan = make_plan(loaded, force, _plan_progress(quiet))
     _warn(plan.warnings, quiet)
     if convergence:
         _convergence(plan, tolerance, as_json)

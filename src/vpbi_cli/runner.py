@@ -45,6 +45,7 @@ SUMMARY_FIXED_UNITS = {"case_id": "-", "realization": "-", "speed": "m/s", "span
 AXIS_UNITS = {"span": "m", "speed": "m/s", "speed_kmh": "km/h", "contact_length": "m",
               "contact_width": "m", "Kp": "N/m^3", "Cp": "N s/m^3"}
 STEPS_PER_SECOND = 2.0e6  # rough throughput of this machine for the work estimate
+PLAN_PROGRESS_EVERY = 20_000  # grid points between progress calls of make_plan
 
 
 # ------------------------------------------------------------------------- planning
@@ -98,9 +99,10 @@ def resolved_base(loaded: LoadedCase) -> dict:
     return raw
 
 
-def make_plan(loaded: LoadedCase, force: bool = False) -> Plan:
+def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     """Expand and check the grid (every point's schema and physics) and estimate the work.
-    Work beyond LIMITS is refused before anything runs unless ``force``."""
+    Work beyond LIMITS is refused before anything runs unless ``force``. ``progress(done,
+    total)`` is called every PLAN_PROGRESS_EVERY grid points (large grids take minutes)."""
     file = str(loaded.path)
     case = loaded.case
     grid = build_grid(case, file)
@@ -112,6 +114,8 @@ def make_plan(loaded: LoadedCase, force: bool = False) -> Plan:
     label = {k: 1 for k in warns}
     bridges: dict = {}
     for g, (cols, sets) in enumerate(grid.points()):
+        if progress is not None and g and g % PLAN_PROGRESS_EVERY == 0:
+            progress(g, grid.size)
         where = f"{file}: sweep point {g} ({_fmt_cols(cols)})" if cols else file
         try:
             pc = point_case(base, sets, where)
