@@ -815,3 +815,21 @@ def test_large_grids_report_progress_while_checked(tmp_path, monkeypatch):
     assert calls == [(4, 10), (8, 10)]
     r = invoke("validate", write(tmp_path, case_text("false", SWEEP), "b.toml"))
     assert "checking the grid: 4 of 10 points" in r.stderr
+
+
+def test_summary_records_the_dt_and_modes_each_scenario_used(tmp_path):
+    p = write(tmp_path, case_text("false", '[sweep]\n"bridge.modes" = [3, 5]\n'
+                                           '"solver.dt" = [0.001, 0.0005]\n'))
+    out = tmp_path / "o"
+    assert invoke("run", p, "--out", out, "-q").exit_code == 0
+    s = pd.read_parquet(out / "summary.parquet")
+    assert s["modes"].tolist() == [3.0, 3.0, 5.0, 5.0]
+    assert s["dt"].tolist() == [0.001, 0.0005, 0.001, 0.0005]
+    meta = pyarrow_unit(out / "summary.parquet", "dt")
+    assert meta == "s"
+
+
+def pyarrow_unit(path, column):
+    import pyarrow.parquet as pq
+
+    return pq.read_schema(path).field(column).metadata[b"unit"].decode()

@@ -41,7 +41,7 @@ HISTORY_COLUMNS = {
 }
 SUMMARY_FIXED_UNITS = {"case_id": "-", "realization": "-", "speed": "m/s", "span": "m",
                        "pavement_stiffness": "N/m^3", "pavement_damping": "N s/m^3",
-                       "status": "-"}
+                       "dt": "s", "modes": "-", "status": "-"}
 AXIS_UNITS = {"span": "m", "speed": "m/s", "speed_kmh": "km/h", "contact_length": "m",
               "contact_width": "m", "Kp": "N/m^3", "Cp": "N s/m^3"}
 STEPS_PER_SECOND = 2.0e6  # rough throughput of this machine for the work estimate
@@ -550,7 +550,8 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str):
             _fail(row, exc)
             rows.append(row)
             continue
-        row.update({"speed": sc.speed, "span": sc.bridge.length, "pavement_stiffness": kp,
+        row.update({"speed": sc.speed, "span": sc.bridge.length, "dt": sc.dt,
+                    "modes": float(sc.bridge.omega.size), "pavement_stiffness": kp,
                     "pavement_damping": cp})
         scen.append(sc)
         meta.append(row)
@@ -608,7 +609,7 @@ def _fail(row: dict, exc: BaseException) -> None:
     reason = str(exc).splitlines()[0] if str(exc) else ""
     if type(exc) not in (CaseError, ValueError, ArithmeticError) or not reason:
         reason = f"{type(exc).__name__}: {reason}" if reason else type(exc).__name__
-    for k in ("speed", "span", "pavement_stiffness", "pavement_damping"):
+    for k in ("speed", "span", "dt", "modes", "pavement_stiffness", "pavement_damping"):
         row.setdefault(k, np.nan)
     row["status"] = f"failed: {reason}"
     row.update({k: np.nan for k in PEAK_UNITS})
