@@ -213,7 +213,9 @@ BAD = [
     ("zero span", MINIMAL.replace("span = 20.0", "span = 0"), "bridge.span"),
     ("negative stiffness", MINIMAL + "[pavement]\nstiffness = -5e9\n", "pavement.stiffness"),
     ("modes < 1", MINIMAL.replace("modes = 4", "modes = 0"), "bridge.modes"),
-    ("dt too long", MINIMAL.replace("dt = 0.001", "dt = 0.01"), "solver.dt: 0.01 s cannot"),
+    ("dt too long", MINIMAL.replace("dt = 0.001", 'dt = 0.01\nscheme = "newmark"\n'
+                                                  'newmark_beta = 0.0'),
+     "solver.dt: 0.01 s cannot"),
     ("unknown class", MINIMAL + '[roughness]\nclass = "Q"\n', "roughness.class"),
     ("missing profile", MINIMAL + '[roughness]\nprofile_file = "nope.csv"\n',
      "profile file not found"),

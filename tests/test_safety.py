@@ -833,3 +833,18 @@ def pyarrow_unit(path, column):
     import pyarrow.parquet as pq
 
     return pq.read_schema(path).field(column).metadata[b"unit"].decode()
+
+
+def test_dt_beyond_half_the_top_period_warns_once_with_a_stable_scheme(tmp_path):
+    """Issue 12, item 2: with an unconditionally stable scheme a dt beyond T/2 of the top
+    mode is an accuracy matter: one warning for the run (with the count of grid points), not
+    a refusal. 18 m span, 10 modes: T_10 = 2π/ω_10 = 2π/(100 (π/18)² √(EI/m̄)) = 1.27 ms."""
+    p = write(tmp_path, case_text("false", '[sweep]\nspan = [18.0, 19.0, 20.0]\n')
+              .replace("modes = 4", "modes = 10"))
+    r = invoke("validate", p, "--set", "solver.dt=0.001")
+    assert r.exit_code == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if "half the period of bridge mode 10" in ln]
+    assert len(lines) == 1 and "[3 grid points]" in lines[0] and "(0.00127 s)" in lines[0]
+    r = invoke("validate", p, "--set", "solver.dt=0.001", "--set", "solver.scheme=newmark",
+               "--set", "solver.newmark_beta=0.0")
+    assert r.exit_code == 2 and "conditionally stable" in r.stderr

@@ -236,11 +236,23 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
         return [f"{where}: bridge: the modal model is degenerate (highest frequency "
                 f"{omega_max:g} rad/s); check spans, support_stiffness, EI and mass"], warns
     T = 2 * math.pi / omega_max
-    if s.dt > T / 2:
+    stable = s.scheme == "generalized_alpha" or (s.newmark_gamma >= 0.5 and
+                                                 s.newmark_beta >= 0.25 * (s.newmark_gamma
+                                                                           + 0.5) ** 2)
+    if s.dt > T / 2 and not stable:
         errors.append(
             f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s "
-            f"at span {L:g} m); allowed: dt <= {T / 2:.3g} s (T/2; T/10 = {T / 10:.3g} s is "
-            f"recommended), or fewer bridge.modes")
+            f"at span {L:g} m) with a conditionally stable Newmark scheme; allowed: dt <= "
+            f"{T / 2:.3g} s (T/2; T/10 = {T / 10:.3g} s is recommended), fewer bridge.modes, "
+            f"or an unconditionally stable scheme (generalized_alpha, or newmark_beta >= "
+            f"(newmark_gamma + 1/2)^2 / 4)")
+    elif s.dt > T / 2:
+        # unconditionally stable: an accuracy matter (the mode responds quasi-statically and
+        # generalized-alpha damps its ringing), not an error
+        warns.append(("dt_bridge", f"{where}: solver.dt = {s.dt:g} s is longer than half the "
+                      f"period of bridge mode {N} ({T:.3g} s): that mode is not resolved and "
+                      f"responds quasi-statically; for its dynamics use dt <= {T / 10:.3g} s "
+                      f"or fewer bridge.modes"))
     elif s.dt > T / 10:
         warns.append(("dt_bridge", f"{where}: solver.dt = {s.dt:g} s is longer than a tenth "
                       f"of the period of bridge mode {N} ({T:.3g} s); that mode is integrated "
