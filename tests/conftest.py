@@ -32,6 +32,36 @@ def qcar(**kw):
     return quarter_car(**args)
 
 
+# the smallest case the CLI tests start from (a quarter car on a 20 m span, 4 modes)
+MINIMAL_CASE = """
+[study]
+name = "mini"
+[vehicle]
+speed_kmh = 72.0
+[bridge]
+span = 20.0
+modes = 4
+[solver]
+dt = 0.001
+"""
+
+
+def write(folder, text, name="case.toml"):
+    """Write a case file into a test's folder; returns its path."""
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def invoke(*args):
+    """Run the vpbi command in-process (arguments as str)."""
+    from typer.testing import CliRunner
+
+    from vpbi_cli.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
 class Interrupt(Exception):
     """Raised by ``interrupt_after`` to stop a run part-way (resume tests)."""
 

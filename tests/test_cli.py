@@ -7,18 +7,15 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from conftest import Interrupt, interrupt_after
+from conftest import MINIMAL_CASE, Interrupt, interrupt_after, invoke, write
 
 from vpbi_cli.case import load_case
-from vpbi_cli.cli import app
 from vpbi_cli.executor import run_plan
 from vpbi_cli.runner import make_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = sorted((ROOT / "cases").glob("*.toml"))
-runner = CliRunner()
 
 SUMMARY_COLUMNS = ["case_id", "realization", "status", "max_midspan_displacement",
                    "t_max_midspan_displacement", "max_midspan_acceleration",
@@ -29,27 +26,7 @@ HISTORY_COLUMNS = ["case_id", "t", "x", "midspan_displacement", "midspan_acceler
                    "midspan_moment", "body_displacement", "body_acceleration", "tire_force",
                    "pavement_force", "pavement_deformation"]
 
-MINIMAL = """
-[study]
-name = "mini"
-[vehicle]
-speed_kmh = 72.0
-[bridge]
-span = 20.0
-modes = 4
-[solver]
-dt = 0.001
-"""
-
-
-def write(tmp_path, text, name="case.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
+MINIMAL = MINIMAL_CASE
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.stem for c in CASES])

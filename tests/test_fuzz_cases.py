@@ -5,7 +5,6 @@ allowed: 0 (ok), 1 (some scenarios failed, recorded) and 2 (bad input, with a me
 import os
 from pathlib import Path
 
-import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -71,6 +70,14 @@ def _set(raw: dict, path: str, value) -> None:
     node[parts[-1]] = value
 
 
+def _mutated(edits) -> str | None:
+    """BASE with the edits applied, as TOML (None if TOML cannot hold a value)."""
+    raw = {k: dict(v) for k, v in BASE.items()}
+    for path, value in edits:
+        _set(raw, path, value)
+    return _toml(raw)
+
+
 def _toml(raw: dict) -> str | None:
     try:
         return tomli_w.dumps(raw)
@@ -88,10 +95,7 @@ def _files(folder: Path) -> dict:
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=4))
 def test_mutated_case_files_validate_without_crashing(edits, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fz")
-    raw = {k: dict(v) for k, v in BASE.items()}
-    for path, value in edits:
-        _set(raw, path, value)
-    text = _toml(raw)
+    text = _mutated(edits)
     if text is None:
         return
     case = folder / "case.toml"
@@ -110,10 +114,7 @@ def test_mutated_case_files_run_and_write_only_into_results(edits, tmp_path_fact
     folder = tmp_path_factory.mktemp("fzrun")
     monkeypatch.chdir(folder)
     (folder / "keep.txt").write_text("user data")
-    raw = {k: dict(v) for k, v in BASE.items()}
-    for path, value in edits:
-        _set(raw, path, value)
-    text = _toml(raw)
+    text = _mutated(edits)
     if text is None:
         return
     (folder / "case.toml").write_text(text)

@@ -11,46 +11,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from conftest import Interrupt, interrupt_after
+from conftest import MINIMAL_CASE, Interrupt, interrupt_after, invoke, write
 
 from vpbi_cli.case import load_case
-from vpbi_cli.cli import app
 from vpbi_cli.executor import run_plan
 from vpbi_cli.runner import make_plan
 from vpbi_cli.store import FolderLock, ResultStore
 
-runner = CliRunner()
 
-BASE = """
-[study]
-name = "safe"
-[vehicle]
-speed_kmh = 72.0
-[bridge]
-span = 20.0
-modes = 4
-[solver]
-dt = 0.001
-[output]
-histories = {histories}
-"""
+BASE = (MINIMAL_CASE.replace('name = "mini"', 'name = "safe"')
+        + "[output]\nhistories = {histories}\n")
 SWEEP = '[sweep]\nspan = { start = 10.0, stop = 28.0, step = 2.0 }\n'  # 10 points
-
-
-def write(folder: Path, text: str, name: str = "case.toml") -> Path:
-    p = folder / name
-    p.write_text(text)
-    return p
 
 
 def case_text(histories: str = "false", extra: str = "") -> str:
     return BASE.format(histories=histories) + extra
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def no_traceback(r) -> bool:

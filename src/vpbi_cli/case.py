@@ -16,6 +16,7 @@ import copy
 import hashlib
 import math
 import os
+import re
 import stat
 import sys
 from pathlib import Path
@@ -62,8 +63,6 @@ MAX_DENSITY = 25000.0  # kg/m^3 (the densest metals are about 22600)
 def check_study_name(name: str) -> str:
     """A results folder name: one path component of letters, digits, '_', '.', '-', not
     starting with '.' (so never '.', '..' or a hidden folder), at most 100 characters."""
-    import re
-
     if not re.fullmatch(NAME_PATTERN, name):
         raise ValueError(f"{name!r} is not a usable folder name; allowed: 1-100 letters, "
                          f"digits, '_', '.' or '-', not starting with '.' or '-'")
@@ -140,19 +139,23 @@ class VehicleCfg(_Model):
         default=None, gt=0, le=MAX_MASS,
         description="kg; sprung mass (quarter_car, sprung_mass) or total mass (moving_*); "
                     "default 4500 (seed 004), 5150 for moving_* models")
-    axle_mass: float = Field(default=650.0, gt=0, le=MAX_MASS, description="kg, unsprung mass")
+    axle_mass: float = Field(default=650.0, gt=0, le=MAX_MASS,
+                             description="kg, unsprung mass")
     suspension_stiffness: float = Field(default=5.7e5, gt=0, le=MAX_STIFFNESS,
                                         description="N/m")
     suspension_damping: float = Field(default=2.1e4, ge=0, le=MAX_DAMPING,
                                       description="N s/m")
-    tire_stiffness: float = Field(default=3.0e6, gt=0, le=MAX_STIFFNESS, description="N/m")
+    tire_stiffness: float = Field(default=3.0e6, gt=0, le=MAX_STIFFNESS,
+                                  description="N/m")
     tire_damping: float = Field(default=0.0, ge=0, le=MAX_DAMPING, description="N s/m")
     bodies: Optional[list[BodyCfg]] = Field(
-        default=None, max_length=MAX_PARTS, description="planar vehicle bodies; with a preset, entry i overrides "
-                                  "body i (missing keys keep the preset's)")
+        default=None, max_length=MAX_PARTS,
+        description="planar vehicle bodies; with a preset, entry i overrides "
+                    "body i (missing keys keep the preset's)")
     axles: Optional[list[AxleCfg]] = Field(
-        default=None, max_length=MAX_PARTS, description="planar vehicle axles, front to back; with a preset, entry "
-                                  "i overrides axle i")
+        default=None, max_length=MAX_PARTS,
+        description="planar vehicle axles, front to back; with a preset, entry "
+                    "i overrides axle i")
     hinges: Optional[list[HingeCfg]] = Field(default=None, max_length=MAX_PARTS,
                                              description="planar vehicle hinges")
 
@@ -256,7 +259,8 @@ class LayerCfg(_Model):
 
     thickness: float = Field(gt=0, le=5.0, description="m")
     poisson: float = Field(default=0.35, gt=-1, lt=0.5, description="-")
-    density: float = Field(default=2400.0, ge=0, le=MAX_DENSITY, description="kg/m^3")
+    density: float = Field(default=2400.0, ge=0, le=MAX_DENSITY,
+                           description="kg/m^3")
     elastic_modulus: Optional[float] = Field(default=None, gt=0, le=MAX_MODULUS,
                                              description="Pa; an elastic layer")
     viscosity: float = Field(default=0.0, ge=0, le=MAX_MODULUS,
@@ -344,17 +348,20 @@ class PavementCfg(_Model):
 class BridgeCfg(_Model):
     span: float = Field(default=25.0, gt=0, description="m")
     spans: Optional[list[float]] = Field(
-        default=None, max_length=MAX_SPANS, description="m; continuous beam over these spans (FE modes); "
-                                  "replaces span")
+        default=None, max_length=MAX_SPANS,
+        description="m; continuous beam over these spans (FE modes); "
+                    "replaces span")
     support_stiffness: Optional[list[float]] = Field(
-        default=None, max_length=MAX_SPANS, description="N/m; elastic intermediate supports (one per support)")
+        default=None, max_length=MAX_SPANS,
+        description="N/m; elastic intermediate supports (one per support)")
     elements_per_span: int = Field(default=24, ge=4, le=400,
                                    description="FE elements per span (continuous beams)")
     flexural_rigidity: Optional[float] = Field(default=None, gt=0, le=1e16,
                                                description="EI, N m^2 (default 4.87e10)")
     elastic_modulus: Optional[float] = Field(default=None, gt=0, description="E, Pa")
     second_moment: Optional[float] = Field(default=None, gt=0, description="I, m^4")
-    mass_per_length: float = Field(default=18358.0, gt=0, le=1e7, description="kg/m")
+    mass_per_length: float = Field(default=18358.0, gt=0, le=1e7,
+                                   description="kg/m")
     damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
     modes: int = Field(default=10, ge=1, le=200, description="number of modes")
 
@@ -468,8 +475,9 @@ class OutputCfg(_Model):
     histories: bool = True
     decimate: int = Field(default=1, ge=1, le=10**9)
     points: Optional[list[float]] = Field(
-        default=None, max_length=100, description="m from the x = 0 support: extra output points, reported "
-                                  "as max_x<pos>_displacement / _acceleration (e.g. x12p5)")
+        default=None, max_length=100,
+        description="m from the x = 0 support: extra output points, reported "
+                    "as max_x<pos>_displacement / _acceleration (e.g. x12p5)")
 
 
 class Case(_Model):

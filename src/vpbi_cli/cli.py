@@ -323,6 +323,7 @@ def validate(
 
 def _convergence(plan, tolerance: float, as_json: bool):
     from .convergence import check
+    from .runner import format_axes
 
     rep = check(plan, tolerance)
     if as_json:
@@ -331,7 +332,7 @@ def _convergence(plan, tolerance: float, as_json: bool):
         typer.echo(f"convergence of {len(rep['points'])} grid points against "
                    f"{rep['refinement']} (tolerance {100 * tolerance:g} %):")
         for p in rep["points"]:
-            where = _fmt_axes(p["axes"]) or "the case"
+            where = format_axes(p["axes"]) or "the case"
             worst = max(p["changes"].items(), key=lambda kv: kv[1], default=("-", 0.0))
             verdict = "ok" if not p["beyond_tolerance"] else "NOT converged: " + ", ".join(
                 f"{k} {100 * p['changes'][k]:.3g} %" for k in p["beyond_tolerance"])
@@ -341,11 +342,6 @@ def _convergence(plan, tolerance: float, as_json: bool):
         typer.echo("converged" if rep["converged"] else
                    "not converged: reduce solver.dt or raise bridge.modes")
     raise typer.Exit(EXIT_OK if rep["converged"] else EXIT_FAILED)
-
-
-def _fmt_axes(cols: dict) -> str:
-    return ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
-                     for k, v in cols.items())
 
 
 @app.command()

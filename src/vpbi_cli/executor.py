@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import hashlib
 import math
 import os
 import time
@@ -29,10 +28,10 @@ import pandas as pd
 import pyarrow as pa
 
 from . import __version__
-from .case import CaseError, read_user_file
+from .case import CaseError
 from .grid import Grid
-from .runner import (HISTORY_COLUMNS, MAX_PROFILE_BYTES, Plan, build_scenario, check_batch_memory, items_range,
-                     point_case, resolved_case_dict, solve_items, summary_units)
+from .runner import (HISTORY_COLUMNS, Plan, build_scenario, check_batch_memory, file_sha256,
+                     items_range, point_case, resolved_case_dict, solve_items, summary_units)
 from .store import IntegrityError, ResultStore, run_stamp, stamped, with_units
 
 EXECUTORS = ("local", "dask")
@@ -82,8 +81,7 @@ def _check_data_files(task: BatchTask) -> None:
     """The data files still hold what the run started with (an edit mid-run would mix
     roads or materials between batches)."""
     for path, sha in task.data_files:
-        now = hashlib.sha256(read_user_file(Path(path), "data file",
-                                            MAX_PROFILE_BYTES)).hexdigest()
+        now = file_sha256(Path(path))
         if now != sha:
             raise CaseError(f"{path}: changed while the run was using it (SHA-256 "
                             f"{sha[:12]} at the start, {now[:12]} now); the batches solved "
@@ -198,21 +196,20 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
     opened = (_dask_client(workers, scheduler) if executor == "dask"
               else contextlib.nullcontext())
     with opened as client, store.lock() as lock:
-        return _run(plan, out_dir, overwrite, resume, workers, batch_size, progress,
+        return _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress,
                     executor, client, lock)
 
 
 DEFAULT_BATCH = 256
 
 
-def _run(plan, out_dir, overwrite, resume, workers, batch_size, progress, executor, client,
-         lock):
+def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress, executor,
+         client, lock):
     import tomli_w
 
     t0 = time.time()
     loaded = plan.loaded
-    resolved = resolved_case_dict(loaded)
-    store = ResultStore(out_dir)
+    out_dir = store.root
     man = store.prepare(overwrite, resume, resolved, plan.data_files)
     n = plan.n_scenarios
     n_batches = math.ceil(n / batch_size)

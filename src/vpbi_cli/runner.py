@@ -7,6 +7,7 @@ import copy
 import functools
 import hashlib
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -116,7 +117,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     for g, (cols, sets) in enumerate(grid.points()):
         if progress is not None and g and g % PLAN_PROGRESS_EVERY == 0:
             progress(g, grid.size)
-        where = f"{file}: sweep point {g} ({_fmt_cols(cols)})" if cols else file
+        where = f"{file}: sweep point {g} ({format_axes(cols)})" if cols else file
         try:
             pc = point_case(base, sets, where)
         except CaseError as exc:
@@ -208,7 +209,8 @@ def _road_warning(case: Case, sc: Scenario, where: str) -> str | None:
     return None
 
 
-def _fmt_cols(cols: dict) -> str:
+def format_axes(cols: dict) -> str:
+    """'span=20, speed_kmh=90': a grid point's axis values for messages."""
     return ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
                      for k, v in cols.items())
 
@@ -386,12 +388,26 @@ def data_file_hashes(case: Case, base_dir: Path) -> dict:
         paths.append(case.roughness.profile_file)
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
-    out = {}
-    for p in paths:
-        full = Path(_absolute(p, base_dir))
-        out[str(full)] = hashlib.sha256(read_user_file(full, "data file",
-                                                       MAX_PROFILE_BYTES)).hexdigest()
-    return out
+    return {str(full): file_sha256(full) for full in
+            (Path(_absolute(p, base_dir)) for p in paths)}
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a data file's bytes; hashed again only when its size or mtime changed
+    (every batch checks its data files, so a large profile is not re-read for each)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        st = None
+    if st is None:
+        return _sha256_of(str(path), -1, -1)  # read_user_file reports why
+    return _sha256_of(str(path), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=32)
+def _sha256_of(path: str, size: int, mtime_ns: int) -> str:
+    return hashlib.sha256(read_user_file(Path(path), "data file",
+                                         MAX_PROFILE_BYTES)).hexdigest()
 
 
 # ------------------------------------------------------------------------- scenarios
@@ -664,9 +680,6 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
     # keys that do not apply are refused beside the ones that do: leave them out
     if case.traffic is not None:
         data.pop("vehicle", None)
-    if case.pavement.model == "rigid":
-        for k in ("stiffness", "damping"):
-            data["pavement"].pop(k, None)
     if case.bridge.spans is not None:
         data["bridge"].pop("span", None)
     for cfg, out in [(case.vehicle, data.get("vehicle"))] + list(

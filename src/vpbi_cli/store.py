@@ -31,7 +31,7 @@ import pyarrow as pa
 import pyarrow.compute  # noqa: F401  (pa.compute.unique)
 import pyarrow.parquet as pq
 
-from .case import CaseError
+from .case import CaseError, read_user_file
 
 SUMMARY = "summary.parquet"
 HISTORIES = "histories.parquet"
@@ -171,7 +171,7 @@ def _open_lock_file(path: Path, flags: int) -> int:
     truncates and writes it: it must be vpbi's own)."""
     try:
         fd = os.open(path, flags | os.O_NOFOLLOW, 0o666 & ~_umask())
-    except OSError as exc:
+    except OSError:
         if os.path.islink(path):
             raise CaseError(f"{path}: is a symbolic link, not vpbi's lock file; remove it or "
                             f"use another --out") from None
@@ -503,6 +503,4 @@ def clear_report(folder: Path) -> None:
 
 def read_small(path: Path, limit: int = 64 * 2**20) -> bytes:
     """A vpbi-written file (manifest, listing) of bounded size, regular files only."""
-    from .case import read_user_file
-
     return read_user_file(path, "file", limit)
