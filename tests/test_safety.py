@@ -824,3 +824,18 @@ def test_dt_beyond_half_the_top_period_warns_once_with_a_stable_scheme(tmp_path)
     r = invoke("validate", p, "--set", "solver.dt=0.001", "--set", "solver.scheme=newmark",
                "--set", "solver.newmark_beta=0.0")
     assert r.exit_code == 2 and "conditionally stable" in r.stderr
+
+
+def test_resolved_case_keeps_kp_of_a_rigid_base_with_a_swept_model(tmp_path):
+    """A rigid base pavement whose model is swept: the spring_damper rows use the case's
+    K_p, so case.toml must keep it (re-running it gives the same summary)."""
+    p = write(tmp_path, case_text("false", '[pavement]\nmodel = "rigid"\nstiffness = 2e9\n'
+                                           '[sweep]\n"pavement.model" = ["rigid", '
+                                           '"spring_damper"]\n'))
+    assert invoke("run", p, "--out", tmp_path / "a", "-q").exit_code == 0
+    assert invoke("run", tmp_path / "a" / "case.toml", "--out", tmp_path / "b",
+                  "-q").exit_code == 0
+    a = pd.read_parquet(tmp_path / "a" / "summary.parquet")
+    b = pd.read_parquet(tmp_path / "b" / "summary.parquet")
+    assert a["pavement_stiffness"].iloc[1] == 2e9
+    pd.testing.assert_frame_equal(a, b)
