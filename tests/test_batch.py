@@ -1,5 +1,7 @@
 """Batching: a mixed batch equals one-scenario runs; structured kernel equals dense solves."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from conftest import EI, MBAR, MT, MV, qcar
@@ -53,6 +55,7 @@ def test_structured_kernel_equals_dense_newmark():
     """The Schur-complement step solves the same equations as np.linalg.solve on the full
     docs/theory.md matrices (rounding-level agreement)."""
     for sc in mixed_batch():
+        sc = replace(sc, static_correction=False)  # the dense reference is the plain modal sum: compare without the static correction
         res = solve([sc])[0]
         dense = integrate_dense(sc)
         nv = dense["nv"]
@@ -147,7 +150,7 @@ def test_two_coupled_axles_equal_dense_newmark():
     br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
     prof = iso8608_profile("C", 5, -10.0, 40.0)
     veh = two_axle(qcar(), moving_mass(2000.0), 3.5)
-    sc = Scenario(br, veh, 18.0, prof, dt=1e-3)
+    sc = Scenario(br, veh, 18.0, prof, dt=1e-3, static_correction=False)  # modal sum, as dense
     res = solve([sc])[0]
     dense = integrate_dense(sc)
     nv = dense["nv"]

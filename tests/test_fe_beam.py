@@ -115,3 +115,29 @@ def test_static_deflection_by_reciprocity_equals_direct_solve():
     # symmetric in its arguments
     a, b = br.static_deflection(30.0, 7.3), br.static_deflection(7.3, 30.0)
     assert abs(a - b) < 1e-12 * abs(b)
+
+
+def test_static_correction_on_a_two_span_beam_crawl_and_dynamics():
+    """Two equal spans L, a force crawling over them, three modes only. With the static
+    correction the first-span mid-point moment peaks at the closed form for a load there,
+    M = 13 P L / 64 (force method: middle reaction R = 11 P / 16, so M = P L/4 − R L/4 =
+    13 P L / 64 = 2.0517e5 N m for P = 5150 g, L = 20 m); the modal sum of three modes alone
+    is several per cent off. At 25 m/s the 3-mode and 30-mode peaks agree within 0.3 %; the
+    element-curvature kink error near the load (0.6 % at 24 elements per span) is recovered
+    too (fe_beam._local_moment)."""
+    L, mass = 20.0, 5150.0
+    P = mass * 9.80665
+    few = ContinuousBeam([L, L], EI, MBAR, n_modes=3)
+    crawl = solve([Scenario(few, moving_force(mass), 0.1, dt=0.05),
+                   Scenario(few, moving_force(mass), 0.1, dt=0.05, static_correction=False)])
+    exact = 13 * P * L / 64
+    assert abs(exact - 2.0517e5) < 50
+    assert abs(crawl[0].peaks["max_midspan_moment"] / exact - 1) < 5e-4
+    assert abs(crawl[1].peaks["max_midspan_moment"] / exact - 1) > 2e-2
+    many = ContinuousBeam([L, L], EI, MBAR, n_modes=30)
+    fast = solve([Scenario(few, moving_force(mass), 25.0, dt=5e-4),
+                  Scenario(many, moving_force(mass), 25.0, dt=5e-4)])
+    for name in ("max_midspan_moment", "max_midspan_displacement",
+                 "max_span2_mid_displacement"):
+        a, b = fast[0].peaks[name], fast[1].peaks[name]
+        assert abs(a / b - 1) < 3e-3, (name, a, b)

@@ -72,7 +72,7 @@ def test_kernel_equals_the_dense_textbook_balance(vehicle, rho):
                                                               contact_width=0.2)
     am, af, g, b = generalized_alpha(rho)
     sc = Scenario(br, veh, speed=20.0, profile=prof, dt=1e-3, gamma=g, beta=b, alpha_m=am,
-                  alpha_f=af, approach_length=2.0)
+                  alpha_f=af, approach_length=2.0, static_correction=False)  # modal sum
     res = solve([sc])[0]
     ref = integrate_dense(sc)
     nv = ref["nv"]

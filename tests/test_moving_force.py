@@ -1,6 +1,7 @@
 """Moving constant force: crawl-speed static limit and Frýba's closed-form series."""
 
 import numpy as np
+import pytest
 
 from conftest import EI, MBAR
 from vpbi_cli.core.modes import SimplySupportedBeam
@@ -27,12 +28,40 @@ def test_crawl_speed_matches_static_influence_line():
     ref = np.where((x >= 0) & (x <= L), P * xs * (3 * L**2 - 4 * xs**2) / (48 * EI), 0.0)
     err = np.max(np.abs(res.history["midspan_displacement"] - ref))
     assert err / w_static < 5e-3
-    # quasi-static mid-span moment, load at mid-span: the N-mode series
-    # M = Σ_{n odd ≤ N} 2PL/(n²π²) (→ P L/4 = 315,759 N m as N → ∞; 10 modes give 303,004)
+    # quasi-static mid-span moment, load at mid-span: P L / 4 = 315,759 N m. The 10-mode
+    # series alone, M = Σ_{n odd ≤ 10} 2PL/(n²π²), gives 303,004 (4 % low); the static
+    # correction adds what the modes left out
+    assert abs(P * L / 4 - 315759) < 1
+    assert abs(res.peaks["max_midspan_moment"] - P * L / 4) / (P * L / 4) < 1e-3
+    plain = solve([Scenario(br, moving_force(MASS), speed=0.1, dt=0.05,
+                            static_correction=False)])[0]
     n = np.arange(1, 11, 2)
     m_series = np.sum(2 * P * L / (n**2 * np.pi**2))
     assert abs(m_series - 303004) < 5
-    assert abs(res.peaks["max_midspan_moment"] - m_series) / m_series < 5e-3
+    assert abs(plain.peaks["max_midspan_moment"] - m_series) / m_series < 5e-3
+
+
+@pytest.mark.parametrize("n_modes", [1, 3, 10])
+def test_static_correction_makes_the_crawl_exact_for_any_mode_count(n_modes):
+    """A crawling force with the static correction: deflection and moment at mid-span and at
+    x = 7 m follow the exact influence lines whatever the mode count (the correction is the
+    exact static response minus the kept modes' static share). Influence lines, load at
+    x ≤ a: w(a) = P x (L − a)(2La − a² − x²)/(6 EI L), M(a) = P x (L − a)/L; at mid-span
+    and x = L/2: P L³/(48 EI) = 3.37696e-4 m and P L/4 = 315,759 N m."""
+    L = 25.0
+    br = SimplySupportedBeam(L, EI, MBAR, n_modes=n_modes, damping_ratio=0.02)
+    sc = Scenario(br, moving_force(MASS), speed=0.1, dt=0.05, output_points=(12.5, 7.0))
+    res = solve([sc])[0]
+    x = res.history["x"]
+    for a, lab in ((12.5, "midspan"), (7.0, "x7")):
+        lo, hi = np.minimum(x, a), np.maximum(x, a)
+        on = (x >= 0) & (x <= L)
+        w = np.where(on, P * lo * (L - hi) * (2 * L * hi - hi**2 - lo**2) / (6 * EI * L), 0)
+        m = np.where(on, P * lo * (L - hi) / L, 0)
+        # quasi-static: the dynamic part at 0.1 m/s is far below 0.1 %
+        assert np.abs(res.history[f"{lab}_displacement"] - w).max() < 1e-3 * w.max()
+        assert np.abs(res.history[f"{lab}_moment"] - m).max() < 1e-3 * m.max()
+    assert abs(P * L**3 / (48 * EI) - 3.37696e-4) < 1e-9
 
 
 def fryba_midspan(t, v, L, n_modes):

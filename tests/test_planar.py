@@ -81,7 +81,8 @@ def test_mechanism_is_refused():
 def test_hs20_coupled_equals_dense_newmark():
     br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=6)
     veh = planar_vehicle(*PRESETS["hs20"]())
-    sc = Scenario(br, veh, 20.0, iso8608_profile("C", 4, -12.0, 45.0), dt=1e-3)
+    sc = Scenario(br, veh, 20.0, iso8608_profile("C", 4, -12.0, 45.0), dt=1e-3,
+                  static_correction=False)  # the dense reference is the plain modal sum
     res = solve([sc])[0]
     d = integrate_dense(sc)
     w = d["u"][:, d["nv"]:] @ br.shape([15.0])[0]

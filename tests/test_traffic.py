@@ -46,7 +46,8 @@ def test_identical_vehicles_from_opposite_ends_have_identical_tyre_forces():
     br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=10)
     veh = qcar()
     sc = traffic_scenario(br, [TrafficVehicle(veh, 20.0, 1), TrafficVehicle(veh, 20.0, -1)],
-                          dt=1e-3, profile=smooth_profile(-5, 40))
+                          dt=1e-3, profile=smooth_profile(-5, 40),
+                          static_correction=False)  # the dense reference: the modal sum
     r = solve([sc])[0]
     np.testing.assert_allclose(r.history["tire_force_0"], r.history["tire_force_1"],
                                rtol=1e-9)

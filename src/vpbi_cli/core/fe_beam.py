@@ -124,14 +124,16 @@ class ContinuousBeam:
         h = self.nodes[e + 1] - self.nodes[e]
         return e, (x - self.nodes[e]) / h, h
 
-    def _eval(self, x, deriv):
-        """(P, N) mode values (deriv 0), slopes (1) or curvatures (2) at x; 0 off the deck."""
+    def _eval(self, x, deriv, vectors=None):
+        """(P, N) values (deriv 0), slopes (1) or curvatures (2) at x of the fields whose
+        nodal DOFs are the columns of ``vectors`` (default: the modes); 0 off the deck."""
+        vectors = self.modes if vectors is None else vectors
         x = np.atleast_1d(np.asarray(x, dtype=float))
         e, xi, h = self._element(x)
         N = _hermite(xi, h)[deriv]  # (4, P)
-        out = np.zeros((x.size, self.n_modes))
+        out = np.zeros((x.size, vectors.shape[1]))
         for j in range(4):
-            out += N[j][:, None] * self.modes[2 * e + j]
+            out += N[j][:, None] * vectors[2 * e + j]
         inside = (x >= 0) & (x <= self.length)
         return out * inside[:, None]
 
@@ -141,25 +143,110 @@ class ContinuousBeam:
     def moment_shape(self, x):
         return -self.EI * self._eval(x, 2)  # M = -EI w'' (sagging +, w downward)
 
-    def _integral(self, x):
-        """∫_0^x φ_n dξ (P, N), exact (Gauss-Legendre, 3 points per element part)."""
+    def _integral(self, x, vectors=None, key="modes"):
+        """∫_0^x of the fields (P, N), exact (Gauss-Legendre, 3 points per element part);
+        the per-node running integrals are cached under ``key``."""
+        vectors = self.modes if vectors is None else vectors
         x = np.atleast_1d(np.clip(np.asarray(x, dtype=float), 0.0, self.length))
-        if not hasattr(self, "_cum"):
-            g, w = np.polynomial.legendre.leggauss(3)
-            cum = np.zeros((self.nodes.size, self.n_modes))
+        g, w = np.polynomial.legendre.leggauss(3)
+        cache = self.__dict__.setdefault("_cum", {})
+        if key not in cache:
+            cum = np.zeros((self.nodes.size, vectors.shape[1]))
             for e in range(self.nodes.size - 1):
                 a, b = self.nodes[e], self.nodes[e + 1]
                 xs = 0.5 * (a + b) + 0.5 * (b - a) * g
-                cum[e + 1] = cum[e] + 0.5 * (b - a) * (w[:, None] * self._eval(xs, 0)).sum(0)
-            self._cum = cum
-            self._gauss = (g, w)
-        g, w = self._gauss
+                cum[e + 1] = cum[e] + 0.5 * (b - a) * (
+                    w[:, None] * self._eval(xs, 0, vectors)).sum(0)
+            cache[key] = cum
         e, _, _ = self._element(x)
         a = self.nodes[e]
-        out = self._cum[e].copy()
+        out = cache[key][e].copy()
         for q in range(3):
             xs = 0.5 * (a + x) + 0.5 * (x - a) * g[q]
-            out += (0.5 * (x - a) * w[q])[:, None] * self._eval(xs, 0)
+            out += (0.5 * (x - a) * w[q])[:, None] * self._eval(xs, 0, vectors)
+        return out
+
+    def _static_vectors(self, x_obs):
+        """(ndof, 2P) nodal fields whose value at ξ is the static deflection, then moment, at
+        each x_obs under a unit load at ξ. By reciprocity (K symmetric) deflection at x_p is
+        N(ξ)·K⁻¹N(x_p) and moment −EI N''(x_p)·K⁻¹N(ξ) = N(ξ)·K⁻¹(−EI N''(x_p))."""
+        x_obs = np.atleast_1d(np.asarray(x_obs, dtype=float))
+        key = tuple(x_obs.tolist())
+        cache = self.__dict__.setdefault("_static_cache", {})
+        if key not in cache:
+            from scipy.linalg import cho_factor, cho_solve
+
+            if "_kf_factor" not in self.__dict__:
+                self._kf_factor = cho_factor(self.K_full[np.ix_(self.free, self.free)])
+            n, P = self.K_full.shape[0], x_obs.size
+            rhs = np.zeros((n, 2 * P))
+            e, xi, h = self._element(x_obs)
+            N, _, d2N = _hermite(xi, h)
+            for p in range(P):
+                if 0 <= x_obs[p] <= self.length:
+                    for j in range(4):
+                        rhs[2 * e[p] + j, p] += N[j][p]
+                        rhs[2 * e[p] + j, P + p] -= self.EI * d2N[j][p]
+            U = np.zeros((n, 2 * P))
+            U[self.free] = cho_solve(self._kf_factor, rhs[self.free])
+            cache[key] = U
+        return cache[key]
+
+    def static_patch_into(self, xc, a, x_obs, w, m):
+        """Exact (FE) static deflection and moment at x_obs per unit patch load, written into
+        w, m (T, P); the same patch average as the modes (modes.py contract)."""
+        xc = np.asarray(xc, dtype=float)
+        U = self._static_vectors(x_obs)
+        P = U.shape[1] // 2
+        if a <= 0:
+            out = self._eval(xc, 0, U)
+        else:
+            key = ("static",) + tuple(np.atleast_1d(x_obs).tolist())
+            lo = np.clip(xc - 0.5 * a, 0, self.length)
+            hi = np.clip(xc + 0.5 * a, 0, self.length)
+            out = np.where((hi > lo)[:, None], (self._integral(hi, U, key)
+                                                - self._integral(lo, U, key)) / a, 0.0)
+        w[:] = out[:, :P]
+        m[:] = out[:, P:] + self._local_moment(xc, a, np.atleast_1d(x_obs))
+
+    def _local_moment(self, xc, a, x_obs):
+        """(T, P) what the element curvature misses of the static moment at x_obs when the
+        load stands in the element that holds x_obs (docs/theory.md "Static correction").
+
+        The FE nodal displacements of an Euler-Bernoulli beam are exact, so the exact
+        deflection in an element is the Hermite interpolant of them plus the deflection of
+        the element as a fixed-fixed beam under the loads inside it; the curvature of the
+        interpolant is linear and misses the kink under the load (0.6 % of the peak moment
+        at 24 elements per span). The fixed-fixed part, unit load at ξ = a_ from the left
+        end, b_ = h − a_: M(x) = −a_ b_²/h² + R x − max(x − a_, 0), R = b_²(3a_ + b_)/h³
+        (sagging +). Averaged over the patch by Gauss-Legendre on the pieces either side of
+        x_obs (exact: a cubic in ξ on each)."""
+        xc = np.atleast_1d(np.asarray(xc, dtype=float))
+        out = np.zeros((xc.size, x_obs.size))
+        g, gw = np.polynomial.legendre.leggauss(3)
+
+        def m_ff(xl, al, h):
+            bl = h - al
+            return -al * bl**2 / h**2 + bl**2 * (3 * al + bl) / h**3 * xl - np.maximum(xl - al, 0)
+
+        for p, xp in enumerate(x_obs):
+            if not 0 <= xp <= self.length:
+                continue
+            e, _, h = self._element(np.array([xp]))
+            xa, h = self.nodes[e[0]], float(h[0])
+            xl = xp - xa
+            if a <= 0:
+                inside = (xc >= xa) & (xc <= xa + h)
+                out[:, p] = np.where(inside, m_ff(xl, np.clip(xc - xa, 0, h), h), 0.0)
+                continue
+            lo = np.clip(xc - 0.5 * a, xa, xa + h)
+            hi = np.clip(xc + 0.5 * a, xa, xa + h)
+            for p0, p1 in ((lo, np.minimum(hi, xp)), (np.maximum(lo, xp), hi)):
+                span_ = np.maximum(p1 - p0, 0.0)
+                for gq, wq in zip(g, gw):
+                    xi = 0.5 * (p0 + p1) + 0.5 * span_ * gq
+                    out[:, p] += 0.5 * span_ * wq * m_ff(xl, xi - xa, h)
+            out[:, p] /= a
         return out
 
     def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):

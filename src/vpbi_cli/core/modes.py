@@ -15,6 +15,11 @@ Contract (every modal model implements it, the integrator only sees these arrays
   sagging positive: M = -EI w'' with w downward positive.
 - ``static_deflection(x_obs, x_load)`` deflection at x_obs per unit downward point load at
   x_load, from the exact static solution (not the mode series) [m/N].
+- ``static_patch_into(xc, a, x_obs, w, m)`` the exact static deflection [m/N] and moment
+  [N m/N] at the output points x_obs (P,) per unit load spread over the patch (same averaging
+  as ``patch_average``), written into w, m (T, P). The solver adds the part of it that the
+  kept modes miss (docs/theory.md "Static correction"). A closed-form beam may instead be
+  evaluated inside the kernel (``SimplySupportedBeam``).
 
 Displacements are positive downward (docs/theory.md conventions).
 """
@@ -81,6 +86,58 @@ def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
         ch_prev, ch_cur = ch_cur, 2.0 * ch * ch_cur - ch_prev
 
 
+@njit(cache=True, inline="always")
+def _ss_antiderivatives(xi, xp, L, EI):
+    """(∫_0^ξ W ds, ∫_0^ξ M ds) of the static influence lines of a simply supported beam at
+    x_p, for 0 <= ξ <= L: W(ξ) [m/N] the deflection at x_p under a unit load at ξ, M(ξ)
+    [N m/N] the sagging moment there.
+        ξ <= x_p:  W = ξ (L - x_p)(2 L x_p - x_p² - ξ²) / (6 EI L),  M = ξ (L - x_p) / L
+        ξ >= x_p:  W = x_p (L - ξ)(2 L ξ - ξ² - x_p²) / (6 EI L),  M = x_p (L - ξ) / L"""
+    c = 1.0 / (6.0 * EI * L)
+    if xi <= xp:
+        iw = c * (L - xp) * ((2.0 * L * xp - xp * xp) * 0.5 * xi * xi - 0.25 * xi**4)
+        im = (L - xp) * xi * xi / (2.0 * L)
+        return iw, im
+    iw = c * (L - xp) * ((2.0 * L * xp - xp * xp) * 0.5 * xp * xp - 0.25 * xp**4)
+    im = (L - xp) * xp * xp / (2.0 * L)
+
+    def g(z):
+        return L * L * z * z - L * z**3 + 0.25 * z**4 - L * xp * xp * z + 0.5 * xp * xp * z * z
+
+    iw += c * xp * (g(xi) - g(xp))
+    im += xp / L * (L * (xi - xp) - 0.5 * (xi * xi - xp * xp))
+    return iw, im
+
+
+@njit(cache=True, inline="always")
+def _ss_static_patch_at(x, a, L, EI, xp):
+    """(w, m): exact static deflection [m/N] and sagging moment [N m/N] at x_p of a simply
+    supported beam under a unit load spread over [x - a/2, x + a/2] (the part on the deck
+    carries its share, as in _sine_patch_at); a = 0 is a point load at x."""
+    if xp < 0.0 or xp > L:
+        return 0.0, 0.0
+    if a <= 0.0:
+        if x < 0.0 or x > L:
+            return 0.0, 0.0
+        lo, hi = min(x, xp), max(x, xp)
+        w = lo * (L - hi) * (2.0 * L * hi - hi * hi - lo * lo) / (6.0 * EI * L)
+        return w, lo * (L - hi) / L
+    lo = max(x - 0.5 * a, 0.0)
+    hi = min(x + 0.5 * a, L)
+    if lo >= hi:
+        return 0.0, 0.0
+    w1, m1 = _ss_antiderivatives(lo, xp, L, EI)
+    w2, m2 = _ss_antiderivatives(hi, xp, L, EI)
+    return (w2 - w1) / a, (m2 - m1) / a
+
+
+@njit(cache=True)
+def _ss_static_patch(xc, a, L, EI, xp, w, m):
+    for t in range(xc.shape[0]):
+        for p in range(xp.shape[0]):
+            w[t, p], m[t, p] = _ss_static_patch_at(xc[t], a, L, EI, xp[p])
+
+
 def _sine_patch(xc, a, L, n_modes, phi, dphi, d2phi, s1_, s2_):
     """Array version of _sine_patch_at over the samples xc (rows of phi, dphi, d2phi)."""
     for t in prange(xc.shape[0]):
@@ -145,6 +202,13 @@ class SimplySupportedBeam:
         kernel = _sine_patch_parallel if xc.size > 4096 else _sine_patch_serial
         kernel(xc, float(a), float(self.span), int(self.n_modes), phi, dphi, d2phi,
                float(scale1), float(scale2))
+
+    def static_patch_into(self, xc, a, x_obs, w, m):
+        """Exact static deflection and moment at x_obs per unit patch load (module docstring);
+        the kernel evaluates the same closed form in place (no tables)."""
+        _ss_static_patch(np.ascontiguousarray(xc, dtype=np.float64), float(a),
+                         float(self.span), float(self.flexural_rigidity),
+                         np.ascontiguousarray(x_obs, dtype=np.float64), w, m)
 
     def shape(self, x) -> np.ndarray:
         x = np.atleast_1d(np.asarray(x, dtype=float))

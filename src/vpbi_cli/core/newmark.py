@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .modes import _sine_patch_at
+from .modes import _sine_patch_at, _ss_static_patch_at
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -113,9 +113,10 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
 
 @njit(cache=True, inline="always")
 def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a, obs_m,
-            Lout, NO, NL, NC, stats, hist, hrow, write, on_deck):
+            RW, RM, Lout, NO, NL, NC, stats, hist, hrow, write, on_deck):
     """Update peaks (bridge channels always; vehicle and contact channels only while a patch
-    is on the deck, so the run-up on the approach does not enter them) and the history."""
+    is on the deck, so the run-up on the approach does not enter them) and the history.
+    Deflection and moment carry the static correction Σ_i R_ip F_i of the modes left out."""
     ch = 0
     # bridge: deflection, acceleration, moment at the output points
     for p in range(no):
@@ -126,6 +127,9 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
             w += obs_w[s, p, n] * q[n]
             acc += obs_a[s, p, n] * qdd[n]
             mom += obs_m[s, p, n] * q[n]
+        for i in range(nc):
+            w += RW[i, p] * F[i]
+            mom += RM[i, p] * F[i]
         _stat(stats, s, p, w, t, hist, hrow, write, True)
         _stat(stats, s, NO + p, acc, t, hist, hrow, write, True)
         _stat(stats, s, 2 * NO + p, mom, t, hist, hrow, write, True)
@@ -170,6 +174,26 @@ def _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb
             F[i] += (mu - 1.0) * inert  # the step used μ m φ̄·q̈; the deck feels m φ̄·q̈
             for n in range(nb):
                 Bb[n] += ca * PH[i, n] * inert
+
+
+@njit(cache=True, inline="always")
+def _static_residual(s, i, nb, no, k, xi, a, shape_kind, span, flex, obs_x, tab_off, WS, MS,
+                     obs_w, obs_m, Kb, PH, RW, RM):
+    """R_ip: the exact static deflection (moment) at output point p per unit load on patch i
+    minus what the kept modes give statically, Σ_n φ_n(x_p) φ̄_n(x_i) / K_n (docs/theory.md
+    "Static correction"): the quasi-static share of the modes left out."""
+    for p in range(no):
+        if shape_kind[s] == 0:
+            ws, ms = _ss_static_patch_at(xi, a, span[s], flex[s], obs_x[s, p])
+        else:
+            ws = WS[tab_off[s] + k, i, p]
+            ms = MS[tab_off[s] + k, i, p]
+        for n in range(nb):
+            f = PH[i, n] / Kb[s, n]
+            ws -= obs_w[s, p, n] * f
+            ms -= obs_m[s, p, n] * f
+        RW[i, p] = ws
+        RM[i, p] = ms
 
 
 @njit(cache=True, inline="always")
@@ -224,14 +248,18 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
-                   u0, v0, a0, obs_w, obs_a, obs_m, Lout, record,
-                   stats, hist, status, last_step):
+                   u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
+                   record, stats, hist, status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
     Mode shapes under contact i: shape_kind[s] = 0 evaluates the closed-form sine beam of
     span[s] in the kernel; shape_kind[s] = 1 reads the ragged per-step tables PHI, DPHI,
     D2PHI (n_steps+1 rows per scenario from tab_off[s]; already scaled by v and v²; scenarios
-    with the same bridge and kinematics share rows), the route for other modal models. Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
+    with the same bridge and kinematics share rows), the route for other modal models. The
+    static correction of deflection and moment (_static_residual) likewise evaluates the
+    closed form (EI flex[s], output points obs_x[s]) or reads the tables WS, MS; it is skipped
+    where scorr[s] is False (the plain modal response, for comparisons).
+    Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
     (prof_start < 0: smooth). Contact i is at cx0[s, i] + cvel[s, i]·t (cvel signed:
     vehicles may travel in -x).
     Per-scenario padded inputs are sliced to that scenario's sizes.
@@ -302,6 +330,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         dd = np.zeros(nc)
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
+        RW = np.zeros((nc, no))  # static correction per unit contact force (0 at t = 0:
+        RM = np.zeros((nc, no))  # the bridge starts unloaded)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
             rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
@@ -325,8 +355,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
             if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                 on0 = True
         _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a,
-                obs_m,
-                Lout, NO, NL, NC, stats, hist, hbase, record[s], on0)
+                obs_m, RW, RM, Lout, NO, NL, NC, stats, hist, hbase, record[s], on0)
         st = 0
         done = 0
         for k in range(1, nsteps + 1):
@@ -364,6 +393,9 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                         D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
                 RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
                                                         clen[s, i], vel, jj, i)
+                if scorr[s]:
+                    _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
+                                     obs_x, tab_off, WS, MS, obs_w, obs_m, Kb, PH, RW, RM)
             # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b
             for i in range(nc):
                 if ckind[s, i] == 0:
@@ -478,7 +510,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 break
             write = record[s] and (k % decim[s] == 0)
             _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
-                    obs_a, obs_m, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
+                    obs_a, obs_m, RW, RM, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
             done = k
         status[s] = st
         last_step[s] = done

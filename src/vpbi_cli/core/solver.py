@@ -41,6 +41,8 @@ class Scenario:
     decimate: int = 1
     contact_x0: tuple | None = None  # m, per-contact centre at t = 0 (traffic); else derived
     contact_speed: tuple | None = None  # m/s, per-contact signed speed (traffic)
+    static_correction: bool = True  # add the quasi-static share of the modes left out to
+    # deflection and moment (docs/theory.md "Static correction"); False: the modal sum alone
 
     def __post_init__(self):
         if not (self.speed > 0 and math.isfinite(self.speed)):
@@ -233,7 +235,7 @@ def solve(scenarios):
         if not tabled[s]:
             continue
         key = (id(sc.bridge), steps[s], sc.dt, tuple(sc.x0s), tuple(sc.speeds),
-               tuple(c.length for c in sc.vehicle.contacts))
+               tuple(c.length for c in sc.vehicle.contacts), tuple(pts[s][0]))
         if key in groups:
             tab_off[s] = tab_off[groups[key]]
         else:
@@ -245,6 +247,14 @@ def solve(scenarios):
     PHI = np.zeros((T_tab, NC, NB))
     DPHI = np.zeros((T_tab, NC, NB))
     D2PHI = np.zeros((T_tab if any_rigid else 1, NC, NB))
+    # exact static influence per unit patch load at the output points (static correction);
+    # closed-form beams are evaluated in the kernel, other models fill these rows
+    WS = np.zeros((T_tab, NC, NO))
+    MS = np.zeros((T_tab, NC, NO))
+    flex = np.array([getattr(sc.bridge, "flexural_rigidity", 0.0) if not tabled[s] else 0.0
+                     for s, sc in enumerate(scenarios)])
+    obs_x = np.zeros((S, NO))
+    scorr = np.array([sc.static_correction for sc in scenarios], dtype=np.bool_)
     clen = np.zeros((S, NC))
     cx0 = np.zeros((S, NC))
     cvel = np.zeros((S, NC))
@@ -311,6 +321,9 @@ def solve(scenarios):
                 vi = sc.speeds[i]
                 br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
                                       DPHI[sl, i, :b_], d2_view, vi, vi * vi)
+                if sc.static_correction:
+                    br.static_patch_into(xs[:, i], con.length, pts[s][0],
+                                         WS[sl, i, :no[s]], MS[sl, i, :no[s]])
         Svv[s, :v_, :v_] = S_vv
         rb0 = np.zeros(c_)
         drb0 = np.zeros(c_)
@@ -321,6 +334,7 @@ def solve(scenarios):
                 rb0[i], drb0[i] = r_[0], sc.speeds[i] * d_[0]
         u0[s, :v_], v0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
         xp, _ = pts[s]
+        obs_x[s, :no[s]] = xp
         obs_w[s, :no[s], :b_] = br.shape(xp)
         obs_a[s, :no[s], :b_] = obs_w[s, :no[s], :b_] * (
             br.omega <= 2 * np.pi * acceleration_cutoff(br.omega) * (1 + 1e-12))
@@ -342,8 +356,10 @@ def solve(scenarios):
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
-                      u0, v0, a0, obs_w, obs_a, obs_m, Lout, record, stats, hist, status, last)
-    del PHI, DPHI, D2PHI
+                      u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout, record,
+                      stats,
+                      hist, status, last)
+    del PHI, DPHI, D2PHI, WS, MS
     results = []
     for s, sc in enumerate(scenarios):
         xp, labels = pts[s]
