@@ -179,12 +179,14 @@ def test_dry_run_reports_and_writes_nothing(tmp_path):
 
 
 PEAK_RSS = textwrap.dedent("""
-    import resource, sys
+    import sys
     from vpbi_cli.case import load_case
     from vpbi_cli.executor import run_plan
     from vpbi_cli.runner import make_plan
     run_plan(make_plan(load_case(sys.argv[1])), sys.argv[2], batch_size=int(sys.argv[3]))
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+    # VmHWM: this process's own peak (ru_maxrss carries the parent's peak over fork + exec)
+    with open("/proc/self/status") as fh:
+        print([ln.split()[1] for ln in fh if ln.startswith("VmHWM")][0])  # KiB
 """)
 
 

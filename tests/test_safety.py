@@ -343,7 +343,7 @@ CRASHERS = [
     ("bad scheduler", "", ["--executor", "dask", "--scheduler", "foo://bar"],
      "cannot reach the Dask scheduler"),
     ("bool speed", "", ["--set", "vehicle.speed_kmh=true"], "valid number"),
-    ("bool modes", "", ["--set", "bridge.modes=true"], "valid integer"),
+    ("bool modes", "", ["--set", "bridge.modes=true"], "whole number of modes"),
     ("string bool", "", ["--set", 'output.histories="off"'], "valid boolean"),
     ("spam key", "", ["--set", "bridge.spam=1"], "--set bridge.spam=1: bridge.spam: unknown"),
     ("traffic star", '[sweep]\n"traffic[*].speed_kmh" = [40, 120]\n', [], "matches nothing"),
@@ -769,14 +769,15 @@ def test_huge_road_band_is_exit_2(tmp_path):
 
 
 def test_vehicle_frequency_warning_only_when_the_user_should_act(tmp_path):
-    """Issue 12: with generalized-alpha the stiff contact plate (1161 Hz here) above the
-    Nyquist frequency 1/(2 dt) is damped by design: no warning. Newmark rings on it: a
-    warning. A partly resolved vehicle mode (the axle hop near 11 Hz at dt = 20 ms, between
+    """Issue 12: with generalized-alpha the stiff contact plate above the Nyquist frequency
+    1/(2 dt) is damped by design: no warning. Newmark rings on it: a warning naming its
+    fast root, c_p A / m_c = 5e7 · 0.04 / 9.6 kg · 1/2π ≈ 3.3e4 Hz (overdamped: a rate,
+    not the 1161 Hz of the undamped plate). A partly resolved vehicle mode (the axle hop near 11 Hz at dt = 20 ms, between
     1/(10 dt) = 5 Hz and 1/(2 dt) = 25 Hz) warns with either scheme."""
     p = write(tmp_path, case_text().replace("dt = 0.001", "dt = 0.0005"))
     assert "vehicle/pavement frequency" not in invoke("validate", p).stderr
     r = invoke("validate", p, "--set", "solver.scheme=newmark")
-    assert "vehicle/pavement frequency 1161 Hz" in r.stderr
+    assert "vehicle/pavement frequency 3.312e+04 Hz" in r.stderr
     r = invoke("validate", p, "--set", "solver.dt=0.02", "--set", "bridge.modes=1")
     assert r.exit_code == 0 and "vehicle/pavement frequency" in r.stderr
 

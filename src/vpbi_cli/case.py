@@ -20,12 +20,12 @@ import re
 import stat
 import sys
 from pathlib import Path
-from typing import Literal, Optional, Union
+from typing import Annotated, Literal, Optional, Union
 
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
-from .core.roughness import road_period, road_samples
+from .core.roughness import SAMPLES_PER_WAVELENGTH, road_period, road_samples
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -46,12 +46,26 @@ class _Model(BaseModel):
 
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"
 
+
+def _number_or_auto(value, what: str, integer: bool, lo: float, hi: float | None):
+    """One clear message for keys that take a number or "auto" (a Union would report one
+    line per alternative)."""
+    if value == "auto":
+        return value
+    ok_type = (isinstance(value, int) if integer else isinstance(value, (int, float))) \
+        and not isinstance(value, bool)
+    ok = ok_type and math.isfinite(value) and value >= lo and (hi is None or value <= hi)
+    if not ok:
+        rng = f"{lo:g} to {hi:g}" if hi is not None else f"> {lo:g}"
+        raise ValueError(f"must be \"auto\" or {what} ({rng})")
+    return float(value) if not integer else value
+
 # bounds that keep one scenario's set-up small (no multi-GiB eigen-problem or road)
 MAX_SPEED = 1000.0  # m/s; above 200 km/h is only a plausibility warning
 MAX_PARTS = 50  # bodies, axles, hinges, layers, traffic entries
 MAX_SPANS = 100
 MAX_FE_ELEMENTS = 2000
-MAX_ROAD_SAMPLES = 2**23  # one generated road period (64 MiB of float64)
+MAX_ROAD_SAMPLES = 2**24  # one generated road period (128 MiB of float64)
 MAX_CASE_BYTES = 10 * 2**20
 MAX_MODULUS = 1e12  # Pa (steel is 2.1e11)
 MAX_MASS = 1e7  # kg of one vehicle part
@@ -363,7 +377,16 @@ class BridgeCfg(_Model):
     mass_per_length: float = Field(default=18358.0, gt=0, le=1e7,
                                    description="kg/m")
     damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
-    modes: int = Field(default=10, ge=1, le=200, description="number of modes")
+    modes: Union[Annotated[int, Field(ge=1, le=200)], Literal["auto"]] = Field(
+        default="auto",
+        description="number of modes, or \"auto\": every mode up to twice the deck-"
+                    "acceleration cut-off max(30 Hz, 1.5 f1, f3), at least 3 (the static "
+                    "correction adds the rest)")
+
+    @field_validator("modes", mode="before")
+    @classmethod
+    def _modes_or_auto(cls, v):
+        return _number_or_auto(v, "a whole number of modes", True, 1, 200)
 
     @model_validator(mode="after")
     def _one_rigidity(self):
@@ -424,7 +447,7 @@ class RoughnessCfg(_Model):
         if n > MAX_ROAD_SAMPLES:
             raise ValueError(f"n_min = {self.n_min:g}, n_max = {self.n_max:g} cycle/m need "
                              f"{n:,} samples per road period ({road_period(self.n_min):g} m "
-                             f"at {1 / (16 * self.n_max):.3g} m); allowed: at most "
+                             f"at {1 / (SAMPLES_PER_WAVELENGTH * self.n_max):.3g} m); allowed: at most "
                              f"{MAX_ROAD_SAMPLES:,} (raise n_min or lower n_max)")
         if self.profile_file is not None and self.class_ != "smooth":
             raise ValueError("give either class or profile_file, not both")
@@ -432,7 +455,15 @@ class RoughnessCfg(_Model):
 
 
 class SolverCfg(_Model):
-    dt: float = Field(default=0.001, gt=0, description="s")
+    dt: Union[Annotated[float, Field(gt=0)], Literal["auto"]] = Field(
+        default="auto",
+        description="s, or \"auto\": per scenario, the step that follows the fastest "
+                    "motion that matters (deck modes to the acceleration cut-off, the "
+                    "vehicle and pavement, the road at this speed) within solver.tolerance")
+    tolerance: float = Field(default=0.005, ge=1e-4, le=0.1,
+                             description="relative accuracy the \"auto\" dt and modes aim "
+                                         "at (0.005 = 0.5 %); checked by vpbi validate "
+                                         "--convergence")
     scheme: Literal["generalized_alpha", "newmark"] = Field(
         default="generalized_alpha",
         description="time integrator: generalized_alpha (Chung & Hulbert 1993, second order, "
@@ -449,6 +480,13 @@ class SolverCfg(_Model):
                                    description="m of road before the deck")
     free_vibration: float = Field(default=0.0, ge=0, le=1e5,
                                   description="s after the vehicle leaves")
+
+    @field_validator("dt", mode="before")
+    @classmethod
+    def _dt_or_auto(cls, v):
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v <= 0:
+            raise ValueError("must be \"auto\" or a time step in seconds (> 0)")
+        return _number_or_auto(v, "a time step in seconds", False, 0.0, None)
 
     @model_validator(mode="after")
     def _scheme_keys(self):

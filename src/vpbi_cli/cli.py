@@ -572,7 +572,7 @@ span = 25.0                  # m
 flexural_rigidity = 4.87e10  # EI, N m^2 (or elastic_modulus + second_moment)
 mass_per_length = 18358.0    # kg/m
 damping_ratio = 0.02         # modal damping ratio
-modes = 5                    # odd modes 1, 3, 5 carry the mid-span response
+modes = "auto"               # every mode to twice the deck-acceleration cut-off (or a number)
 
 [roughness]
 class = "B"                  # smooth | A..H (ISO 8608), or profile_file = "x_elev.csv"
@@ -580,7 +580,8 @@ seed = 1
 realizations = 1
 
 [solver]
-dt = 0.0005                  # s (dt <= T/2 of the highest mode is required, T/10 advised)
+dt = "auto"                  # s, or "auto": per scenario, from the fastest motion that matters
+tolerance = 0.005            # what "auto" aims at; `vpbi validate --convergence` checks it
 approach_length = 0.0        # m of road before the deck
 free_vibration = 0.0         # s after the vehicle leaves
 

@@ -14,9 +14,9 @@ REFINE_DT = 4  # dt divided by this
 REFINE_MODES = 2  # modes multiplied by this (at most MAX_MODES)
 MAX_MODES = 200
 MAX_POINTS = 8
-# tyre-force peaks are compared on the scale of the tyre force itself (a minimum near zero
-# would make any change look large): |Δ| / max tyre force of the reference
-TIRE_SCALE = {"min_tire_force": "max_tire_force"}
+# quantities that may sit near zero are compared on the scale of what they derive from (any
+# change would look large): the minimum tyre force on the maximum, IM = DAF − 1 on the DAF
+TIRE_SCALE = {"min_tire_force": "max_tire_force", "im": "daf"}
 
 
 def corner_points(plan: Plan) -> list[int]:
@@ -41,9 +41,10 @@ def corner_points(plan: Plan) -> list[int]:
 
 def refined_settings(plan: Plan, sets: dict) -> dict:
     """The settings of a grid point with dt / REFINE_DT and REFINE_MODES x the modes."""
-    from .runner import point_case
+    from .runner import point_case, resolve_auto
 
-    case = point_case(plan.base_raw, sets, str(plan.loaded.path))
+    case = resolve_auto(point_case(plan.base_raw, sets, str(plan.loaded.path)),
+                        plan.loaded.base_dir, {})
     modes = min(case.bridge.modes * REFINE_MODES, MAX_MODES)
     return {**sets, "solver.dt": case.solver.dt / REFINE_DT, "bridge.modes": modes}
 

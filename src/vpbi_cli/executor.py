@@ -235,6 +235,9 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         "case_sha256": loaded.sha256,
         "data_files": plan.data_files,
         "resolved_case": resolved,
+        # what solver.dt / bridge.modes = "auto" became: [min, max] over the grid (each
+        # scenario's own values are the summary columns dt and modes)
+        "auto_resolved": {k: list(v) for k, v in plan.resolved.items()},
         "grid": {"axes": {a.name: [list(v) if len(v) > 1 else v[0] for v in a.values]
                           for a in plan.grid.axes},
                  "combine": plan.grid.combine, "points": plan.grid.size,

@@ -98,10 +98,16 @@ _SEGMENT = re.compile(r"(\w+)(?:\[(\d+|\*)\])?$")
 
 
 def _unwrap_optional(ann):
+    """The value type of Optional[T] and of a number-or-"auto" key (solver.dt, bridge.modes:
+    swept as numbers)."""
     if typing.get_origin(ann) is typing.Union:
-        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        args = [a for a in typing.get_args(ann)
+                if a is not type(None) and not (typing.get_origin(a) is typing.Literal
+                                                and typing.get_args(a) == ("auto",))]
         if len(args) == 1:
-            return args[0]
+            ann = args[0]
+    if typing.get_origin(ann) is typing.Annotated:
+        ann = typing.get_args(ann)[0]
     return ann
 
 

@@ -19,11 +19,13 @@ from .case import (AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, re
 from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
 from .core.planar import PRESETS, custom_parts, planar_vehicle
+from .core.resolution import (MAX_MODES, MIN_MODES, auto_dt, mode_cap, road_frequency,
+                              vehicle_rates)
 from .core.responses import PEAK_UNITS
 from .core.roughness import Profile, iso8608_profile, road_period
-from .core.solver import Scenario, solve
+from .core.solver import Scenario, acceleration_cutoff, solve
 from .core.traffic import TrafficVehicle, traffic_scenario
-from .core.vehicles import moving_force, moving_mass, quarter_car, sprung_mass
+from .core.vehicles import RIGID, SPRING, moving_force, moving_mass, quarter_car, sprung_mass
 from .grid import Grid, build_grid, set_path
 from .material import dma_warnings, pavement_coefficients
 
@@ -63,6 +65,17 @@ class Plan:
     history_rows: int = 0  # of histories.parquet, all scenarios
     max_history_rows: int = 0  # of one scenario
     data_files: dict = field(default_factory=dict)  # path -> SHA-256 of files the case reads
+    resolved: dict = field(default_factory=dict)  # "auto" dt / modes: their range over the grid
+    max_table_bytes: int = 0  # per-step shape tables of one scenario (FE bridges)
+
+    def note_resolved(self, case: Case) -> None:
+        """Record the range of what "auto" resolved to (the manifest's ``resolved``)."""
+        auto = {"solver.dt": (self.loaded.case.solver.dt, case.solver.dt),
+                "bridge.modes": (self.loaded.case.bridge.modes, case.bridge.modes)}
+        for key, (given, value) in auto.items():
+            if given == "auto":
+                lo, hi = self.resolved.get(key, (value, value))
+                self.resolved[key] = (min(lo, value), max(hi, value))
 
     @property
     def history_bytes(self) -> int:
@@ -122,6 +135,12 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
             pc = point_case(base, sets, where)
         except CaseError as exc:
             raise CaseError(str(exc)) from None
+        try:
+            pc = resolve_auto(pc, loaded.base_dir, bridges)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise CaseError(f"{where}: cannot resolve solver.dt / bridge.modes = \"auto\": "
+                            f"{exc}") from None
+        plan.note_resolved(pc)
         errs, w = physics_checks(pc, where, bridges, loaded.base_dir)
         if errs:
             raise CaseError("\n".join(errs))
@@ -133,6 +152,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
                      f"{sc.exit_time + pc.solver.free_vibration:.4g} s simulated at "
                      f"dt = {pc.solver.dt:g} s")
         plan.total_steps += sc.n_steps * plan.realizations
+        plan.max_table_bytes = max(plan.max_table_bytes, table_bytes(sc))
         plan.max_steps = max(plan.max_steps, sc.n_steps)
         if pc.output.histories:
             rows = -(-sc.n_steps // pc.output.decimate) + 1
@@ -167,7 +187,7 @@ LIMITS = {
                            "solver.free_vibration, solver.approach_length"),
     "total_steps": (5e10, "time steps in all", "the grid and solver.dt"),
     "history_bytes": (20 * 2**30, "bytes of histories on disk", "output.histories"),
-    "batch_memory_bytes": (4 * 2**30, "bytes of histories held per batch",
+    "batch_memory_bytes": (4 * 2**30, "bytes held per batch (histories, FE shape tables)",
                            "--batch-size or output.decimate"),
 }
 HISTORY_ROW_BYTES = 8 * len(HISTORY_COLUMNS)  # uncompressed, one row of histories.parquet
@@ -189,11 +209,26 @@ def _fmt_amount(name: str, value: float) -> str:
 
 
 def check_batch_memory(plan: "Plan", batch_size: int, force: bool) -> None:
-    """Histories of one batch are held in memory until its part is written."""
-    mem = min(batch_size, plan.n_scenarios) * plan.max_history_rows * HISTORY_ROW_MEMORY
+    """Histories of one batch are held in memory until its part is written, and an FE
+    bridge's per-step shape tables while the batch is solved."""
+    n = min(batch_size, plan.n_scenarios)
+    mem = n * (plan.max_history_rows * HISTORY_ROW_MEMORY + plan.max_table_bytes)
     _check_limit("batch_memory_bytes", mem, force, str(plan.loaded.path),
-                 f"{min(batch_size, plan.n_scenarios)} scenarios x up to "
-                 f"{plan.max_history_rows:,} history rows")
+                 f"{n} scenarios x up to {plan.max_history_rows:,} history rows"
+                 + (f" and {plan.max_table_bytes / 2**20:,.0f} MiB of FE shape tables"
+                    if plan.max_table_bytes else ""))
+
+
+def table_bytes(sc: Scenario) -> int:
+    """Bytes of the per-step tables solve() builds for a scenario whose bridge is not the
+    closed-form beam: mode shapes and their slopes (and curvatures under a moving mass) and
+    the static influence at the output points, per contact and step."""
+    if isinstance(sc.bridge, SimplySupportedBeam):
+        return 0
+    nb = sc.bridge.omega.size
+    rigid = any(c.kind == RIGID for c in sc.vehicle.contacts)
+    n_out = len(sc.points()[0])
+    return 8 * (sc.n_steps + 1) * sc.vehicle.n_contacts * ((3 if rigid else 2) * nb + 2 * n_out)
 
 
 def _road_warning(case: Case, sc: Scenario, where: str) -> str | None:
@@ -213,6 +248,103 @@ def format_axes(cols: dict) -> str:
     """'span=20, speed_kmh=90': a grid point's axis values for messages."""
     return ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
                      for k, v in cols.items())
+
+
+def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
+    """The case with ``bridge.modes`` and ``solver.dt`` = "auto" replaced by the values the
+    physics asks for (core/resolution.py, docs/theory.md "Resolution by default"): the
+    fastest forcing f (deck-acceleration cut-off, road under each vehicle, the vehicles'
+    own roots below QUASI_STATIC_FACTOR f); modes up to max(2 x cut-off, f); a step of
+    1/(N f), N = points_per_period(tolerance), also following the top mode under a moving
+    mass."""
+    b, s = case.bridge, case.solver
+    if b.modes == "auto" or s.dt == "auto":
+        probe = _probe_bridge(case, cache)
+        f_acc = acceleration_cutoff(probe.omega)
+        forcing = _forcing_frequency(case, f_acc, base_dir, cache)
+    if b.modes == "auto":
+        n = _modes_below(probe, 2 * math.pi * mode_cap(f_acc, forcing))
+        case = case.model_copy(update={"bridge": b.model_copy(update={"modes": n})})
+    if s.dt == "auto":
+        f_max = forcing
+        if any(rigid for _, _, rigid, _ in _vehicles_info(case, base_dir, cache)):
+            # a moving mass's force carries the deck's acceleration: follow the top mode
+            f_max = max(f_max, float(bridge_cached(case, cache).omega.max()) / (2 * math.pi))
+        dt = auto_dt(f_max, s.tolerance)
+        case = case.model_copy(update={"solver": s.model_copy(update={"dt": dt})})
+    return case
+
+
+def _probe_bridge(case: Case, cache: dict):
+    """The bridge with MIN_MODES modes (its f₁..f₃ fix the acceleration cut-off)."""
+    b = case.bridge.model_copy(update={"modes": MIN_MODES})
+    return bridge_cached(case.model_copy(update={"bridge": b}), cache)
+
+
+def _modes_below(probe, omega_cap: float) -> int:
+    """Modes at or below omega_cap [rad/s], within [MIN_MODES, MAX_MODES] and what the FE
+    model has."""
+    if isinstance(probe, SimplySupportedBeam):  # ω_n = n² ω_1
+        n = int(math.floor(math.sqrt(omega_cap / probe.omega[0]) * (1 + 1e-12)))
+        top = MAX_MODES
+    else:
+        n = probe.count_modes_below(omega_cap)
+        top = min(MAX_MODES, probe.free.size)
+    return int(min(max(n, MIN_MODES), top))
+
+
+def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
+    """Per vehicle section: (speed [m/s], its roots [Hz] (_vehicle_rates), has a rigid
+    contact, shortest patch [m])."""
+    out = []
+    for v in (case.traffic if case.traffic else [case.vehicle]):
+        key = ("rates", repr(v), repr(case.pavement))
+        if key not in cache:
+            veh = vehicle_from(case, v, base_dir)
+            cache[key] = (_vehicle_rates(veh), any(c.kind == RIGID for c in veh.contacts),
+                          min((c.length for c in veh.contacts), default=0.0))
+        out.append((v.speed_ms(), *cache[key]))
+    return out
+
+
+def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) -> float:
+    """Highest frequency [Hz] that drives the response: the deck-acceleration cut-off, the
+    road under each vehicle at its speed, and each vehicle's roots on a rigid road up to
+    QUASI_STATIC_FACTOR times those (a root far above everything that drives it, an elastic
+    plate's k/c or the plate on its damper, answers quasi-statically: the dissipative step
+    settles it without resolving it)."""
+    n_road = _road_wavenumber(case, base_dir)
+    info = _vehicles_info(case, base_dir, cache)
+    drive = max([f_acc] + [road_frequency(v, n_road, a) for v, _, _, a in info])
+    roots = [r for _, rates, _, _ in info for r in rates if r <= QUASI_STATIC_FACTOR * drive]
+    return max([drive] + roots)
+
+
+QUASI_STATIC_FACTOR = 10.0
+
+
+def _vehicle_rates(veh) -> np.ndarray:
+    """Roots [Hz] of the vehicle on a rigid road (core/resolution.vehicle_rates)."""
+    if veh.n_dof == 0:
+        return np.zeros(0)
+    K, C = veh.stiffness.copy(), veh.damping.copy()
+    for c in veh.contacts:
+        if c.kind == SPRING:
+            K[c.dof, c.dof] += c.stiffness
+            C[c.dof, c.dof] += c.damping
+    return vehicle_rates(veh.mass, C, K)
+
+
+def _road_wavenumber(case: Case, base_dir: Path) -> float:
+    """Highest wavenumber [cycle/m] of the road: n_max of a generated road, half the
+    sampling rate of a profile file, 0 on a smooth road."""
+    rough = case.roughness
+    if rough.profile_file is not None:
+        prof = _cached_profile(case, base_dir)
+        if prof is None or prof.x.size < 2:
+            return 0.0
+        return 0.5 / float(np.median(np.diff(prof.x)))
+    return 0.0 if rough.class_ == "smooth" else rough.n_max
 
 
 def bridge_from(case: Case):
@@ -297,30 +429,19 @@ PLAUSIBLE_SPEED_KMH = 200.0
 
 
 def _vehicle_frequency_check(veh, s, where, warns):
-    if veh.n_dof:
-        K = veh.stiffness.copy()
-        for c in veh.contacts:
-            if c.kind == 0:
-                K[c.dof, c.dof] += c.stiffness
-        live = np.diag(veh.mass) > 0
-        if live.any():
-            # massless DOFs condensed out statically
-            Kaa, Kab = K[np.ix_(live, live)], K[np.ix_(live, ~live)]
-            Kbb = K[np.ix_(~live, ~live)]
-            Kc = Kaa - Kab @ np.linalg.solve(Kbb, Kab.T) if (~live).any() else Kaa
-            w2 = np.linalg.eigvals(np.linalg.solve(veh.mass[np.ix_(live, live)], Kc)).real
-            freqs = np.sqrt(np.maximum(w2, 0.0)) / (2 * math.pi)
-            if s.scheme == "generalized_alpha" and s.rho_inf < 1.0:
-                # a root above the Nyquist frequency 1/(2 dt) is damped away by rho_inf per
-                # step (the stiff contact plate: by design); only a partly resolved one,
-                # between 1/(10 dt) and 1/(2 dt), carries a visible period error
-                freqs = freqs[freqs < 1 / (2 * s.dt)]
-            f_max = float(freqs.max(initial=0.0))
-            if f_max > 0 and s.dt > 1 / (10 * f_max):
-                warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
-                              f"the vehicle/pavement frequency {f_max:.4g} Hz (dt <= "
-                              f"{1 / (10 * f_max):.3g} s would); it is integrated with a "
-                              f"visible period error"))
+    """A warning when a given dt does not follow the vehicle's own roots. Under a
+    dissipative scheme (generalized_alpha, rho_inf < 1) a root above the Nyquist frequency
+    1/(2 dt), the stiff contact plate's, is damped away by design; only a partly resolved
+    one, between 1/(10 dt) and 1/(2 dt), carries a visible period error."""
+    rates = _vehicle_rates(veh)
+    if s.scheme == "generalized_alpha" and s.rho_inf < 1.0:
+        rates = rates[rates < 1 / (2 * s.dt)]
+    f_max = float(rates.max(initial=0.0))
+    if f_max > 0 and s.dt > 1 / (10 * f_max):
+        warns.append(("dt_vehicle", f"{where}: solver.dt = {s.dt:g} s does not resolve "
+                      f"the vehicle/pavement frequency {f_max:.4g} Hz (dt <= "
+                      f"{1 / (10 * f_max):.3g} s would, or solver.dt = \"auto\"); it is "
+                      f"integrated with a visible period error"))
 
 
 def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
@@ -569,7 +690,7 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str):
         row = {"case_id": cid, "realization": r,
                **{k: (v if isinstance(v, str) else float(v)) for k, v in cols.items()}}
         try:
-            pc = point_case(base_raw, sets, file)
+            pc = resolve_auto(point_case(base_raw, sets, file), Path(base_dir), cache)
             sc = build_scenario(pc, r, Path(base_dir), cache)
             rigid = pc.pavement.model == "rigid"
             kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement,

@@ -101,6 +101,16 @@ class ContinuousBeam:
             M[np.ix_(idx, idx)] += me
         return K, M
 
+    def count_modes_below(self, omega_cap: float) -> int:
+        """How many natural frequencies of the FE model lie at or below omega_cap [rad/s]
+        (eigenvalues only, up to the cap)."""
+        from scipy.linalg import eigh as _eigh
+
+        Kf = self.K_full[np.ix_(self.free, self.free)]
+        Mf = self.M_full[np.ix_(self.free, self.free)]
+        w2 = _eigh(Kf, Mf, eigvals_only=True, subset_by_value=(-np.inf, omega_cap**2))
+        return int(w2.size)
+
     # -- modal contract ------------------------------------------------------------------
     @property
     def length(self) -> float:

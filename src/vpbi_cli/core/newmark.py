@@ -100,12 +100,11 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j):
 
 @njit(cache=True, inline="always")
 def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
-    """(r̄, v dr̄/dx, v² d²r̄/dx²) of the patch at x; jj[i, 0:2] hold walking segment indices."""
+    """(r̄, v dr̄/dx, v² d²r̄/dx²) of the road under a patch at x averaged over a > 0 (a point
+    contact averages over one sample spacing: Profile.road_length); jj[i, 0:2] hold walking
+    segment indices."""
     if p0 < 0:
         return 0.0, 0.0, 0.0
-    if a <= 0.0:
-        val, sl, _, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x, jj[i, 0])
-        return val, v * sl, 0.0
     va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0])
     vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1])
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
@@ -245,7 +244,7 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
 def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    nv_arr, nb_arr, nc_arr, no_arr, nl_arr,
                    Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb,
-                   ckind, cdof, ck, cc, cm, cw, clen, cx0, cvel,
+                   ckind, cdof, ck, cc, cm, cw, clen, rlen, cx0, cvel,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
@@ -335,7 +334,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
             rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
-                                      clen[s, i], cvel[s, i], jj, i)
+                                      rlen[s, i], cvel[s, i], jj, i)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
                 d[i] = u_v[j] + rr
@@ -392,7 +391,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                         DPH[i, n] = DPHI[row, i, n]
                         D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
                 RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
-                                                        clen[s, i], vel, jj, i)
+                                                        rlen[s, i], vel, jj, i)
                 if scorr[s]:
                     _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
                                      obs_x, tab_off, WS, MS, obs_w, obs_m, Kb, PH, RW, RM)

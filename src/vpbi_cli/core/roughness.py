@@ -68,6 +68,7 @@ class Profile:
         # cumulative integral at the samples (trapezoid is exact for a linear interpolant)
         cum = np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(x))])
         object.__setattr__(self, "_cum", cum)
+        object.__setattr__(self, "point_window", float(np.median(np.diff(x))))
 
     def _segment(self, xq):
         i = np.searchsorted(self.x, xq, side="right") - 1
@@ -92,15 +93,20 @@ class Profile:
         val = val + np.where(xq > self.x[-1], (xq - self.x[-1]) * self.r[-1], 0.0)
         return val
 
-    def patch_average(self, xc, a: float):
-        """(r̄, dr̄/dxc, d²r̄/dxc²) of the patch of length a centred at xc.
+    def road_length(self, a: float) -> float:
+        """The length [m] a contact of patch length a averages the profile over: a itself,
+        or for point contact (a = 0) one sample spacing, ``point_window``. The slope of the
+        piecewise-linear interpolant jumps at every sample, so a point follower would feed
+        the pavement damper steps (c_p v Δr′) whose peak no time step converges; averaged
+        over one spacing the road is C¹ and nothing of what the samples resolve is lost
+        (at 64 samples per shortest wavelength the n_max content is kept to 0.04 %)."""
+        return a if a > 0.0 else self.point_window
 
-        a = 0 is point contact: (r, r', 0); the kinks of a piecewise-linear profile carry
-        curvature only as deltas, which are left out (documented limitation for moving_mass).
-        """
+    def patch_average(self, xc, a: float):
+        """(r̄, dr̄/dxc, d²r̄/dxc²) of the patch of length a centred at xc; point contact
+        (a = 0) averages over ``road_length(0)``, one sample spacing."""
         xc = np.asarray(xc, dtype=float)
-        if a <= 0.0:
-            return self.value(xc), self.slope(xc), np.zeros_like(xc)
+        a = self.road_length(a)
         x1, x2 = xc - 0.5 * a, xc + 0.5 * a
         rbar = (self.integral(x2) - self.integral(x1)) / a
         d1 = (self.value(x2) - self.value(x1)) / a
@@ -109,7 +115,9 @@ class Profile:
 
 
 MIN_PERIOD = 1024.0  # m: shortest road period generated (the road repeats after it)
-SAMPLES_PER_WAVELENGTH = 16
+SAMPLES_PER_WAVELENGTH = 64  # the kinks of the linear interpolant between samples put
+# spurious high-frequency content into c_p v r̄′ and the peaks; at 16 the deck acceleration
+# peak of a 120 km/h case was still 0.9 % from converged as dt → 0, at 64 it is 0.07 %
 
 
 def _period_exponent(n_min: float) -> int:

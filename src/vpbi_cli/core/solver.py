@@ -256,6 +256,7 @@ def solve(scenarios):
     obs_x = np.zeros((S, NO))
     scorr = np.array([sc.static_correction for sc in scenarios], dtype=np.bool_)
     clen = np.zeros((S, NC))
+    rlen = np.zeros((S, NC))  # length each contact averages the road over (roughness.py)
     cx0 = np.zeros((S, NC))
     cvel = np.zeros((S, NC))
     # road profiles: each distinct Profile object is stored once
@@ -306,6 +307,7 @@ def solve(scenarios):
         cvel[s, :c_] = sc.speeds
         for i, con in enumerate(veh.contacts):
             clen[s, i] = con.length
+            rlen[s, i] = sc.profile.road_length(con.length) if sc.profile is not None else 0.0
             ckind[s, i] = con.kind
             cdof[s, i] = max(con.dof, 0)
             ck[s, i] = con.stiffness
@@ -354,7 +356,7 @@ def solve(scenarios):
     last = np.zeros(S, dtype=np.int64)
     nm.newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim, nv, nb, nc, no, nl,
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
-                      clen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
+                      clen, rlen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
                       u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout, record,
                       stats,
