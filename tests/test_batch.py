@@ -55,7 +55,8 @@ def test_structured_kernel_equals_dense_newmark():
     """The Schur-complement step solves the same equations as np.linalg.solve on the full
     docs/theory.md matrices (rounding-level agreement)."""
     for sc in mixed_batch():
-        sc = replace(sc, static_correction=False)  # the dense reference is the plain modal sum: compare without the static correction
+        # the dense reference is the plain modal sum: compare without the static correction
+        sc = replace(sc, static_correction=False)
         res = solve([sc])[0]
         dense = integrate_dense(sc)
         nv = dense["nv"]

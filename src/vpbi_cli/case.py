@@ -447,8 +447,9 @@ class RoughnessCfg(_Model):
         if n > MAX_ROAD_SAMPLES:
             raise ValueError(f"n_min = {self.n_min:g}, n_max = {self.n_max:g} cycle/m need "
                              f"{n:,} samples per road period ({road_period(self.n_min):g} m "
-                             f"at {1 / (SAMPLES_PER_WAVELENGTH * self.n_max):.3g} m); allowed: at most "
-                             f"{MAX_ROAD_SAMPLES:,} (raise n_min or lower n_max)")
+                             f"at {1 / (SAMPLES_PER_WAVELENGTH * self.n_max):.3g} m); "
+                             f"allowed: at most {MAX_ROAD_SAMPLES:,} (raise n_min or lower "
+                             f"n_max)")
         if self.profile_file is not None and self.class_ != "smooth":
             raise ValueError("give either class or profile_file, not both")
         return self
