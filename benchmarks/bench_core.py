@@ -1,9 +1,11 @@
 """Benchmark of the batched core (issue 2).
 
 1000 quarter-car VPBI scenarios: 25 m simply supported span, 10 modes, dt = 1 ms, speeds
-10-120 km/h (100 speeds x 10 class-B roughness realisations), peaks only. In the same run a
-plain dense per-scenario reference (full M, C, K and np.linalg.solve every step) solves a
-sample of the same scenarios. Prints scenarios per second for both and their ratio.
+10-120 km/h (100 speeds x 10 class-B roughness realisations), peaks only; then the same
+scenarios at the case-file defaults (solver.dt and bridge.modes "auto": per speed, 9.4e-4 s
+and 4 modes at 10 km/h down to 1.1e-4 s and 9 modes at 120 km/h). In the same run a plain
+dense per-scenario reference (full M, C, K and np.linalg.solve every step) solves a sample
+of the fixed-setting scenarios. Prints scenarios per second for all and their ratio.
 
     python benchmarks/bench_core.py [--n 1000] [--sample 4] [--batch 250] [--repeat 3]
 """
@@ -27,6 +29,29 @@ from vpbi_cli.core.solver import Scenario, solve  # noqa: E402
 from vpbi_cli.core.vehicles import quarter_car  # noqa: E402
 
 
+def build_auto(n):
+    """The scenarios of build() as a case file at its defaults would give them."""
+    from pathlib import Path
+
+    from vpbi_cli.case import validate_dict
+    from vpbi_cli.runner import build_scenario, resolve_auto
+
+    n_real = 10 if n >= 10 else 1
+    cache, out = {}, []
+    for r in range(n_real):
+        for kmh in np.linspace(10, 120, n // n_real):
+            case = validate_dict({
+                "vehicle": {"model": "quarter_car", "speed_kmh": float(kmh), "body_mass": 4500.0,
+                            "axle_mass": 650.0, "suspension_stiffness": 5.7e5,
+                            "suspension_damping": 2.1e4, "tire_stiffness": 3e6},
+                "pavement": {"model": "spring_damper", "stiffness": 1.27e10, "damping": 5e7},
+                "roughness": {"class": "B", "seed": 0},
+                "output": {"histories": False}}, "bench")
+            case = resolve_auto(case, Path("."), cache)
+            out.append(build_scenario(case, r, Path("."), cache))
+    return out
+
+
 def build(n, integrator=None):
     br = SimplySupportedBeam(25.0, 4.87e10, 18358.0, n_modes=10, damping_ratio=0.02)
     veh = quarter_car(4500.0, 650.0, 5.7e5, 2.1e4, 3e6, 0.0, "spring_damper", 1.27e10, 5e7,
@@ -40,7 +65,7 @@ def build(n, integrator=None):
 
 
 SCHEMES = {"newmark (average acceleration)": {},
-           "generalized-alpha, rho_inf 0.8 (the case-file default)": dict(
+           "generalized-alpha, rho_inf 0.8 (the case-file scheme)": dict(
                zip(("alpha_m", "alpha_f", "gamma", "beta"), generalized_alpha(0.8)))}
 
 
@@ -66,6 +91,15 @@ def main():
         rates[name] = (min(times), float(np.median(times)))
     steps = sum(s.n_steps for s in scen)
     t_fast = rates[list(SCHEMES)[-1]][0]
+    auto = build_auto(args.n)
+    times = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        auto = build_auto(args.n)
+        for i in range(0, len(auto), args.batch):
+            assert all(r.ok for r in solve(auto[i:i + args.batch]))
+        times.append(time.perf_counter() - t0)
+    auto_steps = sum(s.n_steps for s in auto)
     rate_fast = len(scen) / t_fast
 
     rng = np.random.default_rng(0)
@@ -83,6 +117,10 @@ def main():
         print(f"batched kernel : {len(scen) / t_min:10.1f} scenarios/s  (best of {args.repeat}: "
               f"{t_min:.2f} s, median {t_med:.2f} s, {steps / t_min / 1e6:.2f} M "
               f"scenario-steps/s) {name}")
+    print(f"batched kernel : {len(auto) / min(times):10.1f} scenarios/s  (best of {args.repeat}: "
+          f"{min(times):.2f} s, median {float(np.median(times)):.2f} s, {auto_steps:,} "
+          f"scenario-steps, {auto_steps / min(times) / 1e6:.2f} M/s) case-file defaults "
+          f"(generalized-alpha, dt and modes \"auto\")")
     print(f"dense reference: {rate_ref:10.3f} scenarios/s  (sample of {len(sample)}, "
           f"{t_ref:.2f} s, {ref_steps / t_ref:.0f} steps/s)")
     print(f"speed-up       : {rate_fast / rate_ref:10.0f} x (generalized-alpha against the dense "

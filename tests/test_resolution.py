@@ -125,3 +125,29 @@ def test_validate_convergence_passes_at_the_defaults_and_manifest_records_auto(t
     assert (lo, hi) == (s["modes"].min(), s["modes"].max())  # 20 m: fewer modes than 40 m
     assert lo < hi
     assert man["auto_resolved"]["solver.dt"] == [s["dt"].min(), s["dt"].max()]
+
+
+def test_auto_run_up_from_the_slowest_decay(tmp_path):
+    """The quarter truck's slowest root is its body, σ = |Re λ| = 1.654 1/s: the start
+    transient falls to 1 % in ln(100)/σ = 2.78 s, 70 m at 25 m/s. Peaks with it are within
+    1 % of a 100 m run-up (class C, 20 m span), and even with no run-up at all the start is
+    clean: max pavement force / max tyre force <= 1.15 (issue 12, item 5)."""
+    text = STARTER.format(cls="C").replace("approach_length = 40.0", 'approach_length = "auto"')
+    text = text.replace("span = 25.0", "span = 20.0")
+    c = _resolved_text(tmp_path, text)
+    assert c.solver.approach_length == 70.0
+    loaded = load_case(write(tmp_path, text))
+    plan = make_plan(loaded)
+    args = (_summary_only(plan.base_raw), str(loaded.base_dir), str(loaded.path))
+    runs = [solve_items([(0, 0, {}, sets)], *args)[0][0] for sets in
+            ({}, {"solver.approach_length": 100.0}, {"solver.approach_length": 0.0})]
+    auto, long, none = runs
+    changes = {n: relative_change(n, auto, long) for n in PEAK_UNITS if not n.startswith("t_")}
+    worst = max((v, k) for k, v in changes.items() if not math.isnan(v))
+    assert worst[0] < 0.01, worst
+    assert none["max_pavement_force"] / none["max_tire_force"] <= 1.15
+
+
+def _resolved_text(tmp_path, text):
+    loaded = load_case(write(tmp_path, text))
+    return resolve_auto(loaded.case, loaded.base_dir, {})

@@ -334,7 +334,7 @@ def test_roads_do_not_depend_on_the_batch_size(tmp_path):
 CRASHERS = [
     ("inf span", "", ["--set", "bridge.span=inf"], "finite number"),
     ("inf speed", "", ["--set", "vehicle.speed_kmh=inf"], "finite number"),
-    ("nan approach", "", ["--set", "solver.approach_length=nan"], "finite number"),
+    ("nan approach", "", ["--set", "solver.approach_length=nan"], "length in metres"),
     ("study = 5", None, [], "must be a table"),
     ("profile = .", '[roughness]\nprofile_file = "."\n', [], "is a folder"),
     ("5000 digits", "", ["--set", "vehicle.speed_kmh=" + "9" * 5000], "valid number"),
@@ -392,9 +392,11 @@ def test_limits_are_checked_by_validate_and_dry_run_too(tmp_path):
     r = invoke("validate", p, "--json")
     info = json.loads(r.stdout)
     assert info["estimated_history_bytes"] == 0  # histories off
-    p2 = write(tmp_path, case_text("true"), "h.toml")
+    no_run_up = case_text("true").replace("[solver]\n", "[solver]\napproach_length = 0.0\n")
+    p2 = write(tmp_path, no_run_up, "h.toml")
     info = json.loads(invoke("validate", p2, "--json").stdout)
-    # 20 m + 0.2 m patch at 20 m/s, dt = 1 ms: 1010 steps + the first row, 11 columns
+    # no run-up, 20 m + 0.2 m patch at 20 m/s, dt = 1 ms: 1010 steps + the first row,
+    # 11 columns
     assert info["history_rows"] == 1011
     assert info["estimated_history_bytes"] == 1011 * 11 * 8
     r = invoke("run", p2, "--dry-run", "--json", "--out", tmp_path / "d")

@@ -477,10 +477,18 @@ class SolverCfg(_Model):
                                  description="scheme = newmark only")
     newmark_beta: float = Field(default=0.25, ge=0.0, le=0.5,
                                 description="scheme = newmark only")
-    approach_length: float = Field(default=0.0, ge=0, le=1e5,
-                                   description="m of road before the deck")
+    approach_length: Union[Annotated[float, Field(ge=0, le=1e5)], Literal["auto"]] = Field(
+        default="auto",
+        description="m of road before the deck, or \"auto\": long enough for the vehicle's "
+                    "slowest decaying motion to fall to 1 % before the deck (the response "
+                    "is developed; at most 300 m)")
     free_vibration: float = Field(default=0.0, ge=0, le=1e5,
                                   description="s after the vehicle leaves")
+
+    @field_validator("approach_length", mode="before")
+    @classmethod
+    def _approach_or_auto(cls, v):
+        return _number_or_auto(v, "a length in metres", False, 0.0, 1e5)
 
     @field_validator("dt", mode="before")
     @classmethod

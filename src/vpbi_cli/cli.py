@@ -582,7 +582,8 @@ realizations = 1
 [solver]
 dt = "auto"                  # s, or "auto": per scenario, from the fastest motion that matters
 tolerance = 0.005            # what "auto" aims at; `vpbi validate --convergence` checks it
-approach_length = 0.0        # m of road before the deck
+approach_length = "auto"     # m of road before the deck, or "auto": the vehicle's start
+                             # transient has decayed to 1 % when it reaches the deck
 free_vibration = 0.0         # s after the vehicle leaves
 
 [output]

@@ -19,8 +19,8 @@ from .case import (AXLE_SCALARS, PLANAR_PRESETS, Case, CaseError, LoadedCase, re
 from .core.fe_beam import ContinuousBeam
 from .core.modes import SimplySupportedBeam
 from .core.planar import PRESETS, custom_parts, planar_vehicle
-from .core.resolution import (MAX_MODES, MIN_MODES, auto_dt, mode_cap, road_frequency,
-                              vehicle_rates)
+from .core.resolution import (MAX_MODES, MIN_MODES, auto_dt, auto_runup, mode_cap,
+                              road_frequency, vehicle_roots)
 from .core.responses import PEAK_UNITS
 from .core.roughness import Profile, iso8608_profile, road_period
 from .core.solver import Scenario, acceleration_cutoff, solve
@@ -70,8 +70,11 @@ class Plan:
 
     def note_resolved(self, case: Case) -> None:
         """Record the range of what "auto" resolved to (the manifest's ``resolved``)."""
-        auto = {"solver.dt": (self.loaded.case.solver.dt, case.solver.dt),
-                "bridge.modes": (self.loaded.case.bridge.modes, case.bridge.modes)}
+        given, got = self.loaded.case, case
+        auto = {"solver.dt": (given.solver.dt, got.solver.dt),
+                "bridge.modes": (given.bridge.modes, got.bridge.modes),
+                "solver.approach_length": (given.solver.approach_length,
+                                           got.solver.approach_length)}
         for key, (given, value) in auto.items():
             if given == "auto":
                 lo, hi = self.resolved.get(key, (value, value))
@@ -258,6 +261,11 @@ def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
     1/(N f), N = points_per_period(tolerance), also following the top mode under a moving
     mass."""
     b, s = case.bridge, case.solver
+    if s.approach_length == "auto":
+        run_up = max((auto_runup(roots, v) for v, _, _, _, roots in
+                      _vehicles_info(case, base_dir, cache)), default=0.0)
+        s = s.model_copy(update={"approach_length": run_up})
+        case = case.model_copy(update={"solver": s})
     if b.modes == "auto" or s.dt == "auto":
         probe = _probe_bridge(case, cache)
         f_acc = acceleration_cutoff(probe.omega)
@@ -267,7 +275,7 @@ def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
         case = case.model_copy(update={"bridge": b.model_copy(update={"modes": n})})
     if s.dt == "auto":
         f_max = forcing
-        if any(rigid for _, _, rigid, _ in _vehicles_info(case, base_dir, cache)):
+        if any(info[2] for info in _vehicles_info(case, base_dir, cache)):
             # a moving mass's force carries the deck's acceleration: follow the top mode
             f_max = max(f_max, float(bridge_cached(case, cache).omega.max()) / (2 * math.pi))
         dt = auto_dt(f_max, s.tolerance)
@@ -294,15 +302,17 @@ def _modes_below(probe, omega_cap: float) -> int:
 
 
 def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
-    """Per vehicle section: (speed [m/s], its roots [Hz] (_vehicle_rates), has a rigid
-    contact, shortest patch [m])."""
+    """Per vehicle section: (speed [m/s], its roots' rates [Hz] (vehicle_rates), has a rigid
+    contact, shortest patch [m], its roots λ [1/s])."""
     out = []
     for v in (case.traffic if case.traffic else [case.vehicle]):
         key = ("rates", repr(v), repr(case.pavement))
         if key not in cache:
             veh = vehicle_from(case, v, base_dir)
-            cache[key] = (_vehicle_rates(veh), any(c.kind == RIGID for c in veh.contacts),
-                          min((c.length for c in veh.contacts), default=0.0))
+            roots = _vehicle_roots(veh)
+            cache[key] = (np.abs(roots) / (2 * math.pi),
+                          any(c.kind == RIGID for c in veh.contacts),
+                          min((c.length for c in veh.contacts), default=0.0), roots)
         out.append((v.speed_ms(), *cache[key]))
     return out
 
@@ -315,8 +325,8 @@ def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) ->
     settles it without resolving it)."""
     n_road = _road_wavenumber(case, base_dir)
     info = _vehicles_info(case, base_dir, cache)
-    drive = max([f_acc] + [road_frequency(v, n_road, a) for v, _, _, a in info])
-    roots = [r for _, rates, _, _ in info for r in rates if r <= QUASI_STATIC_FACTOR * drive]
+    drive = max([f_acc] + [road_frequency(v, n_road, a) for v, _, _, a, _ in info])
+    roots = [r for _, rates, _, _, _ in info for r in rates if r <= QUASI_STATIC_FACTOR * drive]
     return max([drive] + roots)
 
 
@@ -324,15 +334,20 @@ QUASI_STATIC_FACTOR = 10.0
 
 
 def _vehicle_rates(veh) -> np.ndarray:
-    """Roots [Hz] of the vehicle on a rigid road (core/resolution.vehicle_rates)."""
+    """Rates [Hz] of the vehicle's roots on a rigid road (core/resolution.vehicle_rates)."""
+    return np.abs(_vehicle_roots(veh)) / (2 * math.pi)
+
+
+def _vehicle_roots(veh) -> np.ndarray:
+    """Roots λ [1/s] of the vehicle standing on a rigid road."""
     if veh.n_dof == 0:
-        return np.zeros(0)
+        return np.zeros(0, dtype=complex)
     K, C = veh.stiffness.copy(), veh.damping.copy()
     for c in veh.contacts:
         if c.kind == SPRING:
             K[c.dof, c.dof] += c.stiffness
             C[c.dof, c.dof] += c.damping
-    return vehicle_rates(veh.mass, C, K)
+    return vehicle_roots(veh.mass, C, K)
 
 
 def _road_wavenumber(case: Case, base_dir: Path) -> float:
@@ -567,6 +582,7 @@ def vehicle_from(case: Case, v=None, base_dir: Path = Path(".")):
 
 def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
+    case = resolve_auto(case, base_dir, cache)  # a no-op on a resolved case
     s, o = case.solver, case.output
     bridge = bridge_cached(case, cache)
     pts, labels = output_points(case, bridge)

@@ -41,6 +41,35 @@ def vehicle_rates(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) 
     a real root near −c_p A/m_c (microseconds) and one near −k_p/c_p (the pavement's own
     relaxation); the caller drops roots far above every forcing (they answer
     quasi-statically, and the dissipative step settles them by design)."""
+    return np.abs(vehicle_roots(mass, damping, stiffness)) / (2 * math.pi)
+
+
+# the start transient must have decayed to this fraction when the vehicle reaches the deck
+RUNUP_DECAY = 0.01
+MAX_RUNUP = 300.0  # m: an undamped vehicle mode never decays; this much road is the limit
+
+
+RUNUP_BAND = 50.0  # Hz: the vehicle's own motions (body, axle hop) lie below it
+
+
+def auto_runup(roots: np.ndarray, speed: float) -> float:
+    """Road before the deck [m] for ``approach_length = "auto"``: long enough for the
+    slowest decaying of the vehicle's own motions (roots below RUNUP_BAND; faster ones, a
+    contact plate or a stiff link, start in balance and follow the road from the first
+    metre), σ = min |Re λ| [1/s], to fall to RUNUP_DECAY: L = v ln(1/RUNUP_DECAY) / σ,
+    rounded up to a metre, at most MAX_RUNUP (the body of the quarter truck, σ = 1.65 1/s:
+    2.8 s, 70 m at 90 km/h; the HS20 preset's 2 %-damped body modes need the 300 m)."""
+    roots = roots[np.abs(roots) <= 2 * math.pi * RUNUP_BAND]
+    if roots.size == 0:
+        return 0.0
+    sigma = float(np.abs(roots.real).min())
+    if sigma <= 0.0:
+        return MAX_RUNUP
+    return float(min(math.ceil(abs(speed) * math.log(1.0 / RUNUP_DECAY) / sigma), MAX_RUNUP))
+
+
+def vehicle_roots(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """Finite roots λ [1/s] of M ẍ + C ẋ + K x = 0 (the state-space pencil)."""
     m, c, k = mass, damping, stiffness
     # a DOF with neither mass nor damping is algebraic: condense it statically (the pencil's
     # double infinite root would come out as noise)
@@ -59,7 +88,7 @@ def vehicle_rates(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) 
         ab = eig(A, B, right=False, homogeneous_eigvals=True)
     alpha, beta = ab[0], ab[1]
     finite = np.abs(beta) > 1e-9 * np.abs(alpha)  # massless damped DOFs: infinite roots
-    return np.abs(alpha[finite] / beta[finite]) / (2 * math.pi)
+    return alpha[finite] / beta[finite]
 
 
 def road_frequency(speed: float, n_road: float, contact_length: float) -> float:
