@@ -461,6 +461,11 @@ class SolverCfg(_Model):
         description="s, or \"auto\": per scenario, the step that follows the fastest "
                     "motion that matters (deck modes to the acceleration cut-off, the "
                     "vehicle and pavement, the road at this speed) within solver.tolerance")
+    contact: Literal["unilateral", "bilateral"] = Field(
+        default="unilateral",
+        description="unilateral: tyres push and never pull (a tyre leaves the road at zero "
+                    "force and lands again); bilateral: the linear model of the papers, "
+                    "whose tyre forces may go tensile")
     tolerance: float = Field(default=0.005, ge=1e-4, le=0.1,
                              description="relative accuracy the \"auto\" dt and modes aim "
                                          "at (0.005 = 0.5 %); checked by vpbi validate "

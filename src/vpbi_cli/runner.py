@@ -588,12 +588,14 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     pts, labels = output_points(case, bridge)
     if case.traffic:
         sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt,
+                              unilateral=s.contact == "unilateral",
                               **s.integrator(), approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
                               decimate=o.decimate, output_points=pts, output_labels=labels)
     else:
         sc = Scenario(bridge, vehicle_from(case, None, base_dir), case.vehicle.speed_ms(),
                       None, s.dt, approach_length=s.approach_length,
+                      unilateral=s.contact == "unilateral",
                       free_vibration=s.free_vibration, output_points=pts,
                       output_labels=labels, record_history=o.histories, decimate=o.decimate,
                       **s.integrator())

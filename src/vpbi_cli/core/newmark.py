@@ -110,9 +110,9 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # not inlined: numba's inliner refuses this many arguments
 def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a, obs_m,
-            RW, RM, Lout, NO, NL, NC, stats, hist, hrow, write, on_deck):
+            RW, RM, Lout, tout, act, NO, NL, NC, stats, hist, hrow, write, on_deck):
     """Update peaks (bridge channels always; vehicle and contact channels only while a patch
     is on the deck, so the run-up on the approach does not enter them) and the history.
     Deflection and moment carry the static correction Σ_i R_ip F_i of the modes left out."""
@@ -144,6 +144,8 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
             val += Lout[s, r, 3 * nv + i] * F[i]
             val += Lout[s, r, 3 * nv + nc + i] * d[i]
             val += Lout[s, r, 3 * nv + 2 * nc + i] * dd[i]
+        if tout[s, r] >= 0 and not act[tout[s, r]]:
+            val = 0.0  # a tyre off the road carries nothing
         _stat(stats, s, base + r, val, t, hist, hrow, write, on_deck)
     base += NL
     for i in range(nc):
@@ -173,6 +175,58 @@ def _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb
             F[i] += (mu - 1.0) * inert  # the step used μ m φ̄·q̈; the deck feels m φ̄·q̈
             for n in range(nb):
                 Bb[n] += ca * PH[i, n] * inert
+
+
+@njit(cache=True, inline="always")
+def _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, act,
+              tyre_a, ft_pred, at_):
+    """The small (nv + nc) system of one step (module docstring) with the tyres of the
+    active set act. A contact spring that is the tyre (tyre_a = −1) and is off the road
+    carries nothing: its F̃, α and coupling V drop out (V rows scaled by 0). An internal tyre
+    (tyre_a = axle DOF, between it and the plate cdof) that is off the road has its
+    predicted force and step stiffness α_t removed from the vehicle block."""
+    n_small = nv + nc
+    for r in range(n_small):
+        for c in range(n_small):
+            A[r, c] = 0.0
+    for r in range(nv):
+        for c in range(nv):
+            A[r, c] = Svv[s, r, c]
+        x[r] = rv[r]
+    for i in range(nc):
+        on = 1.0 if (act[i] or tyre_a[s, i] != -1) else 0.0
+        x[nv + i] = hk[i] * on
+        A[nv + i, nv + i] = 1.0
+    for kc in range(nc):
+        on_k = 1.0 if (act[kc] or tyre_a[s, kc] != -1) else 0.0
+        if on_k == 0.0:
+            continue
+        for i in range(nc):
+            on_i = 1.0 if (act[i] or tyre_a[s, i] != -1) else 0.0
+            gki = 0.0
+            for n in range(nb):
+                gki += V[kc, n] * Dinv[n] * PH[i, n]
+            A[nv + kc, nv + i] += gki
+            x[nv + kc] += gki * Ft[i] * on_i
+            if ckind[s, i] == 0:
+                A[nv + kc, cdof[s, i]] -= gki * alpha[i] * on_i
+    for i in range(nc):
+        if ckind[s, i] == 0:
+            j = cdof[s, i]
+            A[j, nv + i] -= 1.0
+            if act[i] or tyre_a[s, i] != -1:
+                x[j] -= Ft[i]
+            else:
+                A[j, j] -= alpha[i]  # S_vv holds the contact's α: take it out
+        ja = tyre_a[s, i]
+        if ja >= 0 and not act[i]:
+            jp = cdof[s, i]
+            x[ja] += ft_pred[i]
+            x[jp] -= ft_pred[i]
+            A[ja, ja] -= at_[i]
+            A[jp, jp] -= at_[i]
+            A[ja, jp] += at_[i]
+            A[jp, ja] += at_[i]
 
 
 @njit(cache=True, inline="always")
@@ -248,7 +302,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
-                   record, stats, hist, status, last_step):
+                   uni, tyre_a, tyre_k, tyre_c, tout, airborne, record, stats, hist, status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
     Mode shapes under contact i: shape_kind[s] = 0 evaluates the closed-form sine beam of
@@ -329,6 +383,10 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         dd = np.zeros(nc)
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
+        act = np.ones(nc, dtype=np.bool_)  # tyres on the road (all at the start)
+        on_i = np.zeros(nc, dtype=np.bool_)  # patch i on the deck at this step
+        ft_pred = np.zeros(nc)
+        at_ = np.zeros(nc)
         RW = np.zeros((nc, no))  # static correction per unit contact force (0 at t = 0:
         RM = np.zeros((nc, no))  # the bridge starts unloaded)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
@@ -354,7 +412,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
             if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                 on0 = True
         _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a,
-                obs_m, RW, RM, Lout, NO, NL, NC, stats, hist, hbase, record[s], on0)
+                obs_m, RW, RM, Lout, tout, act, NO, NL, NC, stats, hist, hbase, record[s], on0)
         st = 0
         done = 0
         for k in range(1, nsteps + 1):
@@ -379,7 +437,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 need2 = ckind[s, i] == 1
                 vel = cvel[s, i]
                 xi = cx0[s, i] + vel * tk
-                if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
+                on_i[i] = xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]
+                if on_i[i]:
                     on_deck = True
                 if shape_kind[s] == 0:
                     _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
@@ -426,46 +485,60 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 for n in range(nb):
                     acc += V[i, n] * Dinv[n] * rb[n]
                 hk[i] = acc
-            # assemble the small (nv + nc) system
-            for r in range(n_small):
-                for c in range(n_small):
-                    A[r, c] = 0.0
-            for r in range(nv):
-                for c in range(nv):
-                    A[r, c] = Svv[s, r, c]
-                x[r] = rv[r]
+            # tyre elements' predicted forces (unilateral contact, internal tyres)
             for i in range(nc):
-                x[nv + i] = hk[i]
-                A[nv + i, nv + i] = 1.0
-            for kc in range(nc):
+                ja = tyre_a[s, i]
+                if ja >= 0:
+                    jp = cdof[s, i]
+                    ft_pred[i] = (tyre_k[s, i] * (ut_v[ja] - ut_v[jp])
+                                  + tyre_c[s, i] * (vt_v[ja] - vt_v[jp]))
+                    at_[i] = g * h * tyre_c[s, i] + b * h * h * tyre_k[s, i]
+            # solve with the active set of the last step; a tyre whose force comes out
+            # negative leaves the road (force 0), one whose would-be force is compressive
+            # lands again; repeat until the set holds (docs/theory.md "One-way contact")
+            for sweep in range(nc + 2):
+                _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
+                          cdof, act, tyre_a, ft_pred, at_)
+                if n_small > 0:
+                    if not _solve_small(A, x, n_small):
+                        st = 2
+                        break
+                for j in range(nv):
+                    a_v[j] = x[j]
                 for i in range(nc):
-                    gki = 0.0
-                    for n in range(nb):
-                        gki += V[kc, n] * Dinv[n] * PH[i, n]
-                    A[nv + kc, nv + i] += gki
-                    x[nv + kc] += gki * Ft[i]
+                    F[i] = Ft[i] - x[nv + i]
                     if ckind[s, i] == 0:
-                        A[nv + kc, cdof[s, i]] -= gki * alpha[i]
-            for i in range(nc):
-                if ckind[s, i] == 0:
-                    j = cdof[s, i]
-                    A[j, nv + i] -= 1.0
-                    x[j] -= Ft[i]
-            if n_small > 0:
-                if not _solve_small(A, x, n_small):
-                    st = 2
+                        F[i] += alpha[i] * a_v[cdof[s, i]]
+                    if tyre_a[s, i] == -1 and not act[i]:
+                        F[i] = 0.0
+                for n in range(nb):
+                    acc = rb[n]
+                    for i in range(nc):
+                        acc += PH[i, n] * F[i]
+                    qdd[n] = Dinv[n] * acc
+                if not uni[s]:
                     break
-            for j in range(nv):
-                a_v[j] = x[j]
-            for i in range(nc):
-                F[i] = Ft[i] - x[nv + i]
-                if ckind[s, i] == 0:
-                    F[i] += alpha[i] * a_v[cdof[s, i]]
-            for n in range(nb):
-                acc = rb[n]
+                changed = False
                 for i in range(nc):
-                    acc += PH[i, n] * F[i]
-                qdd[n] = Dinv[n] * acc
+                    ja = tyre_a[s, i]
+                    if ja == -2:
+                        continue
+                    if ja == -1:  # the contact spring is the tyre: its would-be force
+                        f = Ft[i] + alpha[i] * a_v[cdof[s, i]]
+                        for n in range(nb):
+                            f -= V[i, n] * qdd[n]
+                    else:
+                        f = ft_pred[i] + at_[i] * (a_v[ja] - a_v[cdof[s, i]])
+                    if act[i] and f < 0.0:
+                        act[i] = False
+                        changed = True
+                    elif not act[i] and f > 0.0:
+                        act[i] = True
+                        changed = True
+                if not changed:
+                    break
+            if st != 0:
+                break
             if galpha:
                 _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb)
             # Newmark correctors
@@ -507,9 +580,13 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
             if big > BLOWUP_LIMIT:
                 st = 3
                 break
+            for i in range(nc):
+                if on_i[i] and not act[i]:
+                    airborne[s, i] += h
             write = record[s] and (k % decim[s] == 0)
             _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
-                    obs_a, obs_m, RW, RM, Lout, NO, NL, NC, stats, hist, hbase + k // decim[s], write, on_deck)
+                    obs_a, obs_m, RW, RM, Lout, tout, act, NO, NL, NC, stats, hist,
+                    hbase + k // decim[s], write, on_deck)
             done = k
         status[s] = st
         last_step[s] = done

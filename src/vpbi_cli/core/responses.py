@@ -31,6 +31,7 @@ PEAK_UNITS = {
     "im": "-",
     "dlc": "-",
     "dlc_heaviest": "-",
+    "contact_loss_time": "s",
 }
 
 
@@ -84,7 +85,7 @@ def add_peaks(scenario, result) -> None:
     for k, _ in groups[1:]:  # same columns for failed scenarios (NaN)
         for base in ("max_body_displacement", "max_body_acceleration", "max_tire_force",
                      "min_tire_force", "max_pavement_force", "max_pavement_deformation", "dlc",
-                     "dlc_heaviest"):
+                     "dlc_heaviest", "contact_loss_time"):
             peaks[f"{base}_v{k}"] = float("nan")
     for lab in labels[1:]:
         peaks[f"max_{lab}_displacement"] = peaks[f"max_{lab}_acceleration"] = float("nan")
@@ -128,6 +129,10 @@ def _vehicle_peaks(peaks, result, veh, k, idx):
     peaks[f"dlc{sfx}"] = max(dlc.values()) if dlc else float("nan")
     heavy = max(dlc, key=lambda i: veh.contacts[i].static_tire_load, default=None)
     peaks[f"dlc_heaviest{sfx}"] = dlc[heavy] if heavy is not None else float("nan")
+    # total time its tyres spent off the road while on the deck (one-way contact)
+    air = result.airborne
+    peaks[f"contact_loss_time{sfx}"] = (float(sum(air[i] for i in idx)) if air is not None
+                                        else float("nan"))
 
 
 def dieckmann_index(freq_hz: float, amplitude_mm: float) -> float:

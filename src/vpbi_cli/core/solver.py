@@ -43,6 +43,8 @@ class Scenario:
     contact_speed: tuple | None = None  # m/s, per-contact signed speed (traffic)
     static_correction: bool = True  # add the quasi-static share of the modes left out to
     # deflection and moment (docs/theory.md "Static correction"); False: the modal sum alone
+    unilateral: bool = False  # tyres push and never pull: one leaves the road at zero force
+    # and lands again (docs/theory.md "One-way contact"); False: the linear (bilateral) model
 
     def __post_init__(self):
         if not (self.speed > 0 and math.isfinite(self.speed)):
@@ -121,6 +123,7 @@ class ScenarioResult:
     steps: int
     history: dict | None = None  # name -> array; includes 't' and 'x'
     peaks: dict = field(default_factory=dict)
+    airborne: np.ndarray | None = None  # (nc,) s each tyre was off the road on the deck
 
     @property
     def ok(self) -> bool:
@@ -137,6 +140,29 @@ def acceleration_cutoff(omega: np.ndarray) -> float:
     fewer than three modes, the highest one stands in for f₃."""
     f = np.sort(np.asarray(omega, dtype=float)) / (2 * np.pi)
     return float(max(30.0, 1.5 * f[0], f[min(2, f.size - 1)]))
+
+
+def tyre_elements(veh: Vehicle) -> list:
+    """Per contact, the element that may leave the road: (axle DOF, k_t [N/m], c_t [N s/m])
+    of the tyre between the axle and the contact plate on a spring-damper pavement; (−1, 0,
+    0) where the contact spring itself is the tyre (rigid pavement); (−2, 0, 0) where no
+    element can (a moving mass or force, or a plate held by other than one tyre). The
+    pavement under the plate stays bilateral: it is the road itself."""
+    out = []
+    for c in veh.contacts:
+        if c.kind != SPRING:
+            out.append((-2, 0.0, 0.0))
+        elif veh.pavement != "spring_damper":
+            out.append((-1, 0.0, 0.0))
+        else:
+            above = np.flatnonzero(veh.stiffness[c.dof] != 0.0)
+            above = above[above != c.dof]
+            if above.size != 1:
+                out.append((-2, 0.0, 0.0))
+            else:
+                a = int(above[0])
+                out.append((a, float(-veh.stiffness[c.dof, a]), float(-veh.damping[c.dof, a])))
+    return out
 
 
 def _initial_state(veh: Vehicle, rb0, drb0):
@@ -349,6 +375,18 @@ def solve(scenarios):
             for blk in range(3):
                 Lout[s, r, 3 * v_ + blk * c_:3 * v_ + (blk + 1) * c_] = \
                     row[base + blk * c_: base + (blk + 1) * c_]
+    uni = np.array([sc.unilateral for sc in scenarios], dtype=np.bool_)
+    tyre_a = np.full((S, NC), -2, dtype=np.int64)
+    tyre_k = np.zeros((S, NC))
+    tyre_c = np.zeros((S, NC))
+    tout = np.full((S, NL), -1, dtype=np.int64)
+    for s, sc in enumerate(scenarios):
+        for i, (a_, k_, c_) in enumerate(tyre_elements(sc.vehicle)):
+            tyre_a[s, i], tyre_k[s, i], tyre_c[s, i] = a_, k_, c_
+        for r, name in enumerate(sc.vehicle.outputs):
+            if name.startswith("tire_force_"):
+                tout[s, r] = int(name.rsplit("_", 1)[1])
+    airborne = np.zeros((S, NC))
     n_ch = 3 * NO + NL + 2 * NC
     stats = np.full((S, n_ch, 4), np.nan)
     hist = np.zeros((max(int(hist_off[-1]), 1), n_ch))
@@ -358,8 +396,8 @@ def solve(scenarios):
                       Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, ckind, cdof, ck, cc, cm, cw,
                       clen, rlen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
-                      u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout, record,
-                      stats,
+                      u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
+                      uni, tyre_a, tyre_k, tyre_c, tout, airborne, record, stats,
                       hist, status, last)
     del PHI, DPHI, D2PHI, WS, MS
     results = []
@@ -380,7 +418,7 @@ def solve(scenarios):
             idx.append(3 * NO + NL + NC + i)
         st = int(status[s])
         res = ScenarioResult(st, nm.STATUS_MESSAGES[st], names, stats[s, idx, :].copy(),
-                             int(steps[s]))
+                             int(steps[s]), airborne=airborne[s, :nc[s]].copy())
         if st != nm.STATUS_OK:
             res.stats[:] = np.nan
         if sc.record_history and st == nm.STATUS_OK:
