@@ -92,7 +92,8 @@ def test_quarter_car_off_a_drop_against_solve_ivp_with_events():
     assert np.abs(f - force).max() < 2e-3 * (MV + MT) * G  # 44 N of 50.5 kN
     assert f.min() == 0.0
     # contact_loss_time: the airborne time on the deck, t_land − t_off
-    assert abs(res.peaks["contact_loss_time"] - (t_land - t_off)) < 3 * sc.dt
+    # (each switch placed inside its step where the force crosses zero: 4e-7 s here)
+    assert abs(res.peaks["contact_loss_time"] - (t_land - t_off)) < 0.05 * sc.dt
 
 
 def test_rough_road_bilateral_goes_tensile_unilateral_stays_compressive():

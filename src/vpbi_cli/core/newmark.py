@@ -384,6 +384,9 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
         act = np.ones(nc, dtype=np.bool_)  # tyres on the road (all at the start)
+        was_on = np.ones(nc, dtype=np.bool_)  # ... at the last step
+        fcur = np.zeros(nc)  # tyre force, or the force it would carry off the road
+        fprev = np.zeros(nc)
         on_i = np.zeros(nc, dtype=np.bool_)  # patch i on the deck at this step
         ft_pred = np.zeros(nc)
         at_ = np.zeros(nc)
@@ -529,6 +532,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                             f -= V[i, n] * qdd[n]
                     else:
                         f = ft_pred[i] + at_[i] * (a_v[ja] - a_v[cdof[s, i]])
+                    fcur[i] = f
                     if act[i] and f < 0.0:
                         act[i] = False
                         changed = True
@@ -581,8 +585,17 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 st = 3
                 break
             for i in range(nc):
+                # time off the road, the switches placed inside the step where the tyre
+                # force (or the force it would carry) crosses zero, linearly
                 if on_i[i] and not act[i]:
-                    airborne[s, i] += h
+                    if was_on[i] and fprev[i] > fcur[i]:
+                        airborne[s, i] += h * fcur[i] / (fcur[i] - fprev[i])  # left
+                    else:
+                        airborne[s, i] += h
+                elif on_i[i] and not was_on[i] and fcur[i] > fprev[i]:
+                    airborne[s, i] += h * -fprev[i] / (fcur[i] - fprev[i])  # landed
+                was_on[i] = act[i]
+                fprev[i] = fcur[i]
             write = record[s] and (k % decim[s] == 0)
             _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
                     obs_a, obs_m, RW, RM, Lout, tout, act, NO, NL, NC, stats, hist,
