@@ -151,3 +151,37 @@ def test_auto_run_up_from_the_slowest_decay(tmp_path):
 def _resolved_text(tmp_path, text):
     loaded = load_case(write(tmp_path, text))
     return resolve_auto(loaded.case, loaded.base_dir, {})
+
+
+def test_auto_for_a_moving_force_follows_the_deck_only(tmp_path):
+    """A moving force has no DOF and no mass: neither the road nor the top mode drives it.
+    Forcing = the cut-off f₃ = 36.84 Hz: dt = 1/(26 x 36.84) = 1.044e-3 -> 1.0e-3 s, modes
+    to 2 x 36.84 Hz: 4."""
+    text = STARTER.format(cls="C").replace('model = "quarter_car"', 'model = "moving_force"')
+    c = _resolved_text(tmp_path, text)
+    assert c.bridge.modes == 4
+    assert c.solver.dt == 1.0e-3
+
+
+def test_auto_dt_keeps_a_conditionally_stable_newmark_stable(tmp_path):
+    """Central-difference-like Newmark (β = 1/6) is stable only below T/π of the top mode;
+    "auto" keeps dt within T/10 of the top kept mode, so a case with 30 modes validates."""
+    p = write(tmp_path, STARTER.format(cls="smooth"))
+    r = invoke("validate", p, "--set", "bridge.modes=30", "--set", "solver.scheme=newmark",
+               "--set", "solver.newmark_beta=0.1666667")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_fe_tables_shared_by_scenarios_with_and_without_the_correction():
+    """Review of issue 12: scenarios that share FE shape tables must not share the static
+    correction's rows when one of them has it off."""
+    from vpbi_cli.core.fe_beam import ContinuousBeam
+    from vpbi_cli.core.solver import Scenario, solve
+    from vpbi_cli.core.vehicles import moving_force
+
+    br = ContinuousBeam([20.0, 20.0], 4.87e10, 18358.0, n_modes=3)
+    off, on = solve([Scenario(br, moving_force(5150.0), 0.1, dt=0.05,
+                              static_correction=False),
+                     Scenario(br, moving_force(5150.0), 0.1, dt=0.05)])
+    exact = 13 * 5150.0 * 9.80665 * 20.0 / 64
+    assert abs(on.peaks["max_midspan_moment"] / exact - 1) < 5e-4

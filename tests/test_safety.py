@@ -775,7 +775,8 @@ def test_vehicle_frequency_warning_only_when_the_user_should_act(tmp_path):
     1/(2 dt) is damped by design: no warning. Newmark rings on it: a warning naming its
     fast root, c_p A / m_c = 5e7 · 0.04 / 9.6 kg · 1/2π ≈ 3.3e4 Hz (overdamped: a rate,
     not the 1161 Hz of the undamped plate). A partly resolved vehicle mode (the axle hop
-    near 11 Hz at dt = 20 ms, between 1/(10 dt) = 5 Hz and 1/(2 dt) = 25 Hz) warns with either scheme."""
+    near 11 Hz at dt = 20 ms, between 1/(10 dt) = 5 Hz and 1/(2 dt) = 25 Hz) warns with
+    either scheme."""
     p = write(tmp_path, case_text().replace("dt = 0.001", "dt = 0.0005"))
     assert "vehicle/pavement frequency" not in invoke("validate", p).stderr
     r = invoke("validate", p, "--set", "solver.scheme=newmark")

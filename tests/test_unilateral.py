@@ -140,3 +140,20 @@ histories = false
     bil, uni = s.iloc[0], s.iloc[1]
     assert bil["min_tire_force"] < 0 and uni["min_tire_force"] == 0.0
     assert bil["contact_loss_time"] == 0.0 and uni["contact_loss_time"] > 0.0
+
+
+def test_a_tyre_held_in_tension_by_the_start_state_starts_off_the_road():
+    """Review of issue 12: an axle group on one body over a very rough road can hold a
+    tyre in tension in the static start state; with one-way contact it starts off the road,
+    so no tensile tyre force is ever reported (five-axle truck, class H, no run-up)."""
+    from vpbi_cli.core.planar import PRESETS, planar_vehicle
+
+    br = SimplySupportedBeam(25.0, 4.87e10, 18358.0, n_modes=5)
+    sd = dict(pavement="spring_damper", pavement_stiffness=1.27e10, pavement_damping=5e7,
+              contact_length=0.2, contact_width=0.2, contact_mass=9.6)
+    for kw in (dict(pavement="rigid"), sd):
+        veh = planar_vehicle(*PRESETS["five_axle"](), **kw)
+        for seed in range(4):  # each of these starts with a tyre off the road
+            prof = iso8608_profile("H", seed, -30.0, 60.0)
+            r = solve([Scenario(br, veh, 27.8, prof, dt=2e-4, unilateral=True)])[0]
+            assert r.ok and r.peaks["min_tire_force"] >= 0.0, (kw["pavement"], seed)

@@ -379,9 +379,9 @@ class BridgeCfg(_Model):
     damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
     modes: Union[Annotated[int, Field(ge=1, le=200)], Literal["auto"]] = Field(
         default="auto",
-        description="number of modes, or \"auto\": every mode up to twice the deck-"
-                    "acceleration cut-off max(30 Hz, 1.5 f1, f3), at least 3 (the static "
-                    "correction adds the rest)")
+        description="number of modes, or \"auto\": every mode up to the fastest forcing "
+                    "(see solver.dt), at least twice the deck-acceleration cut-off max(30 Hz, "
+                    "1.5 f1, f3) and 3 modes (the static correction adds the rest)")
 
     @field_validator("modes", mode="before")
     @classmethod
@@ -467,8 +467,9 @@ class SolverCfg(_Model):
                     "force and lands again); bilateral: the linear model of the papers, "
                     "whose tyre forces may go tensile")
     tolerance: float = Field(default=0.005, ge=1e-4, le=0.1,
-                             description="relative accuracy the \"auto\" dt and modes aim "
-                                         "at (0.005 = 0.5 %); checked by vpbi validate "
+                             description="relative accuracy the \"auto\" dt aims at "
+                                         "(0.005 = 0.5 %: 26 steps per period of the "
+                                         "fastest forcing); checked by vpbi validate "
                                          "--convergence")
     scheme: Literal["generalized_alpha", "newmark"] = Field(
         default="generalized_alpha",

@@ -572,7 +572,7 @@ span = 25.0                  # m
 flexural_rigidity = 4.87e10  # EI, N m^2 (or elastic_modulus + second_moment)
 mass_per_length = 18358.0    # kg/m
 damping_ratio = 0.02         # modal damping ratio
-modes = "auto"               # every mode to twice the deck-acceleration cut-off (or a number)
+modes = "auto"               # every mode up to the fastest forcing (or a number)
 
 [roughness]
 class = "B"                  # smooth | A..H (ISO 8608), or profile_file = "x_elev.csv"

@@ -45,7 +45,12 @@ def refined_settings(plan: Plan, sets: dict) -> dict:
 
     case = resolve_auto(point_case(plan.base_raw, sets, str(plan.loaded.path)),
                         plan.loaded.base_dir, {})
-    modes = min(case.bridge.modes * REFINE_MODES, MAX_MODES)
+    from .runner import bridge_from
+
+    probe = bridge_from(case.model_copy(update={"bridge": case.bridge.model_copy(
+        update={"modes": 1})}))
+    top = probe.free.size if hasattr(probe, "free") else MAX_MODES  # an FE model's DOFs
+    modes = min(case.bridge.modes * REFINE_MODES, MAX_MODES, top)
     return {**sets, "solver.dt": case.solver.dt / REFINE_DT, "bridge.modes": modes}
 
 

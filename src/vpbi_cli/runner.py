@@ -68,15 +68,16 @@ class Plan:
     resolved: dict = field(default_factory=dict)  # "auto" dt / modes: their range over the grid
     max_table_bytes: int = 0  # per-step shape tables of one scenario (FE bridges)
 
-    def note_resolved(self, case: Case) -> None:
-        """Record the range of what "auto" resolved to (the manifest's ``resolved``)."""
+    def note_resolved(self, case: Case, sets: dict) -> None:
+        """Record the range of what "auto" resolved to (the manifest's ``auto_resolved``);
+        a key this grid point sets by its sweep is not "auto" there."""
         given, got = self.loaded.case, case
         auto = {"solver.dt": (given.solver.dt, got.solver.dt),
                 "bridge.modes": (given.bridge.modes, got.bridge.modes),
                 "solver.approach_length": (given.solver.approach_length,
                                            got.solver.approach_length)}
         for key, (given, value) in auto.items():
-            if given == "auto":
+            if given == "auto" and key not in sets:
                 lo, hi = self.resolved.get(key, (value, value))
                 self.resolved[key] = (min(lo, value), max(hi, value))
 
@@ -143,8 +144,9 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise CaseError(f"{where}: cannot resolve solver.dt / bridge.modes = \"auto\": "
                             f"{exc}") from None
-        plan.note_resolved(pc)
-        errs, w = physics_checks(pc, where, bridges, loaded.base_dir)
+        plan.note_resolved(pc, sets)
+        errs, w = physics_checks(pc, where, bridges, loaded.base_dir,
+                                 dt_auto=case.solver.dt == "auto" and "solver.dt" not in sets)
         if errs:
             raise CaseError("\n".join(errs))
         for key, msg in w:
@@ -215,7 +217,8 @@ def check_batch_memory(plan: "Plan", batch_size: int, force: bool) -> None:
     """Histories of one batch are held in memory until its part is written, and an FE
     bridge's per-step shape tables while the batch is solved."""
     n = min(batch_size, plan.n_scenarios)
-    mem = n * (plan.max_history_rows * HISTORY_ROW_MEMORY + plan.max_table_bytes)
+    tables = -(-n // plan.realizations) + 1  # realisations of a grid point share theirs
+    mem = n * plan.max_history_rows * HISTORY_ROW_MEMORY + tables * plan.max_table_bytes
     _check_limit("batch_memory_bytes", mem, force, str(plan.loaded.path),
                  f"{n} scenarios x up to {plan.max_history_rows:,} history rows"
                  + (f" and {plan.max_table_bytes / 2**20:,.0f} MiB of FE shape tables"
@@ -275,12 +278,19 @@ def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
         case = case.model_copy(update={"bridge": b.model_copy(update={"modes": n})})
     if s.dt == "auto":
         f_max = forcing
+        top = float(bridge_cached(case, cache).omega.max()) / (2 * math.pi)
         if any(info[2] for info in _vehicles_info(case, base_dir, cache)):
-            # a moving mass's force carries the deck's acceleration: follow the top mode
-            f_max = max(f_max, float(bridge_cached(case, cache).omega.max()) / (2 * math.pi))
+            f_max = max(f_max, top)  # a moving mass's force carries the deck's acceleration
+        if not _unconditionally_stable(s):
+            f_max = max(f_max, 5.0 * top)  # within T/10 of the top mode: stable, resolved
         dt = auto_dt(f_max, s.tolerance)
         case = case.model_copy(update={"solver": s.model_copy(update={"dt": dt})})
     return case
+
+
+def _unconditionally_stable(s) -> bool:
+    return s.scheme == "generalized_alpha" or (
+        s.newmark_gamma >= 0.5 and s.newmark_beta >= 0.25 * (s.newmark_gamma + 0.5) ** 2)
 
 
 def _probe_bridge(case: Case, cache: dict):
@@ -310,9 +320,12 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
         if key not in cache:
             veh = vehicle_from(case, v, base_dir)
             roots = _vehicle_roots(veh)
+            # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
+            feels = veh.n_dof > 0 or any(c.mass > 0 for c in veh.contacts)
             cache[key] = (np.abs(roots) / (2 * math.pi),
-                          any(c.kind == RIGID for c in veh.contacts),
-                          min((c.length for c in veh.contacts), default=0.0), roots)
+                          any(c.kind == RIGID and c.mass > 0 for c in veh.contacts),
+                          min((c.length for c in veh.contacts), default=0.0) if feels
+                          else None, roots)
         out.append((v.speed_ms(), *cache[key]))
     return out
 
@@ -325,7 +338,8 @@ def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) ->
     settles it without resolving it)."""
     n_road = _road_wavenumber(case, base_dir)
     info = _vehicles_info(case, base_dir, cache)
-    drive = max([f_acc] + [road_frequency(v, n_road, a) for v, _, _, a, _ in info])
+    drive = max([f_acc] + [road_frequency(v, n_road, a) for v, _, _, a, _ in info
+                           if a is not None])
     roots = [r for _, rates, _, _, _ in info for r in rates if r <= QUASI_STATIC_FACTOR * drive]
     return max([drive] + roots)
 
@@ -371,8 +385,9 @@ def bridge_from(case: Case):
 
 
 def physics_checks(case: Case, where: str, cache: dict | None = None,
-                   base_dir: Path = Path(".")):
-    """Errors and (key, warning) pairs that no schema can express."""
+                   base_dir: Path = Path("."), dt_auto: bool = False):
+    """Errors and (key, warning) pairs that no schema can express. ``dt_auto``: the step
+    was resolved by "auto", so its accuracy warnings (the user's to act on) do not apply."""
     errors, warns = [], []
     b, s = case.bridge, case.solver
     N, L = b.modes, (b.span if b.spans is None else min(b.spans))
@@ -385,9 +400,7 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
         return [f"{where}: bridge: the modal model is degenerate (highest frequency "
                 f"{omega_max:g} rad/s); check spans, support_stiffness, EI and mass"], warns
     T = 2 * math.pi / omega_max
-    stable = s.scheme == "generalized_alpha" or (s.newmark_gamma >= 0.5 and
-                                                 s.newmark_beta >= 0.25 * (s.newmark_gamma
-                                                                           + 0.5) ** 2)
+    stable = _unconditionally_stable(s)
     if s.dt > T / 2 and not stable:
         errors.append(
             f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s "
@@ -395,6 +408,8 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
             f"{T / 2:.3g} s (T/2; T/10 = {T / 10:.3g} s is recommended), fewer bridge.modes, "
             f"or an unconditionally stable scheme (generalized_alpha, or newmark_beta >= "
             f"(newmark_gamma + 1/2)^2 / 4)")
+    elif dt_auto:
+        pass
     elif s.dt > T / 2:
         # unconditionally stable: an accuracy matter (the mode responds quasi-statically and
         # generalized-alpha damps its ringing), not an error
@@ -422,7 +437,8 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
     if errors:
         return errors, warns
     for veh in vehs:
-        _vehicle_frequency_check(veh, s, where, warns)
+        if not dt_auto:
+            _vehicle_frequency_check(veh, s, where, warns)
     for sec, v in sections:
         kmh = v.speed_ms() * 3.6 if (v.speed or v.speed_kmh) else 0.0
         if kmh > PLAUSIBLE_SPEED_KMH:

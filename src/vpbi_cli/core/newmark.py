@@ -302,7 +302,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                    shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                    prof_start, prof_end, pxs, pr, pslope, pcum,
                    u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
-                   uni, tyre_a, tyre_k, tyre_c, tout, airborne, record, stats, hist, status, last_step):
+                   uni, tyre_a, tyre_k, tyre_c, tout, act0, airborne, record, stats, hist,
+                   status, last_step):
     """Integrate every scenario of the batch; see the module docstring for the algebra.
 
     Mode shapes under contact i: shape_kind[s] = 0 evaluates the closed-form sine beam of
@@ -383,8 +384,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         dd = np.zeros(nc)
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
-        act = np.ones(nc, dtype=np.bool_)  # tyres on the road (all at the start)
-        was_on = np.ones(nc, dtype=np.bool_)  # ... at the last step
+        act = act0[s, :nc].copy()  # tyres on the road (from the start state)
+        was_on = act.copy()  # ... at the last step
         fcur = np.zeros(nc)  # tyre force, or the force it would carry off the road
         fprev = np.zeros(nc)
         on_i = np.zeros(nc, dtype=np.bool_)  # patch i on the deck at this step
@@ -401,6 +402,8 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                 d[i] = u_v[j] + rr
                 dd[i] = a_v[j]
                 F[i] = ck[s, i] * d[i] + cc[s, i] * (v_v[j] + dr)
+                if tyre_a[s, i] == -1 and not act[i]:
+                    F[i] = 0.0
             else:
                 d[i] = -rr
                 dd[i] = -d2r

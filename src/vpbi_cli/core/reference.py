@@ -122,7 +122,7 @@ def initial_vehicle_state(sc: Scenario, with_acceleration=False):
         else:
             rb0.append(0.0)
             drb0.append(0.0)
-    u0, v0, a0 = _initial_state(veh, np.array(rb0), np.array(drb0))
+    u0, v0, a0, _ = _initial_state(veh, np.array(rb0), np.array(drb0))
     return (u0, v0, a0) if with_acceleration else u0
 
 

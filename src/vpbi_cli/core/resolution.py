@@ -107,4 +107,4 @@ def auto_dt(f_max: float, tolerance: float) -> float:
     rounded down to two significant digits (a readable value in the summary)."""
     dt = 1.0 / (points_per_period(tolerance) * f_max)
     e = math.floor(math.log10(dt)) - 1
-    return math.floor(dt / 10**e) * 10**e
+    return float(f"{math.floor(dt / 10**e) * 10**e:.2g}")  # no rounding noise in the digits

@@ -165,7 +165,7 @@ def tyre_elements(veh: Vehicle) -> list:
     return out
 
 
-def _initial_state(veh: Vehicle, rb0, drb0):
+def _initial_state(veh: Vehicle, rb0, drb0, unilateral: bool = False):
     """(u0, u̇0, ü0): the vehicle moving on its road at t = 0 (docs/theory.md "Start and
     end"), the bridge at rest and unloaded.
 
@@ -177,29 +177,53 @@ def _initial_state(veh: Vehicle, rb0, drb0):
     pavement starts as the rigid one does; bodies start at rest. Accelerations from the
     equation of motion,
     M ü0 = −C u̇0 (the springs are in balance; what is left is the other dampers' small
-    share); massless DOFs get ü0 = 0 and are balanced at the first step.
+    share); massless DOFs get ü0 = 0 and are balanced at the first step. With one-way
+    contact the static state is found with an active set too: an axle group on one body
+    over an uneven road may hold a tyre in tension, which then starts off the road (the
+    returned flags, True = on the road).
     """
     nv = veh.n_dof
+    act = np.ones(veh.n_contacts, dtype=np.bool_)
     if nv == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    K = veh.stiffness.copy()
-    f = veh.gravity_load.copy()
-    v0 = np.zeros(nv)
-    for i, c in enumerate(veh.contacts):
-        if c.kind == SPRING:
-            K[c.dof, c.dof] += c.stiffness
-            f[c.dof] -= c.stiffness * rb0[i]
+        return np.zeros(0), np.zeros(0), np.zeros(0), act
+    tyres = tyre_elements(veh)
+    for _ in range(veh.n_contacts + 1):
+        K = veh.stiffness.copy()
+        f = veh.gravity_load.copy()
+        v0 = np.zeros(nv)
+        for i, c in enumerate(veh.contacts):
+            if c.kind != SPRING:
+                continue
+            ja, kt, _ = tyres[i]
+            if act[i] or ja != -1:  # a rigid-pavement tyre off the road: no contact spring
+                K[c.dof, c.dof] += c.stiffness
+                f[c.dof] -= c.stiffness * rb0[i]
+            if not act[i] and ja >= 0:  # an internal tyre off the road: out of K
+                jp = c.dof
+                K[ja, ja] -= kt
+                K[jp, jp] -= kt
+                K[ja, jp] += kt
+                K[jp, ja] += kt
             v0[c.dof] = -drb0[i]
-            if veh.pavement == "spring_damper":  # the plate's own support: tyre / suspension
+            if veh.pavement == "spring_damper" and act[i]:  # the plate's own support
                 above = np.flatnonzero(veh.stiffness[c.dof] != 0.0)
                 v0[above[above != c.dof]] = -drb0[i]
-    u0 = np.linalg.solve(K, f)
+        u0 = np.linalg.solve(K, f)
+        if not unilateral:
+            break
+        forces = [(k_ * (u0[ja] - u0[c.dof]) if ja >= 0 else
+                   c.stiffness * (u0[c.dof] + rb0[i]) if ja == -1 else 1.0)
+                  for i, (c, (ja, k_, _)) in enumerate(zip(veh.contacts, tyres))]
+        tensile = [i for i, fi in enumerate(forces) if act[i] and fi < 0.0]
+        if not tensile or len(tensile) == int(act.sum()):
+            break  # all in balance (or nothing would be left to stand on)
+        act[tensile] = False
     resid = -veh.damping @ v0
     live = np.diag(veh.mass) > 0
     a0 = np.zeros(nv)
     if live.any():
         a0[live] = np.linalg.solve(veh.mass[np.ix_(live, live)], resid[live])
-    return u0, v0, a0
+    return u0, v0, a0, act
 
 
 def solve(scenarios):
@@ -236,6 +260,7 @@ def solve(scenarios):
     u0 = np.zeros((S, NV))
     v0 = np.zeros((S, NV))
     a0 = np.zeros((S, NV))
+    act0 = np.ones((S, NC), dtype=np.bool_)  # tyres on the road at t = 0
     Mb = np.ones((S, NB))
     Cb = np.zeros((S, NB))
     Kb = np.zeros((S, NB))
@@ -261,7 +286,8 @@ def solve(scenarios):
         if not tabled[s]:
             continue
         key = (id(sc.bridge), steps[s], sc.dt, tuple(sc.x0s), tuple(sc.speeds),
-               tuple(c.length for c in sc.vehicle.contacts), tuple(pts[s][0]))
+               tuple(c.length for c in sc.vehicle.contacts), tuple(pts[s][0]),
+               sc.static_correction)
         if key in groups:
             tab_off[s] = tab_off[groups[key]]
         else:
@@ -360,7 +386,8 @@ def solve(scenarios):
             for i, con in enumerate(veh.contacts):
                 r_, d_, _ = sc.profile.patch_average(xs0[i:i + 1], con.length)
                 rb0[i], drb0[i] = r_[0], sc.speeds[i] * d_[0]
-        u0[s, :v_], v0[s, :v_], a0[s, :v_] = _initial_state(veh, rb0, drb0)
+        u0[s, :v_], v0[s, :v_], a0[s, :v_], act0[s, :c_] = _initial_state(
+            veh, rb0, drb0, sc.unilateral)
         xp, _ = pts[s]
         obs_x[s, :no[s]] = xp
         obs_w[s, :no[s], :b_] = br.shape(xp)
@@ -397,7 +424,7 @@ def solve(scenarios):
                       clen, rlen, cx0, cvel, shape_kind, span, tab_off, PHI, DPHI, D2PHI,
                       prof_start, prof_end, pxs, pr, pslope, pcum,
                       u0, v0, a0, obs_w, obs_a, obs_m, scorr, flex, obs_x, WS, MS, Lout,
-                      uni, tyre_a, tyre_k, tyre_c, tout, airborne, record, stats,
+                      uni, tyre_a, tyre_k, tyre_c, tout, act0, airborne, record, stats,
                       hist, status, last)
     del PHI, DPHI, D2PHI, WS, MS
     results = []
