@@ -110,13 +110,12 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
 
 
-@njit(cache=True)  # not inlined: numba's inliner refuses this many arguments
-def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a, obs_m,
-            RW, RM, Lout, tout, act, NO, NL, NC, stats, hist, hrow, write, on_deck):
+@njit(cache=True, inline="always")
+def _record(t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a, obs_m,
+            RW, RM, Lout, rowon, NO, NL, NC, stats, hist, hrow, write, on_deck):
     """Update peaks (bridge channels always; vehicle and contact channels only while a patch
     is on the deck, so the run-up on the approach does not enter them) and the history.
     Deflection and moment carry the static correction Σ_i R_ip F_i of the modes left out."""
-    ch = 0
     # bridge: deflection, acceleration, moment at the output points
     for p in range(no):
         w = 0.0
@@ -144,14 +143,13 @@ def _record(k, t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
             val += Lout[s, r, 3 * nv + i] * F[i]
             val += Lout[s, r, 3 * nv + nc + i] * d[i]
             val += Lout[s, r, 3 * nv + 2 * nc + i] * dd[i]
-        if tout[s, r] >= 0 and not act[tout[s, r]]:
+        if not rowon[r]:
             val = 0.0  # a tyre off the road carries nothing
         _stat(stats, s, base + r, val, t, hist, hrow, write, on_deck)
     base += NL
     for i in range(nc):
         _stat(stats, s, base + i, F[i], t, hist, hrow, write, on_deck)
         _stat(stats, s, base + NC + i, d[i], t, hist, hrow, write, on_deck)
-    return ch
 
 
 @njit(cache=True, inline="always")
@@ -389,6 +387,7 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
         fcur = np.zeros(nc)  # tyre force, or the force it would carry off the road
         fprev = np.zeros(nc)
         on_i = np.zeros(nc, dtype=np.bool_)  # patch i on the deck at this step
+        rowon = np.ones(nl, dtype=np.bool_)  # vehicle output rows not zeroed (a flying tyre)
         ft_pred = np.zeros(nc)
         at_ = np.zeros(nc)
         RW = np.zeros((nc, no))  # static correction per unit contact force (0 at t = 0:
@@ -417,8 +416,10 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
             xi = cx0[s, i]
             if xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]:
                 on0 = True
-        _record(0, 0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a,
-                obs_m, RW, RM, Lout, tout, act, NO, NL, NC, stats, hist, hbase, record[s], on0)
+        for r in range(nl):
+            rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
+        _record(0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w, obs_a,
+                obs_m, RW, RM, Lout, rowon, NO, NL, NC, stats, hist, hbase, record[s], on0)
         st = 0
         done = 0
         for k in range(1, nsteps + 1):
@@ -599,9 +600,11 @@ def newmark_kernel(step_off, hist_off, dt, gamma, beta, acoef, decim,
                     airborne[s, i] += h * -fprev[i] / (fcur[i] - fprev[i])  # landed
                 was_on[i] = act[i]
                 fprev[i] = fcur[i]
+            for r in range(nl):
+                rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
             write = record[s] and (k % decim[s] == 0)
-            _record(k, k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
-                    obs_a, obs_m, RW, RM, Lout, tout, act, NO, NL, NC, stats, hist,
+            _record(k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qdd, F, d, dd, obs_w,
+                    obs_a, obs_m, RW, RM, Lout, rowon, NO, NL, NC, stats, hist,
                     hbase + k // decim[s], write, on_deck)
             done = k
         status[s] = st
