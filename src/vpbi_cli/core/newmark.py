@@ -89,7 +89,22 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j):
     if x >= xs[p1 - 1]:
         return r[p1 - 1], 0.0, cum[p1 - 1] + (x - xs[p1 - 1]) * r[p1 - 1], p1 - 2
     if j < p0 or j > p1 - 2:
-        j = p0
+        # first query of a walk: bisect (a fine road window holds ~10⁵ samples)
+        lo = p0
+        hi = p1 - 2
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if xs[mid] <= x:
+                lo = mid
+            else:
+                hi = mid - 1
+        j = lo
+    else:
+        # jump by the local spacing (on a uniform road this lands on the segment, ±1), then
+        # walk: a step at highway speed passes ~20 samples of a fine road
+        jf = j + (x - xs[j]) / (xs[j + 1] - xs[j])
+        jf = min(max(jf, float(p0)), float(p1 - 2))
+        j = int(jf)
     while j < p1 - 2 and xs[j + 1] <= x:
         j += 1
     while j > p0 and xs[j] > x:
@@ -299,9 +314,9 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
 
 
 @njit(cache=True, parallel=True)
-def newmark_kernel(B, airborne, stats, hist, status):
-    """Integrate every scenario of the batch B (a core.pack.Batch: its fields are documented
-    there) into the output arrays (core.pack.Outputs; separate arguments: numba dropped
+def newmark_kernel(B, todo, airborne, stats, hist, status):
+    """Integrate the scenarios ``todo`` (indices) of the batch B (a core.pack.Batch: its
+    fields are documented there) into the output arrays (core.pack.Outputs; separate arguments: numba dropped
     writes to an output array reached through a tuple after an early loop exit); see the
     module docstring for the algebra.
 
@@ -335,11 +350,11 @@ def newmark_kernel(B, airborne, stats, hist, status):
     uni, tyre_a, tyre_k, tyre_c, tout, act0, record, hcol = (B.uni, B.tyre_a, B.tyre_k,
                                                              B.tyre_c, B.tout, B.act0,
                                                              B.record, B.hcol)
-    S = step_off.shape[0] - 1
     NO = obs.shape[2]
     NL = Lout.shape[1]
     NC = ckind.shape[1]
-    for s in prange(S):
+    for si in prange(todo.shape[0]):
+        s = todo[si]
         nv = nv_arr[s]
         nb = nb_arr[s]
         nc = nc_arr[s]

@@ -40,6 +40,7 @@ from numba import njit
 from . import newmark as nm
 from .vehicles import RIGID, SPRING
 
+
 @njit(cache=True)
 def _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, x0, rlen, vel, nc):
     """(S, NC) r̄ and v dr̄/dx under each patch at t = 0: the kernel's own patch average
@@ -59,6 +60,13 @@ def _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, x0, rlen, vel, nc)
     return rb0, drb0
 
 
+def _rows_key(sc, steps):
+    """What a scenario's packed rows other than its road and start state depend on."""
+    return (id(sc.vehicle), id(sc.bridge), steps, sc.dt, sc.gamma, sc.beta, sc.alpha_m,
+            sc.alpha_f, tuple(sc.x0s), tuple(sc.speeds), sc.output_points,
+            sc.static_correction, sc.profile is None)
+
+
 Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
 Outputs = namedtuple("Outputs", "airborne stats hist status")
 
@@ -66,7 +74,7 @@ Outputs = namedtuple("Outputs", "airborne stats hist status")
 def pack(scenarios, record, decim, hcol) -> Batch:
     """The kernel's input for these scenarios; record, decim (S,) and hcol (n_channels,)
     say which history rows and channels to keep."""
-    from .solver import _initial_state, acceleration_cutoff, tyre_elements
+    from .solver import _start_states, acceleration_cutoff, tyre_elements
 
     S = len(scenarios)
     nv = np.array([sc.vehicle.n_dof for sc in scenarios], dtype=np.int64)
@@ -178,8 +186,17 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         if sc.profile is not None:
             rlen[s, :nc[s]] = [sc.profile.road_length(c.length) for c in sc.vehicle.contacts]
     RB0, DRB0 = _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, cx0, rlen, cvel, nc)
+    u0[:], v0[:], a0[:], act0[:] = _start_states(scenarios, RB0, DRB0, NV, NC)
 
+    # scenarios equal but for their road (realisations of one grid point) take the rows of
+    # the first of them: the loop below runs once per grid point
+    owner = np.arange(S)
+    first = {}
     for s, sc in enumerate(scenarios):
+        owner[s] = first.setdefault(_rows_key(sc, steps[s]), s)
+    for s, sc in enumerate(scenarios):
+        if owner[s] != s:
+            continue
         veh, br = sc.vehicle, sc.bridge
         v_, b_, c_ = nv[s], nb[s], nc[s]
         h, g, be = sc.dt, sc.gamma, sc.beta
@@ -218,9 +235,6 @@ def pack(scenarios, record, decim, hcol) -> Batch:
                     br.static_patch_into(xs[:, i], con.length, pts[s][0],
                                          WS[sl, i, :no[s]], MS[sl, i, :no[s]])
         Svv[s, :v_, :v_] = S_vv
-        rb0, drb0 = RB0[s, :c_], DRB0[s, :c_]
-        u0[s, :v_], v0[s, :v_], a0[s, :v_], act0[s, :c_] = _initial_state(
-            veh, rb0, drb0, sc.unilateral)
         xp, _ = pts[s]
         obs_x[s, :no[s]] = xp
         obs[s, 0, :no[s], :b_] = br.shape(xp)
@@ -235,12 +249,20 @@ def pack(scenarios, record, decim, hcol) -> Batch:
             for blk in range(3):
                 Lout[s, r, 3 * v_ + blk * c_:3 * v_ + (blk + 1) * c_] = \
                     row[base + blk * c_: base + (blk + 1) * c_]
+    copies = np.flatnonzero(owner != np.arange(S))
+    for arr in (Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, clen, ckind, cdof, ck, cc, cm, cw, obs_x,
+                obs, Lout):
+        arr[copies] = arr[owner[copies]]
     uni = np.array([sc.unilateral for sc in scenarios], dtype=np.bool_)
     tyre_a = np.full((S, NC), -2, dtype=np.int64)
     tyre_k = np.zeros((S, NC))
     tyre_c = np.zeros((S, NC))
     tout = np.full((S, NL), -1, dtype=np.int64)
     for s, sc in enumerate(scenarios):
+        o = owner[s]
+        if o != s:
+            tyre_a[s], tyre_k[s], tyre_c[s], tout[s] = tyre_a[o], tyre_k[o], tyre_c[o], tout[o]
+            continue
         for i, (a_, k_, c_) in enumerate(tyre_elements(sc.vehicle)):
             tyre_a[s, i], tyre_k[s, i], tyre_c[s, i] = a_, k_, c_
         for r, name in enumerate(sc.vehicle.outputs):

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import lanes
 from . import newmark as nm
 from .pack import Outputs, pack
 from .roughness import Profile
@@ -105,6 +106,11 @@ class Scenario:
         return float((ends - half).min()), float((ends + half).max())
 
     def points(self):
+        """(x [m] (n,), labels): the output points and their column labels."""
+        return self._points
+
+    @functools.cached_property
+    def _points(self):
         pts = self.output_points
         if pts is None:
             pts = tuple(float(p) for p in self.bridge.default_output_points())
@@ -235,6 +241,71 @@ def _initial_state(veh: Vehicle, rb0, drb0, unilateral: bool = False):
     return u0, v0, a0, act
 
 
+def _start_operator(veh: Vehicle):
+    """(u_b, U, P, A) with which _initial_state with every tyre on the road is linear in the
+    road under the contacts: u0 = u_b − U r̄, u̇0 = −P (v r̄′), ü0 = A u̇0; None for a vehicle
+    without DOFs or a non-spring contact (those go through _initial_state)."""
+    nv, nc = veh.n_dof, veh.n_contacts
+    if nv == 0 or any(c.kind != SPRING for c in veh.contacts):
+        return None
+    K = veh.stiffness.copy()
+    E = np.zeros((nv, nc))  # k_i e_j(i): the contact springs' share of the load
+    P = np.zeros((nv, nc))
+    for i, c in enumerate(veh.contacts):
+        K[c.dof, c.dof] += c.stiffness
+        E[c.dof, i] = c.stiffness
+        P[c.dof] = 0.0
+        P[c.dof, i] = 1.0
+        if veh.pavement == "spring_damper":
+            above = np.flatnonzero(veh.stiffness[c.dof] != 0.0)
+            for a in above[above != c.dof]:
+                P[a] = 0.0
+                P[a, i] = 1.0
+    Kinv = np.linalg.inv(K)
+    live = np.diag(veh.mass) > 0
+    A = np.zeros((nv, nv))
+    if live.any():
+        A[np.ix_(live, np.arange(nv))] = np.linalg.solve(veh.mass[np.ix_(live, live)],
+                                                         -veh.damping[live])
+    return Kinv @ veh.gravity_load, Kinv @ E, P, A
+
+
+def _start_states(scenarios, RB0, DRB0, NV: int, NC: int):
+    """(u0, u̇0, ü0, on the road) of every scenario, padded to (S, NV) and (S, NC), from the
+    road under the contacts at t = 0, RB0 and DRB0 (S, NC): through one linear operator per
+    vehicle (_start_operator) where every tyre starts on the road, else _initial_state."""
+    S = len(scenarios)
+    u0, v0, a0 = np.zeros((S, NV)), np.zeros((S, NV)), np.zeros((S, NV))
+    act0 = np.ones((S, NC), dtype=np.bool_)
+    ops = {}
+    for s, sc in enumerate(scenarios):
+        veh = sc.vehicle
+        nv, nc = veh.n_dof, veh.n_contacts
+        rb, drb = RB0[s, :nc], DRB0[s, :nc]
+        if id(veh) not in ops:
+            ops[id(veh)] = (_start_operator(veh), tyre_elements(veh))
+        op, tyres = ops[id(veh)]
+        if op is not None:
+            ub, U, P, A = op
+            u = ub - U @ rb
+            if not sc.unilateral or not _tensile(veh, tyres, u, rb):
+                v = -(P @ drb)
+                u0[s, :nv], v0[s, :nv], a0[s, :nv] = u, v, A @ v
+                continue
+        u0[s, :nv], v0[s, :nv], a0[s, :nv], act0[s, :nc] = _initial_state(
+            veh, rb, drb, sc.unilateral)
+    return u0, v0, a0, act0
+
+
+def _tensile(veh: Vehicle, tyres, u, rb) -> bool:
+    """Some but not all tyres in tension in the static state u (then the active set of
+    _initial_state decides which start off the road)."""
+    f = [k_ * (u[ja] - u[c.dof]) if ja >= 0 else c.stiffness * (u[c.dof] + rb[i])
+         if ja == -1 else 1.0 for i, (c, (ja, k_, _)) in enumerate(zip(veh.contacts, tyres))]
+    n = sum(fi < 0.0 for fi in f)
+    return 0 < n < len(f)
+
+
 def channel_layout(sc: Scenario, NO: int, NL: int, NC: int):
     """(names, idx): the kernel's channels of this scenario and their index in the batch's
     channel axis. Blocks: deflection, acceleration, moment, velocity at each output point
@@ -285,7 +356,13 @@ def solve(scenarios, metrics=None):
     out = Outputs(airborne=np.zeros((S, NC)), stats=np.full((S, n_ch, 4), np.nan),
                   hist=np.zeros((max(int(hist_off[-1]), 1), max(len(kept), 1))),
                   status=np.zeros(S, dtype=np.int64))
-    nm.newmark_kernel(batch, *out)
+    # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
+    family = lanes.eligible(batch)
+    if family.any():
+        lanes.lane_kernel(batch, lanes.lane_groups(batch, family), lanes.lane_inverse(batch, family),
+                          out.stats, out.status)
+    todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
+    nm.newmark_kernel(batch, todo, *out)
     del batch
     results, shared = [], {}
     for s, sc in enumerate(scenarios):

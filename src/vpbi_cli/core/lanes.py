@@ -1,0 +1,572 @@
+"""The Newmark step of core/newmark.py specialised for the commonest scenario, with LANES
+scenarios side by side so that the compiler can keep them in one SIMD register.
+
+Family (``eligible``): one spring contact (a quarter car, sprung mass or moving mass on a
+pavement spring, or a tyre on a rigid deck) on the closed-form simply supported beam,
+summary only (no history rows), starting with the tyre on the road. With one contact the
+small system of newmark.py (module docstring) has one coupling unknown z = Vᵀq̈, and the
+vehicle block S_vv is constant while the tyre stays on the road, so its inverse is formed
+once (``pack.lane_inverse``) and a step solves
+
+    ü_v = S_vv⁻¹ (r̃_v − e_j F̃) + w z,   w = S_vv⁻¹ e_j,
+    z = (h + G F̃ + G α ü⁰_j) / (1 + G − G α w_j)
+
+in place of the Gaussian elimination of the general kernel; everything else is the same
+arithmetic in the same order. A lane whose tyre would leave the road (the one-way contact's
+active set changes), whose response breaks down or blows up is handed back
+(STATUS_FALLBACK) and integrated again by the general kernel, which reports what happened.
+Results agree with the general kernel to rounding (tests/test_lanes.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .modes import _ss_static_patch_at
+from .newmark import BLOWUP_LIMIT, _profile_at
+
+LANES = 4  # scenarios per group: one AVX2 register of doubles
+REANCHOR = 32  # steps between direct evaluations of the patch ends' sin and cos
+STATUS_FALLBACK = -1  # lane handed back to the general kernel
+
+
+def eligible(B) -> np.ndarray:
+    """(S,) True where scenario s of the packed batch B belongs to the lane family."""
+    return ((B.nc == 1) & (B.ckind[:, 0] == 0) & (B.shape_kind == 0) & ~B.record
+            & B.act0[:, 0] & (B.nv >= 1))
+
+
+def lane_groups(B, which) -> np.ndarray:
+    """(G, LANES) scenario indices: scenarios of equal sizes and contact layout side by
+    side, ordered by step count so that the lanes of a group end together; a short last
+    group is padded with -1 (lanes computed, never written)."""
+    steps = B.step_off[1:] - B.step_off[:-1]
+    by_layout = {}
+    for s in np.flatnonzero(which):
+        layout = (B.nv[s], B.nb[s], B.no[s], B.nl[s], B.cdof[s, 0], B.tyre_a[s, 0],
+                  B.uni[s], B.scorr[s], B.clen[s, 0] > 0.0)
+        by_layout.setdefault(layout, []).append(int(s))
+    groups = []
+    for members in by_layout.values():
+        members.sort(key=lambda s: steps[s])
+        for start in range(0, len(members), LANES):
+            row = members[start:start + LANES]
+            groups.append(row + [-1] * (LANES - len(row)))
+    # the threads take contiguous shares of the groups: deal them out by cost in turn
+    groups.sort(key=lambda g: -steps[g[0]])
+    groups = groups[0::2] + groups[1::2]
+    return np.array(groups, dtype=np.int64).reshape(-1, LANES)
+
+
+def lane_inverse(B, which) -> np.ndarray:
+    """(S, NV, NV) S_vv⁻¹ of the scenarios ``which`` (identity on the padding; zeros for
+    the others)."""
+    NV = B.Svv.shape[1]
+    dof = np.arange(NV)
+    padded = B.Svv[which].copy()
+    padded[:, dof, dof] += dof[None, :] >= B.nv[which][:, None]
+    inv = np.zeros_like(B.Svv)
+    inv[which] = np.linalg.inv(padded)
+    return inv
+
+
+@njit(cache=True, inline="always")
+def _stat_lane(st, c, l, val, t, use):
+    if use:
+        if val > st[c, 0, l]:
+            st[c, 0, l] = val
+            st[c, 2, l] = t
+        if val < st[c, 1, l]:
+            st[c, 1, l] = val
+            st[c, 3, l] = t
+
+
+@njit(cache=True, parallel=True)
+def lane_kernel(B, groups, Sinv, stats, status):
+    """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
+    (the general kernel's output arrays, core/pack.Outputs); Sinv (S, NV, NV) holds each
+    scenario's S_vv⁻¹. Lanes run to their group's longest scenario; a lane's peaks stop at
+    its own last step."""
+    NO = B.obs.shape[2]
+    NL = B.Lout.shape[1]
+    NC = B.ckind.shape[1]
+    nch = stats.shape[1]
+    for gi in prange(groups.shape[0]):
+        _lane_group(B, groups[gi], Sinv, stats, status, NO, NL, NC, nch)
+
+
+@njit(cache=True)
+def _lane_group(B, grp, Sinv, stats, status, NO, NL, NC, nch):
+    L = LANES
+    s0 = grp[0]
+    lane_s = np.empty(L, dtype=np.int64)
+    for l in range(L):
+        lane_s[l] = grp[l] if grp[l] >= 0 else s0
+    nv = B.nv[s0]
+    nb = B.nb[s0]
+    no = B.no[s0]
+    nl = B.nl[s0]
+    j = B.cdof[s0, 0]
+    ja = B.tyre_a[s0, 0]
+    uni = B.uni[s0]
+    scorr = B.scorr[s0]
+    # per-lane constants
+    h = np.empty(L)
+    g = np.empty(L)
+    b = np.empty(L)
+    mu = np.empty(L)
+    ca = np.empty(L)
+    cb = np.empty(L)
+    c1 = np.empty(L)
+    c2 = np.empty(L)
+    bh2 = np.empty(L)
+    gh = np.empty(L)
+    kk = np.empty(L)
+    cd = np.empty(L)
+    alpha = np.empty(L)
+    bhc = np.empty(L)
+    tk_ = np.empty(L)
+    tc_ = np.empty(L)
+    at_ = np.empty(L)
+    clen = np.empty(L)
+    rlen = np.empty(L)
+    x0 = np.empty(L)
+    vel = np.empty(L)
+    span = np.empty(L)
+    flex = np.empty(L)
+    nst = np.empty(L, dtype=np.int64)
+    pa = np.empty(L, dtype=np.int64)
+    pb = np.empty(L, dtype=np.int64)
+    Mv = np.empty((nv, nv, L))
+    Cv = np.empty((nv, nv, L))
+    Kv = np.empty((nv, nv, L))
+    Si = np.empty((nv, nv, L))
+    fv = np.empty((nv, L))
+    Cb = np.empty((nb, L))
+    Kb = np.empty((nb, L))
+    MbA = np.empty((nb, L))
+    Dinv = np.empty((nb, L))
+    obs = np.empty((3, no, nb, L))
+    obs_x = np.empty((no, L))
+    nlo = 3 * nv + 3
+    Lo = np.empty((nl, nlo, L))
+    kmax = 0
+    for l in range(L):
+        s = lane_s[l]
+        h[l] = B.dt[s]
+        g[l] = B.gamma[s]
+        b[l] = B.beta[s]
+        mu[l] = B.acoef[s, 0]
+        ca[l] = B.acoef[s, 1]
+        cb[l] = B.acoef[s, 2]
+        c1[l] = (0.5 - b[l]) * h[l] * h[l]
+        c2[l] = (1.0 - g[l]) * h[l]
+        bh2[l] = b[l] * h[l] * h[l]
+        gh[l] = g[l] * h[l]
+        kk[l] = B.ck[s, 0]
+        cd[l] = B.cc[s, 0]
+        alpha[l] = g[l] * h[l] * cd[l] + b[l] * h[l] * h[l] * kk[l]
+        bhc[l] = b[l] * h[l] * h[l] * cd[l]
+        tk_[l] = B.tyre_k[s, 0]
+        tc_[l] = B.tyre_c[s, 0]
+        at_[l] = g[l] * h[l] * tc_[l] + b[l] * h[l] * h[l] * tk_[l]
+        clen[l] = B.clen[s, 0]
+        rlen[l] = B.rlen[s, 0]
+        x0[l] = B.cx0[s, 0]
+        vel[l] = B.cvel[s, 0]
+        span[l] = B.span[s]
+        flex[l] = B.flex[s]
+        nst[l] = B.step_off[s + 1] - B.step_off[s] - 1
+        kmax = max(kmax, nst[l])
+        pa[l] = B.prof_start[s]
+        pb[l] = B.prof_end[s]
+        for r in range(nv):
+            fv[r, l] = B.fv[s, r]
+            for c in range(nv):
+                Mv[r, c, l] = B.Mv[s, r, c]
+                Cv[r, c, l] = B.Cv[s, r, c]
+                Kv[r, c, l] = B.Kv[s, r, c]
+                Si[r, c, l] = Sinv[s, r, c]
+        for n in range(nb):
+            Cb[n, l] = B.Cb[s, n]
+            Kb[n, l] = B.Kb[s, n]
+            MbA[n, l] = B.Mb[s, n]
+            Dinv[n, l] = 1.0 / (mu[l] * B.Mb[s, n] + g[l] * h[l] * B.Cb[s, n]
+                                + b[l] * h[l] * h[l] * B.Kb[s, n])
+        for p in range(no):
+            obs_x[p, l] = B.obs_x[s, p]
+            for q_ in range(3):
+                for n in range(nb):
+                    obs[q_, p, n, l] = B.obs[s, q_, p, n]
+        for r in range(nl):
+            for c in range(nlo):
+                Lo[r, c, l] = B.Lout[s, r, c]
+    # state
+    u = np.empty((nv, L))
+    v = np.empty((nv, L))
+    a = np.empty((nv, L))
+    ut = np.empty((nv, L))
+    vt = np.empty((nv, L))
+    rv = np.empty((nv, L))
+    y = np.empty((nv, L))
+    Bv = np.zeros((nv, L))
+    q = np.zeros((nb, L))
+    qd = np.zeros((nb, L))
+    qdd = np.zeros((nb, L))
+    qt = np.empty((nb, L))
+    qdt = np.empty((nb, L))
+    rb = np.empty((nb, L))
+    Bb = np.zeros((nb, L))
+    PH = np.zeros((nb, L))
+    DPH = np.zeros((nb, L))
+    RW = np.zeros((no, L))
+    RM = np.zeros((no, L))
+    RB = np.zeros(L)
+    DRB = np.zeros(L)
+    F = np.empty(L)
+    d = np.empty(L)
+    dd = np.empty(L)
+    Ft = np.empty(L)
+    hk = np.empty(L)
+    Gs = np.empty(L)
+    on = np.empty(L, dtype=np.bool_)
+    bad = np.zeros(L, dtype=np.bool_)
+    st = np.empty((nch, 4, L))
+    jj = np.full((L, 2), -1, dtype=np.int64)
+    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (_ends_lane)
+    k1s = np.empty(L)  # π/L [1/m]
+    inv_a = np.empty(L)
+    dlt = np.empty((2, L))  # cos, sin of the angle k₁ v Δt a step moves them by
+    sL = np.empty(L)
+    cL = np.empty(L)
+    for l in range(L):
+        k1 = np.pi / span[l]
+        k1s[l] = k1
+        inv_a[l] = 1.0 / clen[l] if clen[l] > 0.0 else 0.0
+        dlt[0, l] = np.cos(k1 * vel[l] * h[l])
+        dlt[1, l] = np.sin(k1 * vel[l] * h[l])
+        sL[l] = np.sin(k1 * span[l])
+        cL[l] = np.cos(k1 * span[l])
+    for l in range(L):
+        s = lane_s[l]
+        b0 = B.acoef[s, 3]
+        for r in range(nv):
+            u[r, l] = B.u0[s, r]
+            v[r, l] = B.v0[s, r]
+            a[r, l] = B.a0[s, r]
+        for r in range(nv):
+            acc = 0.0
+            for m in range(nv):
+                acc += Mv[r, m, l] * a[m, l]
+            Bv[r, l] = b0 * acc
+        rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[l], rlen[l],
+                                vel[l], jj, l)
+        d[l] = u[j, l] + rr
+        dd[l] = a[j, l]
+        F[l] = kk[l] * d[l] + cd[l] * (v[j, l] + dr)
+        for c in range(nch):
+            st[c, 0, l] = -np.inf
+            st[c, 1, l] = np.inf
+            st[c, 2, l] = np.nan
+            st[c, 3, l] = np.nan
+        on[l] = x0[l] + 0.5 * clen[l] >= 0.0 and x0[l] - 0.5 * clen[l] <= span[l]
+    # vehicle output rows: only their nonzero terms (in the general kernel's order)
+    toff, tcol = _row_terms(Lo, nl, nlo)
+    zero = np.zeros((no, L))
+    for l in range(L):
+        _record_lane(l, 0.0, nv, no, nl, u, v, a, F, d, dd, zero, zero, zero, zero, RW, RM,
+                     Lo, toff, tcol, NO, NL, NC, st, on[l])
+    patch = clen[0] > 0.0  # the same in every lane (lane_groups)
+    xl = np.empty(L)
+    live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
+    rec = np.empty((10, L))  # Chebyshev recurrence state of the patch ends (_sine_seed)
+    w = np.empty(L)
+    wd = np.empty(L)
+    wc = np.empty(L)
+    big = np.empty(L)
+    fin = np.empty(L)
+    bw = np.empty((no, L))
+    bacc = np.empty((no, L))
+    bmom = np.empty((no, L))
+    bvel = np.empty((no, L))
+    for k in range(1, kmax + 1):
+        # vehicle predictors and residual r̃_v
+        for r in range(nv):
+            for l in range(L):
+                ut[r, l] = u[r, l] + h[l] * v[r, l] + c1[l] * a[r, l]
+                vt[r, l] = v[r, l] + c2[l] * a[r, l]
+        for r in range(nv):
+            for l in range(L):
+                rv[r, l] = fv[r, l] - Bv[r, l]
+            for m in range(nv):
+                for l in range(L):
+                    rv[r, l] -= Cv[r, m, l] * vt[m, l] + Kv[r, m, l] * ut[m, l]
+        # the patch and the road under it; the exact static part of the static residual
+        for l in range(L):
+            xi = x0[l] + vel[l] * (k * h[l])
+            xl[l] = xi
+            on[l] = xi + 0.5 * clen[l] >= 0.0 and xi - 0.5 * clen[l] <= span[l]
+            _ends_lane(k, xi, clen[l], k1s[l], dlt, tr, l)
+            live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], rec, l)
+            RB[l], DRB[l], _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], xi,
+                                           rlen[l], vel[l], jj, l)
+            if scorr:
+                for p in range(no):
+                    RW[p, l], RM[p, l] = _ss_static_patch_at(xi, clen[l], span[l], flex[l],
+                                                             obs_x[p, l])
+        # one pass over the modes per lane: predictors, shapes (modes._sine_patch_at by
+        # its Chebyshev recurrences), the contact's deck motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃,
+        # G = Vᵀ D⁻¹ φ̄ and h = Vᵀ D⁻¹ r̃_b with V = α φ̄ + βΔt² c φ̄′, the static residual R
+        for l in range(L):
+            sl, cl, slp, clp, cl1 = rec[0, l], rec[1, l], rec[2, l], rec[3, l], rec[4, l]
+            sh, ch, shp, chp, ch1 = rec[5, l], rec[6, l], rec[7, l], rec[8, l], rec[9, l]
+            ww = 0.0
+            wwd = 0.0
+            hh = 0.0
+            gg = 0.0
+            for n in range(nb):
+                qt_ = q[n, l] + h[l] * qd[n, l] + c1[l] * qdd[n, l]
+                qdt_ = qd[n, l] + c2[l] * qdd[n, l]
+                rb_ = -Cb[n, l] * qdt_ - Kb[n, l] * qt_ - Bb[n, l]
+                qt[n, l] = qt_
+                qdt[n, l] = qdt_
+                rb[n, l] = rb_
+                kn = k1s[l] * (n + 1)
+                if patch:
+                    ph = (cl - ch) * inv_a[l] / kn * live[l]
+                    dph = vel[l] * (sh - sl) * inv_a[l] * live[l]
+                    sh, shp = 2.0 * ch1 * sh - shp, sh
+                    ch, chp = 2.0 * ch1 * ch - chp, ch
+                else:
+                    ph = sl * live[l]
+                    dph = vel[l] * kn * cl * live[l]
+                sl, slp = 2.0 * cl1 * sl - slp, sl
+                cl, clp = 2.0 * cl1 * cl - clp, cl
+                PH[n, l] = ph
+                DPH[n, l] = dph
+                ww += ph * qt_
+                wwd += ph * qdt_ + dph * qt_
+                vn = alpha[l] * ph + bhc[l] * dph
+                hh += vn * Dinv[n, l] * rb_
+                gg += vn * Dinv[n, l] * ph
+                if scorr:
+                    f = ph / Kb[n, l]
+                    for p in range(no):
+                        RW[p, l] -= obs[0, p, n, l] * f
+                        RM[p, l] -= obs[2, p, n, l] * f
+            w[l] = ww
+            wd[l] = wwd
+            hk[l] = hh
+            Gs[l] = gg
+        # the step's accelerations: the small system by the constant inverse
+        for l in range(L):
+            Ft[l] = kk[l] * (ut[j, l] - w[l] + RB[l]) + cd[l] * (vt[j, l] - wd[l] + DRB[l])
+        for r in range(nv):
+            for l in range(L):
+                y[r, l] = 0.0
+            for m in range(nv):
+                for l in range(L):
+                    rhs = rv[m, l] - Ft[l] if m == j else rv[m, l]
+                    y[r, l] += Si[r, m, l] * rhs
+        for l in range(L):
+            z = ((hk[l] + Gs[l] * Ft[l] + Gs[l] * alpha[l] * y[j, l])
+                 / (1.0 + Gs[l] - Gs[l] * alpha[l] * Si[j, j, l]))
+            for r in range(nv):
+                a[r, l] = y[r, l] + Si[r, j, l] * z
+            F[l] = Ft[l] - z + alpha[l] * a[j, l]
+        if uni:  # the tyre would leave the road: the general kernel takes the lane
+            for l in range(L):
+                if ja == -1:
+                    f = F[l]
+                else:
+                    f = (tk_[l] * (ut[ja, l] - ut[j, l]) + tc_[l] * (vt[ja, l] - vt[j, l])
+                         + at_[l] * (a[ja, l] - a[j, l]))
+                if f < 0.0 and k <= nst[l]:
+                    bad[l] = True
+        # generalized-α carried load on the vehicle (Newmark: c_a = c_b = 0) and correctors
+        for r in range(nv):
+            for l in range(L):
+                acc = 0.0
+                for m in range(nv):
+                    acc += Mv[r, m, l] * a[m, l]
+                Bv[r, l] = ca[l] * acc + cb[l] * Bv[r, l]
+        for r in range(nv):
+            for l in range(L):
+                u[r, l] = ut[r, l] + bh2[l] * a[r, l]
+                v[r, l] = vt[r, l] + gh[l] * a[r, l]
+        # second pass over the modes per lane: q̈ = D⁻¹ (r̃_b + φ̄ F), the carried load,
+        # correctors, Σ|q| and Σq̈ (breakdown checks), φ̄·q, the deck outputs' modal sums
+        for l in range(L):
+            sb = 0.0
+            sf = 0.0
+            sw = 0.0
+            for p in range(no):
+                bw[p, l] = 0.0
+                bacc[p, l] = 0.0
+                bmom[p, l] = 0.0
+                bvel[p, l] = 0.0
+            for n in range(nb):
+                qdd_ = Dinv[n, l] * (rb[n, l] + PH[n, l] * F[l])
+                Bb[n, l] = cb[l] * Bb[n, l] + ca[l] * MbA[n, l] * qdd_
+                q_ = qt[n, l] + bh2[l] * qdd_
+                qd_ = qdt[n, l] + gh[l] * qdd_
+                qdd[n, l] = qdd_
+                q[n, l] = q_
+                qd[n, l] = qd_
+                sb += abs(q_)
+                sf += qdd_
+                sw += PH[n, l] * q_
+                for p in range(no):
+                    bw[p, l] += obs[0, p, n, l] * q_
+                    bacc[p, l] += obs[1, p, n, l] * qdd_
+                    bmom[p, l] += obs[2, p, n, l] * q_
+                    bvel[p, l] += obs[0, p, n, l] * qd_
+            big[l] = sb
+            fin[l] = sf
+            wc[l] = sw
+        for l in range(L):
+            for r in range(nv):
+                big[l] += abs(u[r, l])
+                fin[l] += a[r, l]
+            fin[l] += F[l]
+            d[l] = u[j, l] - wc[l] + RB[l]
+            dd[l] = a[j, l]
+            if k > nst[l]:
+                continue  # this lane has ended: its peaks stay
+            if not (np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT):
+                bad[l] = True
+            _record_lane(l, k * h[l], nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW,
+                         RM, Lo, toff, tcol, NO, NL, NC, st, on[l])
+    for l in range(L):
+        s = grp[l]
+        if s < 0:
+            continue
+        if bad[l]:
+            status[s] = STATUS_FALLBACK
+            continue
+        status[s] = 0
+        for c in range(nch):
+            for e in range(4):
+                stats[s, c, e] = st[c, e, l]
+
+
+@njit(cache=True, inline="always")
+def _ends_lane(k, xi, a, k1, dlt, tr, l):
+    """sin and cos of k₁ x at the patch ends x ∓ a/2 (a = 0: at x) for lane l into tr[0:4,
+    l]: evaluated every REANCHOR steps and rotated by the step's angle δ = k₁ v Δt in
+    between (four trig calls per step cost as much as the rest of the shape update; the
+    rotation's rounding grows by ~1e-16 a step and is reset at each anchor)."""
+    if (k - 1) % REANCHOR == 0:
+        tr[0, l] = np.sin(k1 * (xi - 0.5 * a))
+        tr[1, l] = np.cos(k1 * (xi - 0.5 * a))
+        tr[2, l] = np.sin(k1 * (xi + 0.5 * a))
+        tr[3, l] = np.cos(k1 * (xi + 0.5 * a))
+    else:
+        cd = dlt[0, l]
+        sd = dlt[1, l]
+        s1 = tr[0, l]
+        tr[0, l] = s1 * cd + tr[1, l] * sd
+        tr[1, l] = tr[1, l] * cd - s1 * sd
+        s2 = tr[2, l]
+        tr[2, l] = s2 * cd + tr[3, l] * sd
+        tr[3, l] = tr[3, l] * cd - s2 * sd
+
+
+@njit(cache=True, inline="always")
+def _sine_seed(x, a, Lb, tr, sL, cL, rec, l):
+    """Start the Chebyshev recurrences of modes._sine_patch_at for lane l: rec[0:5] hold
+    (sin, cos at the current mode, sin, cos at the one before, cos of the first) of k₁x at
+    the lower patch end (of x for a point, a = 0), rec[5:10] at the upper end; an end
+    clipped by the deck takes the support's (0 or L). Returns 1.0 where the patch touches
+    the deck, else 0.0 (its shapes are then 0, as there)."""
+    if a <= 0.0:
+        _seed_end(rec, l, 0, tr[0, l], tr[1, l])
+        return 1.0 if 0.0 <= x <= Lb else 0.0
+    x1 = x - 0.5 * a
+    x2 = x + 0.5 * a
+    if x1 > 0.0:
+        _seed_end(rec, l, 0, tr[0, l], tr[1, l])
+    else:
+        _seed_end(rec, l, 0, 0.0, 1.0)
+    if x2 < Lb:
+        _seed_end(rec, l, 5, tr[2, l], tr[3, l])
+    else:
+        _seed_end(rec, l, 5, sL, cL)
+    return 1.0 if max(x1, 0.0) < min(x2, Lb) else 0.0
+
+
+@njit(cache=True, inline="always")
+def _seed_end(rec, l, e, s1, c1):
+    rec[e, l] = s1
+    rec[e + 1, l] = c1
+    rec[e + 2, l] = 0.0
+    rec[e + 3, l] = 1.0
+    rec[e + 4, l] = c1
+
+
+def _row_terms(Lo, nl, nlo):
+    """(toff (nl+1,), tcol): the columns of vehicle output row r with a nonzero coefficient
+    in any lane are tcol[toff[r]:toff[r+1]], in the order the general kernel sums them
+    (u, u̇, ü of each DOF in turn, then F, d, d̈): skipping zero terms leaves the sums as
+    they are."""
+    nv = (nlo - 3) // 3
+    order = np.empty(nlo, dtype=np.int64)
+    for m in range(nv):
+        order[3 * m] = m
+        order[3 * m + 1] = nv + m
+        order[3 * m + 2] = 2 * nv + m
+    for e in range(3):
+        order[3 * nv + e] = 3 * nv + e
+    toff = np.zeros(nl + 1, dtype=np.int64)
+    cols = np.empty(nl * nlo, dtype=np.int64)
+    k = 0
+    for r in range(nl):
+        for c in order:
+            nz = False
+            for l in range(Lo.shape[2]):
+                if Lo[r, c, l] != 0.0:
+                    nz = True
+            if nz:
+                cols[k] = c
+                k += 1
+        toff[r + 1] = k
+    return toff, cols[:k]
+
+
+_row_terms = njit(cache=True)(_row_terms)
+
+
+@njit(cache=True, inline="always")
+def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
+                 tcol, NO, NL, NC, st, on):
+    """newmark's _record for lane l (peaks only) from the modal sums bw, bacc, bmom, bvel
+    at the output points: bridge channels at every step, vehicle and contact channels while
+    the patch is on the deck."""
+    for p in range(no):
+        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True)
+        _stat_lane(st, NO + p, l, bacc[p, l], t, True)
+        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True)
+        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True)
+    base = 4 * NO
+    for r in range(nl):
+        val = 0.0
+        for e in range(toff[r], toff[r + 1]):
+            c = tcol[e]
+            if c < nv:
+                x = u[c, l]
+            elif c < 2 * nv:
+                x = v[c - nv, l]
+            elif c < 3 * nv:
+                x = a[c - 2 * nv, l]
+            elif c == 3 * nv:
+                x = F[l]
+            elif c == 3 * nv + 1:
+                x = d[l]
+            else:
+                x = dd[l]
+            val += Lo[r, c, l] * x
+        _stat_lane(st, base + r, l, val, t, on)
+    base += NL
+    _stat_lane(st, base, l, F[l], t, on)
+    _stat_lane(st, base + NC, l, d[l], t, on)

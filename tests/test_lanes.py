@@ -1,0 +1,147 @@
+"""The lane kernel (core/lanes.py) gives what the general kernel gives, scenario by scenario;
+a lane that the family cannot finish (a tyre leaving the road) is handed back; the batched
+start states equal the active-set solution of each vehicle alone."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import EI, MBAR, MT, MV, qcar
+from vpbi_cli.core import lanes
+from vpbi_cli.core import solver as solver_mod
+from vpbi_cli.core.modes import SimplySupportedBeam
+from vpbi_cli.core.newmark import generalized_alpha
+from vpbi_cli.core.pack import pack
+from vpbi_cli.core.planar import PRESETS, planar_vehicle
+from vpbi_cli.core.roughness import iso8608_profile
+from vpbi_cli.core.solver import Scenario, _initial_state, _start_states, solve
+from vpbi_cli.core.vehicles import moving_mass, quarter_car, sprung_mass
+
+AM, AF, GA, BE = generalized_alpha(0.8)
+
+
+def family_batch():
+    """Every member of the lane family: quarter cars on a pavement and on a rigid deck,
+    a sprung mass, a moving mass on the pavement spring; patches and point contact;
+    Newmark and generalized-α; rough and smooth roads; unequal spans, modes and lengths.
+    Seven scenarios: the last group of four has a padded lane."""
+    prof = iso8608_profile("C", 11, -10.0, 80.0)
+    b20 = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4)
+    b40 = SimplySupportedBeam(40.0, EI * 1.5, MBAR, n_modes=12, damping_ratio=0.03)
+    ga = dict(alpha_m=AM, alpha_f=AF, gamma=GA, beta=BE)
+    rigid = quarter_car(MV, MT, 5.7e5, 2.1e4, 3e6, 100.0, pavement="rigid",
+                        contact_length=0.2, contact_width=0.2)
+    plate = sprung_mass(MV, 5.7e5, 2.1e4, pavement="spring_damper", pavement_stiffness=1e10,
+                        pavement_damping=1e7, contact_length=0.15, contact_width=0.15,
+                        contact_mass=5.0)
+    mass = moving_mass(MV + MT, pavement="spring_damper", pavement_stiffness=1.27e10,
+                       pavement_damping=5e7, contact_length=0.2, contact_width=0.2)
+    one = dict(record_history=False)
+    return [
+        Scenario(b20, qcar(), 25.0, prof, dt=1e-3, **one),
+        Scenario(b40, qcar(contact_length=0.0, contact_mass=0.0), 8.0, prof, dt=2e-3,
+                 approach_length=5.0, free_vibration=0.5, **one),
+        Scenario(b40, qcar(), 30.0, prof, dt=1e-3, unilateral=True, **ga, **one),
+        Scenario(b20, rigid, 33.0, prof, dt=1e-3, unilateral=True, **one),
+        Scenario(b40, plate, 12.0, prof, dt=1e-3, **ga, **one),
+        Scenario(b20, mass, 20.0, None, dt=5e-4, **one),
+        Scenario(b40, qcar(), 22.0, prof, dt=1e-3, static_correction=False, **one),
+    ]
+
+
+def general_only(monkeypatch):
+    monkeypatch.setattr(lanes, "eligible", lambda B: np.zeros(B.nv.size, dtype=bool))
+
+
+def assert_same(a, b, rtol=1e-10):
+    assert a.status == b.status and a.channels == b.channels
+    assert np.array_equal(np.isfinite(a.stats), np.isfinite(b.stats))
+    scale = np.abs(b.stats[:, :2]).max(axis=1, keepdims=True) + 1e-30
+    assert np.nanmax(np.abs(a.stats[:, :2] - b.stats[:, :2]) / scale) < rtol
+    np.testing.assert_allclose(a.airborne, b.airborne, rtol=1e-9, atol=1e-12)
+    for k, v in b.peaks.items():
+        assert a.peaks[k] == pytest.approx(v, rel=rtol, abs=1e-300, nan_ok=True), k
+
+
+def test_every_member_of_the_lane_family_is_in_it():
+    batch = family_batch()
+    B = pack(batch, [False] * len(batch), [1] * len(batch), np.full(12, -1))
+    assert lanes.eligible(B).all()
+    groups = lanes.lane_groups(B, lanes.eligible(B))
+    assert sorted(int(s) for s in groups.ravel() if s >= 0) == list(range(len(batch)))
+
+
+def test_lane_kernel_equals_the_general_kernel(monkeypatch):
+    batch = family_batch()
+    fast = solve(batch)
+    general_only(monkeypatch)
+    slow = solve(batch)
+    for a, b in zip(fast, slow):
+        assert a.ok
+        assert_same(a, b)
+
+
+def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
+    # class E at 120 km/h: the tyre leaves the road (contact_loss_time > 0), which only the
+    # general kernel's active set follows; the lane kernel hands the scenario back
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    prof = iso8608_profile("E", 3, -10.0, 60.0)
+    sc = Scenario(br, qcar(), 33.3, prof, dt=5e-4, unilateral=True, record_history=False)
+    B = pack([sc], [False], [1], np.full(12, -1))
+    stats = np.full((1, 12, 4), np.nan)
+    status = np.zeros(1, dtype=np.int64)
+    lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
+                      lanes.lane_inverse(B, lanes.eligible(B)), stats, status)
+    assert status[0] == lanes.STATUS_FALLBACK
+    fast = solve([sc])[0]
+    assert fast.ok and fast.peaks["contact_loss_time"] > 0
+    general_only(monkeypatch)
+    assert_same(fast, solve([sc])[0])
+
+
+def test_a_lane_family_batch_equals_its_scenarios_alone():
+    batch = family_batch()
+    together = solve(batch)
+    for sc, res in zip(batch, together):
+        assert_same(res, solve([sc])[0], rtol=1e-12)
+
+
+def test_batched_start_states_equal_the_active_set_solution():
+    # one linear operator per vehicle (solver._start_operator) against _initial_state of
+    # each scenario alone; five-axle trucks on uneven roads include tyres that the static
+    # state holds in tension (then the active set decides: test_unilateral)
+    prof = iso8608_profile("C", 2, -30.0, 60.0)
+    br = SimplySupportedBeam(30.0, EI, MBAR, n_modes=4)
+    truck = planar_vehicle(*PRESETS["five_axle"]())
+    scs = [replace(s, profile=prof) for s in family_batch()]
+    scs += [Scenario(br, truck, 20.0, prof, unilateral=u) for u in (False,) + (True,) * 30]
+    rng = np.random.default_rng(4)
+    S = len(scs)
+    NV = max(sc.vehicle.n_dof for sc in scs)
+    NC = max(sc.vehicle.n_contacts for sc in scs)
+    RB0 = rng.normal(0.0, 0.1, (S, NC))  # 0.1 m: about half the trucks start off
+    DRB0 = rng.normal(0.0, 0.2, (S, NC))
+    u0, v0, a0, act0 = _start_states(scs, RB0, DRB0, NV, NC)
+    for s, sc in enumerate(scs):
+        nv, nc = sc.vehicle.n_dof, sc.vehicle.n_contacts
+        u, v, a, act = _initial_state(sc.vehicle, RB0[s, :nc], DRB0[s, :nc], sc.unilateral)
+        np.testing.assert_allclose(u0[s, :nv], u, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(v0[s, :nv], v, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(a0[s, :nv], a, rtol=1e-10, atol=1e-12)
+        assert np.array_equal(act0[s, :nc], act)
+    assert not act0.all()  # some trucks start with a tyre off the road
+
+
+def test_solver_uses_the_lanes_for_summary_only_runs(monkeypatch):
+    calls = []
+    real = lanes.lane_kernel
+    monkeypatch.setattr(solver_mod.lanes, "lane_kernel",
+                        lambda *a: (calls.append(a[1].shape[0]), real(*a))[1])
+    batch = [replace(family_batch()[0], speed=v) for v in (10.0, 12.0, 15.0, 18.0, 20.0,
+                                                           25.0, 30.0)]
+    solve(batch)
+    assert calls == [2]  # seven scenarios of one layout, four lanes: two groups
+    calls.clear()
+    solve([replace(sc, record_history=True) for sc in batch])
+    assert calls == []  # histories: the general kernel
