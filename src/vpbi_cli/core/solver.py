@@ -362,7 +362,8 @@ def solve(scenarios, metrics=None):
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), lanes.lane_inverse(batch, family),
                           out.stats, out.status)
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
-    nm.newmark_kernel(batch, todo, *out)
+    if todo.size:  # (a run of the lane family alone never compiles the general kernel)
+        nm.newmark_kernel(batch, todo, *out)
     del batch
     results, shared = [], {}
     for s, sc in enumerate(scenarios):
