@@ -95,6 +95,9 @@ class ModalModel(Protocol):
     # True: the kernel evaluates the shapes itself (the sine beam, EI ``flexural_rigidity``);
     # False: core/pack.py tabulates them per step through the methods above
     closed_form: bool
+    # optional, not required by the protocol: ``gives_moments = False`` for a model that
+    # does not know its bending moments (a modes file without EI); its moment_shape and the
+    # static moments are zeros for the kernel and the results report NaN
 
 
 @runtime_checkable

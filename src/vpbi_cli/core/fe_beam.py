@@ -334,6 +334,11 @@ class ContinuousBeam:
             cache[xo] = shape
         return cache[xo]
 
+    @property
+    def supports(self) -> np.ndarray:
+        """Support positions [m]: the span ends."""
+        return self.support_x
+
     def default_output_points(self):
         return 0.5 * (self.support_x[:-1] + self.support_x[1:])
 

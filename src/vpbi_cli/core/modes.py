@@ -222,6 +222,11 @@ class SimplySupportedBeam:
         on = (xl >= 0) & (xl <= L) & (xo >= 0) & (xo <= L)
         return np.where(on, w, 0.0)
 
+    @property
+    def supports(self) -> np.ndarray:
+        """Support positions [m]: the two ends."""
+        return np.array([0.0, float(self.span)])
+
     def default_output_points(self) -> np.ndarray:
         return np.array([0.5 * self.span])
 

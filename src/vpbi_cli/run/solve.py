@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.metrics import default_names
+from ..core.metrics.peaks import gives_moments
 from ..core.solver import solve
 from ..study.build import build_scenario, point_case, resolve_auto, with_road
 from ..study.material import pavement_coefficients
@@ -23,10 +24,12 @@ def _history_frame(case_id: int, sc, res) -> pd.DataFrame:
     n = h["t"].size
     groups = sc.vehicle.groups or ((1, tuple(range(sc.vehicle.n_contacts))),)
     frame = {"case_id": np.full(n, case_id, dtype=np.int64), "t": h["t"], "x": h["x"]}
+    moments = gives_moments(sc.bridge)
     for channel, values in h.items():
         name = columns.history_name(channel, groups) if channel not in ("t", "x") else None
         if name is not None:
-            frame[name] = values
+            frame[name] = (values if moments or not name.endswith("_moment")
+                           else np.full(n, np.nan))
     for k, idx in groups:  # a rigid pavement has no deformation: NaN, same columns
         for j in range(len(idx)):
             name = "pavement_deformation" + (f"_v{k}" if k > 1 else "") + (

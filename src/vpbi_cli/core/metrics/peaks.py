@@ -12,6 +12,11 @@ from ..contracts import KN, KNM, MM, Column, column
 from . import absmax, register
 
 
+def gives_moments(bridge) -> bool:
+    """Whether the bridge model knows its bending moments (a bridge from a modes file without
+    EI does not: its moment columns are NaN)."""
+    return getattr(bridge, "gives_moments", True)
+
 
 class DeckPeaks:
     """Deflection, acceleration, velocity and moment peaks at every output point."""
@@ -37,12 +42,14 @@ class DeckPeaks:
 
     def compute(self, ctx):
         out = {}
+        moments = gives_moments(ctx.sc.bridge)
         for lab, _ in ctx.points:
             d = ctx.stat(f"{lab}_displacement")
             out[f"max_{lab}_displacement"] = float(d[0])
             out[f"max_{lab}_acceleration"] = absmax(ctx.stat(f"{lab}_acceleration"))
             out[f"max_{lab}_velocity"] = absmax(ctx.stat(f"{lab}_velocity"))
-            out[f"max_{lab}_moment"] = float(ctx.stat(f"{lab}_moment")[0])
+            out[f"max_{lab}_moment"] = (float(ctx.stat(f"{lab}_moment")[0]) if moments
+                                        else math.nan)
         out["t_max_midspan_displacement"] = float(ctx.stat("midspan_displacement")[2])
         return out
 
