@@ -49,7 +49,7 @@ def refined_settings(plan: Plan, sets: dict) -> dict:
     from ..study.build import bridge_from
 
     probe = bridge_from(case.model_copy(update={"bridge": case.bridge.model_copy(
-        update={"modes": 1})}))
+        update={"modes": 1})}), plan.loaded.base_dir)
     top = min(MAX_MODES, probe.max_modes)  # an FE model has as many modes as DOFs
     modes = min(case.bridge.modes * REFINE_MODES, MAX_MODES, top)
     return {**sets, "solver.dt": case.solver.dt / REFINE_DT, "bridge.modes": modes}

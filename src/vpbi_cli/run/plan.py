@@ -12,7 +12,7 @@ from ..core.vehicles import RIGID
 from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
 from ..study.checks import _check_limit, _road_warning, physics_checks
 from ..study.grid import Grid, build_grid
-from ..study.readers import _check_profile_file, data_file_hashes
+from ..study.readers import _check_profile_file, check_bridge_inputs, data_file_hashes
 from ..study.schema import Case, CaseError, LoadedCase
 
 STEPS_PER_SECOND = 2.0e6  # rough throughput of this machine for the work estimate
@@ -122,6 +122,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
             pc = point_case(base, sets, where)
         except CaseError as exc:
             raise CaseError(str(exc)) from None
+        check_bridge_inputs(pc, loaded.base_dir, where)
         try:
             pc = resolve_auto(pc, loaded.base_dir, bridges)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:

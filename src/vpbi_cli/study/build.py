@@ -29,8 +29,15 @@ from ..core.traffic import TrafficVehicle, traffic_scenario
 from ..core.vehicles import RIGID, SPRING
 from .grid import build_grid, set_path
 from .material import pavement_coefficients
-from .readers import _absolute, _cached_profile, load_profile_file
-from .schema import AXLE_SCALARS, PLANAR_PRESETS, Case, LoadedCase, validate_dict
+from .readers import BRIDGE_INPUTS, _absolute, _cached_profile, load_profile_file
+from .schema import (
+    AXLE_SCALARS,
+    BEAM_KEYS,
+    PLANAR_PRESETS,
+    Case,
+    LoadedCase,
+    validate_dict,
+)
 
 
 def point_case(base_raw: dict, sets: dict, file: str) -> Case:
@@ -60,7 +67,7 @@ def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
         s = s.model_copy(update={"approach_length": run_up})
         case = case.model_copy(update={"solver": s})
     if b.modes == "auto" or s.dt == "auto":
-        probe = _probe_bridge(case, cache)
+        probe = _probe_bridge(case, cache, base_dir)
         f_acc = acceleration_cutoff(probe.omega)
         forcing = _forcing_frequency(case, f_acc, base_dir, cache)
     if b.modes == "auto":
@@ -68,7 +75,7 @@ def resolve_auto(case: Case, base_dir: Path, cache: dict) -> Case:
         case = case.model_copy(update={"bridge": b.model_copy(update={"modes": n})})
     if s.dt == "auto":
         f_max = forcing
-        top = float(bridge_cached(case, cache).omega.max()) / (2 * math.pi)
+        top = float(bridge_cached(case, cache, base_dir).omega.max()) / (2 * math.pi)
         if any(info[2] for info in _vehicles_info(case, base_dir, cache)):
             f_max = max(f_max, top)  # a moving mass's force carries the deck's acceleration
         if not _unconditionally_stable(s):
@@ -83,10 +90,10 @@ def _unconditionally_stable(s) -> bool:
         s.newmark_gamma >= 0.5 and s.newmark_beta >= 0.25 * (s.newmark_gamma + 0.5) ** 2)
 
 
-def _probe_bridge(case: Case, cache: dict):
+def _probe_bridge(case: Case, cache: dict, base_dir: Path):
     """The bridge with MIN_MODES modes (its f₁..f₃ fix the acceleration cut-off)."""
     b = case.bridge.model_copy(update={"modes": MIN_MODES})
-    return bridge_cached(case.model_copy(update={"bridge": b}), cache)
+    return bridge_cached(case.model_copy(update={"bridge": b}), cache, base_dir)
 
 
 def _modes_below(probe, omega_cap: float) -> int:
@@ -162,11 +169,15 @@ def _road_wavenumber(case: Case, base_dir: Path) -> float:
     return 0.0 if rough.class_ == "smooth" else rough.n_max
 
 
-def bridge_from(case: Case):
+def bridge_from(case: Case, base_dir: Path):
     """The bridge model of [bridge] from the registry (core/contracts.BRIDGE_MODELS): a
-    continuous FE beam where spans are given, else the simply supported closed form."""
+    continuous FE beam where spans are given, a bridge from a modes file where modes_file
+    is, else the simply supported closed form. A model with data files gets its settings
+    from study/readers.BRIDGE_INPUTS (files relative to base_dir)."""
     b = case.bridge
-    return BRIDGE_MODELS[b.model_name()](b)
+    name = b.model_name()
+    reader = BRIDGE_INPUTS.get(name)
+    return BRIDGE_MODELS[name](b if reader is None else reader(b, base_dir))
 
 
 def vehicle_from(case: Case, v=None, base_dir: Path = Path(".")):
@@ -185,7 +196,7 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
     case = resolve_auto(case, base_dir, cache)  # a no-op on a resolved case
     s, o = case.solver, case.output
-    bridge = bridge_cached(case, cache)
+    bridge = bridge_cached(case, cache, base_dir)
     pts, labels = output_points(case, bridge)
     if case.traffic:
         sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt,
@@ -275,15 +286,15 @@ def output_points(case: Case, bridge):
     return tuple(pts), tuple(labels)
 
 
-def bridge_cached(case: Case, cache: dict):
-    """FE models cost an eigen-solve: reuse them between scenarios of a batch."""
+def bridge_cached(case: Case, cache: dict, base_dir: Path):
+    """FE models cost an eigen-solve and a modes file a read and its splines: reuse them
+    between scenarios of a batch (the closed-form beam is cheaper to build than to keep)."""
     b = case.bridge
-    if b.spans is None:
-        return bridge_from(case)
-    key = ("bridge", b.model_name(), tuple(b.spans), b.ei(), b.mass_per_length, b.modes,
-           b.damping_ratio, b.elements_per_span, tuple(b.support_stiffness or ()))
+    if b.model_name() == "simply_supported":
+        return bridge_from(case, base_dir)
+    key = ("bridge", str(base_dir), b.model_dump_json())
     if key not in cache:
-        cache[key] = bridge_from(case)
+        cache[key] = bridge_from(case, base_dir)
     return cache[key]
 
 
@@ -297,10 +308,11 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         for layer in data["pavement"]["material"]["layers"]:
             if "dma_file" in layer:
                 layer["dma_file"] = _absolute(layer["dma_file"], loaded.base_dir)
-    if "profile_file" in data["roughness"]:
-        # the resolved case lives in the results folder: keep its files findable
-        data["roughness"]["profile_file"] = _absolute(data["roughness"]["profile_file"],
-                                                      loaded.base_dir)
+    # the resolved case lives in the results folder: keep its files findable
+    for section, key in (("roughness", "profile_file"), ("bridge", "modes_file"),
+                         ("bridge", "static_influence_file")):
+        if key in data[section]:
+            data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # a planar vehicle takes the axle keys only where given (they override every axle)
     for cfg, out in [(case.vehicle, data["vehicle"])] + list(
             zip(case.traffic or [], data.get("traffic", []))):
@@ -313,6 +325,9 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         data.pop("vehicle", None)
     if case.bridge.spans is not None:
         data["bridge"].pop("span", None)
+    if case.bridge.model_name() == "modal":
+        for k in BEAM_KEYS:
+            data["bridge"].pop(k, None)
     for cfg, out in [(case.vehicle, data.get("vehicle"))] + list(
             zip(case.traffic or [], data.get("traffic", []))):
         if out is None:

@@ -61,10 +61,11 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
     was resolved by "auto", so its accuracy warnings (the user's to act on) do not apply."""
     errors, warns = [], []
     b, s = case.bridge, case.solver
-    N, L = b.modes, (b.span if b.spans is None else min(b.spans))
+    N = b.modes
     try:
         with np.errstate(all="ignore"):
-            omega_max = float(bridge_cached(case, {} if cache is None else cache).omega.max())
+            bridge = bridge_cached(case, {} if cache is None else cache, base_dir)
+            omega_max = float(bridge.omega.max())
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return [f"{where}: bridge: {exc}"], warns
     if not (math.isfinite(omega_max) and omega_max > 0):
@@ -74,8 +75,8 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
     stable = _unconditionally_stable(s)
     if s.dt > T / 2 and not stable:
         errors.append(
-            f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s "
-            f"at span {L:g} m) with a conditionally stable Newmark scheme; allowed: dt <= "
+            f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s) "
+            f"with a conditionally stable Newmark scheme; allowed: dt <= "
             f"{T / 2:.3g} s (T/2; T/10 = {T / 10:.3g} s is recommended), fewer bridge.modes, "
             f"or an unconditionally stable scheme (generalized_alpha, or newmark_beta >= "
             f"(newmark_gamma + 1/2)^2 / 4)")
@@ -92,7 +93,7 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
         warns.append(("dt_bridge", f"{where}: solver.dt = {s.dt:g} s is longer than a tenth "
                       f"of the period of bridge mode {N} ({T:.3g} s); that mode is integrated "
                       f"with visible period error"))
-    Ltot = b.span if b.spans is None else sum(b.spans)
+    Ltot = bridge.length
     for i, x in enumerate(case.output.points or []):
         if not 0 < x < Ltot:
             errors.append(f"{where}: output.points[{i}]: {x:g} m is not on the deck; allowed: "

@@ -101,12 +101,14 @@ _SEGMENT = re.compile(r"(\w+)(?:\[(\d+|\*)\])?$")
 
 
 def _unwrap_optional(ann):
-    """The value type of Optional[T] and of a number-or-"auto" key (solver.dt, bridge.modes:
-    swept as numbers)."""
+    """The value type of Optional[T], of a number-or-"auto" key (solver.dt, bridge.modes)
+    and of a number-or-list key (bridge.damping_ratio): swept as numbers."""
     if typing.get_origin(ann) is typing.Union:
         args = [a for a in typing.get_args(ann)
                 if a is not type(None) and not (typing.get_origin(a) is typing.Literal
                                                 and typing.get_args(a) == ("auto",))]
+        if len(args) == 2 and list[float] in args and float in args:
+            args = [float]
         if len(args) == 1:
             ann = args[0]
     if typing.get_origin(ann) is typing.Annotated:
@@ -155,7 +157,8 @@ def _path_kind(path: str, case: Case | None = None):
             model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
     if typing.get_origin(ann) is typing.Literal:
         return "choice"
-    if typing.get_origin(ann) is list and typing.get_args(ann)[0] in (float, int):
+    if typing.get_origin(ann) is list and _unwrap_optional(typing.get_args(ann)[0]) in (
+            float, int):
         return "list"
     if ann is int:
         return "integer"

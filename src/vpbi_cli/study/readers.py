@@ -1,5 +1,7 @@
-"""Data files a case reads: road profile CSVs (x [m], elevation [m], up +) and the SHA-256
-of every data file, recorded so that a resume with changed file content is refused."""
+"""Data files a case reads: road profile CSVs (x [m], elevation [m], up +), the modes file
+and static influence lines of a bridge from a modes file (bridge.model = "modal"), and the
+SHA-256 of every data file, recorded so that a resume with changed file content is
+refused."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import functools
 import hashlib
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -76,11 +79,13 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
 
 
 def data_file_hashes(case: Case, base_dir: Path) -> dict:
-    """{absolute path: SHA-256} of the data files a case reads (profile, DMA): recorded in
-    the manifest so that a resume with changed file content is refused."""
+    """{absolute path: SHA-256} of the data files a case reads (profile, DMA, modes and
+    influence lines): recorded in the manifest so that a resume with changed file content
+    is refused."""
     paths = []
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
+    paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file) if f]
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
     return {str(full): file_sha256(full) for full in
@@ -108,3 +113,196 @@ def _sha256_of(path: str, size: int, mtime_ns: int) -> str:
 def _absolute(path: str, base_dir: Path) -> str:
     p = Path(path)
     return str(p if p.is_absolute() else (base_dir / p).resolve())
+
+
+# ------------------------------------------------------------ bridges from a modes file
+
+MAX_MODES_FILE_BYTES = 256 * 2**20
+MIN_SAMPLES = 4  # a not-a-knot cubic spline needs four
+
+
+def _case_path(path: str, base_dir: Path) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() else base_dir / p
+
+
+def _cell(row: int, col: int, names: list, lines: list) -> str:
+    """'row 3 (line 4), column 2 (mode1)': a data row (0-based row, col) as a user finds it."""
+    return f"row {row + 1} (line {lines[row]}), column {col + 1} ({names[col]})"
+
+
+class Table(NamedTuple):
+    """A numeric CSV: column names, values (rows, columns), the file line of each row and
+    of the header."""
+
+    names: list
+    values: np.ndarray
+    lines: list
+    header_line: int
+
+
+def read_table(path: Path, what: str, where: str) -> Table:
+    """A numeric CSV with a header whose first column is x: comma-separated, blank lines and lines starting with #
+    skipped. Every cell must be a finite number; errors name ``where`` (the case file and
+    key), the file, the row and the column (CaseError). Parsed once per file content."""
+    try:
+        st = os.stat(path)
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = (-1, -1)  # read_user_file says why
+    try:
+        return _table(str(path), what, *stamp)
+    except CaseError as exc:
+        raise CaseError(f"{where}: {exc}") from None
+
+
+@functools.lru_cache(maxsize=16)
+def _table(path: str, what: str, mtime_ns: int, size: int):
+    data = read_user_file(Path(path), what, MAX_MODES_FILE_BYTES)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise CaseError(f"{path}: not a UTF-8 text file") from None
+    rows = [(k, line) for k, line in enumerate(text.splitlines(), start=1)
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not rows:
+        raise CaseError(f"{path}: {what} is empty; expected a header (x, ...) and rows")
+    head_line, head = rows[0]
+    names = [n.strip() for n in head.split(",")]
+    if len(names) < 2 or names[0].lower() != "x" or not all(names):
+        raise CaseError(f"{path}: line {head_line} (the header): expected column names "
+                        f"x, then one per column of values (got {head.strip()[:80]!r})")
+    lines, values = [], []
+    for k, line in rows[1:]:
+        cells = line.split(",")
+        r = len(values)
+        if len(cells) != len(names):
+            raise CaseError(f"{path}: row {r + 1} (line {k}): {len(cells)} values; the "
+                            f"header has {len(names)} columns")
+        lines.append(k)
+        values.append([_number(c, r, j, names, lines, path) for j, c in enumerate(cells)])
+    if len(values) < MIN_SAMPLES:
+        raise CaseError(f"{path}: {len(values)} rows of values; at least {MIN_SAMPLES} "
+                        f"needed (the shapes are cubic splines through the rows)")
+    return Table(names, np.array(values), lines, head_line)
+
+
+def _number(cell: str, row: int, col: int, names: list, lines: list, path: str) -> float:
+    try:
+        v = float(cell)
+    except ValueError:
+        raise CaseError(f"{path}: {_cell(row, col, names, lines)}: {cell.strip()[:40]!r} is "
+                        f"not a number") from None
+    if not np.isfinite(v):
+        raise CaseError(f"{path}: {_cell(row, col, names, lines)}: {cell.strip()} is not a "
+                        f"finite number")
+    return v
+
+
+def _check_positions(x: np.ndarray, names: list, lines: list, length: float, what: str):
+    """x strictly increasing and covering the deck [0, length]: else the message (row and
+    column of the offending x), or None."""
+    bad = np.flatnonzero(np.diff(x) <= 0)
+    if bad.size:
+        r = int(bad[0]) + 1
+        return (f"{_cell(r, 0, names, lines)}: {x[r]:g} m is not greater than the x above it "
+                f"({x[r - 1]:g} m); x must increase strictly")
+    if x[0] > 0:
+        return (f"{_cell(0, 0, names, lines)}: the first x is {x[0]:g} m; the {what} must "
+                f"start at the entry end of the deck (x <= 0)")
+    if x[-1] < length:
+        return (f"{_cell(x.size - 1, 0, names, lines)}: the last x is {x[-1]:g} m, short of "
+                f"the deck's end at {length:g} m (bridge.length); the {what} must cover "
+                f"the deck")
+    return None
+
+
+def modal_inputs(b, base_dir: Path, where: str = "", check_modes: bool = False) -> dict:
+    """The keywords of core/modal_file.ModalFileBridge from [bridge] (model = "modal") and
+    its files: every check that needs the file and the keys together, each error naming
+    ``where`` (the case file), the key, the file, and the row and column (CaseError).
+    check_modes: refuse a bridge.modes beyond the file's mode columns (the case's own
+    value; the model clips a larger count, so that "auto"'s probe of three modes works on a
+    smaller file)."""
+    lead = f"{where}: " if where else ""
+    path = _case_path(b.modes_file, base_dir)
+    key = f"{lead}bridge.modes_file: {path}"
+    names, data, lines, header = read_table(path, "modes file", f"{lead}bridge.modes_file")
+    x, shapes = data[:, 0], data[:, 1:]
+    n_modes = shapes.shape[1]
+    if len(b.frequencies) != n_modes:
+        raise CaseError(f"{key}: line {header} (the header): {n_modes} mode columns "
+                        f"({names[1]} ... {names[-1]}, columns 2 to {n_modes + 1}) but "
+                        f"bridge.frequencies has {len(b.frequencies)} values; give one "
+                        f"frequency per mode column")
+    if check_modes and b.modes != "auto" and b.modes > n_modes:
+        raise CaseError(f"{lead}bridge.modes: {b.modes} modes asked for, but {path} holds "
+                        f"{n_modes}; allowed: 1 to {n_modes}, or \"auto\"")
+    for name, given in (("modal_masses", b.modal_masses), ("damping_ratio",
+                                                           b.damping_ratio)):
+        if isinstance(given, list) and len(given) != n_modes:
+            raise CaseError(f"{lead}bridge.{name}: {len(given)} values for the {n_modes} mode "
+                            f"columns of {path}; give one per mode column"
+                            + (" (or one number for every mode)" if name == "damping_ratio"
+                               else ""))
+    length = float(x[-1]) if b.length is None else b.length
+    problem = _check_positions(x, names, lines, length, "samples")
+    if problem:
+        raise CaseError(f"{key}: {problem}")
+    supports = [0.0, length] if b.supports is None else list(b.supports)
+    if supports[0] < 0 or supports[-1] > length:
+        raise CaseError(f"{lead}bridge.supports: {supports[0]:g} to {supports[-1]:g} m; "
+                        f"allowed: on the deck, 0 to {length:g} m")
+    ei = b.given_ei()
+    return {"x": x, "shapes": shapes, "frequencies": np.array(b.frequencies),
+            "modal_masses": None if b.modal_masses is None else np.array(b.modal_masses),
+            "damping_ratio": np.array(b.damping_ratio), "n_modes": b.modes,
+            "length": length, "supports": np.array(supports), "flexural_rigidity": ei,
+            "influence": _influence_lines(b, base_dir, lead, supports, length, ei)}
+
+
+def _influence_lines(b, base_dir: Path, lead: str, supports: list, length: float,
+                     ei) -> dict:
+    """{(point label, "displacement" | "moment"): (x, values)} of static_influence_file."""
+    from ..core.modal_file import span_points
+
+    if b.static_influence_file is None:
+        return {}
+    path = _case_path(b.static_influence_file, base_dir)
+    key = f"{lead}bridge.static_influence_file: {path}"
+    names, data, lines, header = read_table(path, "static influence file",
+                                            f"{lead}bridge.static_influence_file")
+    labels = span_points(supports)[1]
+    allowed = [f"{lab}_{q}" for lab in labels for q in ("displacement", "moment")]
+    out = {}
+    for j, name in enumerate(names[1:], start=1):
+        if name not in allowed or name in names[1:j]:
+            why = "appears twice" if name in names[1:j] else "is not an output point's line"
+            raise CaseError(f"{key}: line {header} (the header), column {j + 1}: {name!r} "
+                            f"{why}; allowed: {', '.join(allowed)} (the default output "
+                            f"points of bridge.supports)")
+        label, quantity = name.rsplit("_", 1)
+        if quantity == "moment" and ei is None:
+            raise CaseError(f"{key}: column {j + 1} ({name}): a moment line needs "
+                            f"bridge.flexural_rigidity (without it the bridge gives no "
+                            f"moments)")
+        out[(label, quantity)] = (data[:, 0], data[:, j])
+    problem = _check_positions(data[:, 0], names, lines, length, "influence lines")
+    if problem:
+        raise CaseError(f"{key}: {problem}")
+    return out
+
+
+def check_bridge_inputs(case: Case, base_dir: Path, where: str) -> None:
+    """The bridge's data files and the keys that go with them, for one grid point's case,
+    with messages naming ``where`` (CaseError); a model without files has nothing to
+    check."""
+    reader = BRIDGE_INPUTS.get(case.bridge.model_name())
+    if reader is not None:
+        reader(case.bridge, base_dir, where, check_modes=True)
+
+
+# [bridge] models whose settings come with data files: model name -> reader of
+# (BridgeCfg, base_dir, where, check_modes) -> the settings its builder
+# (core/contracts.BRIDGE_MODELS) takes
+BRIDGE_INPUTS = {"modal": modal_inputs}

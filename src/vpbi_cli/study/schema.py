@@ -79,6 +79,13 @@ MAX_MASS = 1e7  # kg of one vehicle part
 MAX_STIFFNESS = 1e12  # N/m of a vehicle spring
 MAX_DAMPING = 1e10  # N s/m of a vehicle damper
 MAX_DENSITY = 25000.0  # kg/m^3 (the densest metals are about 22600)
+MAX_FILE_MODES = 1000  # mode columns of a modes file
+
+# [bridge] keys of the beam models and of a bridge from a modes file (model = "modal"):
+# each is refused beside the other kind
+BEAM_KEYS = ("span", "spans", "support_stiffness", "elements_per_span", "mass_per_length")
+MODAL_KEYS = ("modes_file", "frequencies", "modal_masses", "length", "supports",
+              "static_influence_file")
 
 
 def check_study_name(name: str) -> str:
@@ -372,8 +379,9 @@ class PavementCfg(_Model):
 class BridgeCfg(_Model):
     model: Optional[str] = Field(
         default=None, description="a registered bridge model (core/contracts.BRIDGE_MODELS): "
-                                  "simply_supported, continuous, ...; default: continuous "
-                                  "where spans are given, else simply_supported")
+                                  "simply_supported, continuous, modal, ...; default: "
+                                  "continuous where spans are given, modal where "
+                                  "modes_file is, else simply_supported")
 
     @field_validator("model")
     @classmethod
@@ -398,17 +406,86 @@ class BridgeCfg(_Model):
     second_moment: Optional[float] = Field(default=None, gt=0, description="I, m^4")
     mass_per_length: float = Field(default=18358.0, gt=0, le=1e7,
                                    description="kg/m")
-    damping_ratio: float = Field(default=0.02, ge=0, lt=1, description="modal, -")
+    damping_ratio: Union[float, list[float]] = Field(
+        default=0.02, description="modal, -; every mode (model = \"modal\": one value or "
+                                  "one per mode column)")
     modes: Union[Annotated[int, Field(ge=1, le=200)], Literal["auto"]] = Field(
         default="auto",
         description="number of modes, or \"auto\": every mode up to the fastest forcing "
                     "(see solver.dt), at least twice the deck-acceleration cut-off max(30 Hz, "
                     "1.5 f1, f3) and 3 modes (the static correction adds the rest)")
 
+    modes_file: Optional[str] = Field(
+        default=None, description="CSV with a header: x [m] from the entry end, then one "
+                                  "column per mode shape (downward +, mass-normalised "
+                                  "unless modal_masses); relative to the case (model = "
+                                  "\"modal\")")
+    frequencies: Optional[list[Annotated[float, Field(gt=0, le=1e6)]]] = Field(
+        default=None, max_length=MAX_FILE_MODES,
+        description="Hz, one per mode column of modes_file, ascending")
+    modal_masses: Optional[list[Annotated[float, Field(gt=0, le=1e15)]]] = Field(
+        default=None, max_length=MAX_FILE_MODES,
+        description="kg, φᵀMφ of each mode column; default 1 (mass-normalised shapes)")
+    length: Optional[float] = Field(default=None, gt=0, le=1e5,
+                                    description="m, deck length (default: the last x of "
+                                                "modes_file)")
+    supports: Optional[list[Annotated[float, Field(ge=0, le=1e5)]]] = Field(
+        default=None, max_length=MAX_SPANS + 1,
+        description="m along x: the supports, ascending (default [0, length]); the output "
+                    "points are the mid-points between them")
+    static_influence_file: Optional[str] = Field(
+        default=None, description="CSV with a header: x [m], then {point}_displacement "
+                                  "[m/N] and/or {point}_moment [N m/N] at default output "
+                                  "points under a unit load at x; replaces the modal "
+                                  "static reference there; relative to the case")
+
     @field_validator("modes", mode="before")
     @classmethod
     def _modes_or_auto(cls, v):
         return _number_or_auto(v, "a whole number of modes", True, 1, 200)
+
+    @field_validator("damping_ratio", mode="before")
+    @classmethod
+    def _ratio_or_ratios(cls, v):
+        """One clear message for a number or a list of numbers in [0, 1)."""
+        values = v if isinstance(v, list) else [v]
+        ok = 0 < len(values) <= MAX_FILE_MODES and all(
+            is_finite_number(r) and 0 <= r < 1 for r in values)
+        if not ok:
+            raise ValueError(f"must be a damping ratio in [0, 1) or a list of them (one per "
+                             f"mode, at most {MAX_FILE_MODES})")
+        return v
+
+    @model_validator(mode="after")
+    def _model_keys(self):
+        """Keys of the other kind of bridge would be silently ignored: refused."""
+        given = self.model_fields_set
+        if self.model_name() == "modal":
+            if self.modes_file is None or self.frequencies is None:
+                raise ValueError("model = \"modal\" needs modes_file and frequencies (one "
+                                 "per mode column, Hz)")
+            beam = [k for k in BEAM_KEYS if k in given]
+            if beam:
+                raise ValueError(f"{', '.join(beam)}: not for model = \"modal\" (the "
+                                 f"modes file describes the bridge); remove "
+                                 f"{'it' if len(beam) == 1 else 'them'}")
+            if list(self.frequencies) != sorted(self.frequencies):
+                raise ValueError("frequencies must be ascending (mode 1 first), in the order "
+                                 "of the mode columns")
+            if self.supports is not None and (
+                    len(self.supports) < 2
+                    or any(b <= a for a, b in zip(self.supports, self.supports[1:]))):
+                raise ValueError("supports needs at least two positions [m], strictly "
+                                 "ascending")
+            return self
+        modal = [k for k in MODAL_KEYS if k in given]
+        if modal:
+            raise ValueError(f"{', '.join(modal)}: only for model = \"modal\" (a bridge "
+                             f"from a modes file), not for {self.model_name()!r}")
+        if isinstance(self.damping_ratio, list):
+            raise ValueError("damping_ratio: one value per mode applies to model = "
+                             "\"modal\"; give one number")
+        return self
 
     @model_validator(mode="after")
     def _one_rigidity(self):
@@ -448,7 +525,15 @@ class BridgeCfg(_Model):
         """The registered bridge model this section builds."""
         if self.model is not None:
             return self.model
+        if self.modes_file is not None:
+            return "modal"
         return "continuous" if self.spans is not None else "simply_supported"
+
+    def given_ei(self) -> float | None:
+        """EI [N m²] where the case gives one (flexural_rigidity or E I), else None."""
+        if self.flexural_rigidity is None and self.elastic_modulus is None:
+            return None
+        return self.ei()
 
     def ei(self) -> float:
         if self.flexural_rigidity is not None:
