@@ -552,6 +552,99 @@ def _pavement_inputs(source, dma, dma_unit, elastic_modulus, viscosity, thicknes
 
 
 @app.command()
+@_guarded
+def modes(
+    case_file: Path = typer.Argument(..., help="case file (TOML); its bridge at the first "
+                                     "grid point"),
+    out: Path = typer.Option(..., "--out", help="modes CSV to write: x [m], then one column "
+                             "per mode shape, mass-normalised (phi^T M phi = 1)"),
+    influence: Optional[Path] = typer.Option(
+        None, "--influence", help="also write the static influence lines at the default "
+        "output points (a CSV for bridge.static_influence_file)"),
+    n_modes: Optional[int] = typer.Option(None, "--modes", min=1, max=1000,
+                                          help="modes to write (default: the case's "
+                                               "bridge.modes, \"auto\" resolved)"),
+    per_span: int = typer.Option(240, "--per-span", min=2, max=100000,
+                                 help="sample intervals between consecutive supports"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace existing output "
+                                   "files"),
+    set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.spans="
+                                   "[25,25]"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable result on stdout"),
+):
+    """Write the modes of the case's bridge in the modes-file format (bridge.model =
+    "modal") and print the [bridge] keys that read them back."""
+    import numpy as np
+
+    from .run.store import atomic_write_bytes
+    from .study import modes_export as mx
+    from .study.build import bridge_from, point_case, resolve_auto, resolved_base
+    from .study.grid import build_grid
+    from .study.readers import check_bridge_inputs
+
+    loaded = load_case(case_file, set_)
+    targets = [p for p in (out, influence) if p is not None]
+    _check_new_files(targets, loaded, overwrite)
+    file = str(case_file)
+    case = point_case(resolved_base(loaded), build_grid(loaded.case, file).point(0)[1], file)
+    if n_modes is not None:
+        case = case.model_copy(update={"bridge": case.bridge.model_copy(
+            update={"modes": n_modes})})
+    check_bridge_inputs(case, loaded.base_dir, file)
+    try:
+        if case.bridge.modes == "auto":
+            case = resolve_auto(case, loaded.base_dir, {})
+        bridge = bridge_from(case, loaded.base_dir)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise CaseError(f"{file}: bridge: {exc}") from None
+    x = mx.sample_points(bridge, per_span)
+    ei = case.bridge.given_ei() if case.bridge.model_name() == "modal" else case.bridge.ei()
+    writes = [(out, mx.csv_bytes([f"mode{n + 1}" for n in range(bridge.omega.size)], x,
+                                 mx.mode_columns(bridge, x)))]
+    if influence is not None:
+        names, values = mx.influence_columns(bridge, x, ei is not None)
+        writes.append((influence, mx.csv_bytes(names, x, values)))
+    for path, data in writes:
+        try:
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            raise CaseError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    keys = mx.bridge_keys(bridge, str(out), None if influence is None else str(influence), ei)
+    if as_json:
+        typer.echo(json.dumps({"modes_file": str(out), "influence_file": keys.get(
+            "static_influence_file"), "modes": int(bridge.omega.size), "samples": int(x.size),
+            "bridge": keys}))
+        return
+    typer.echo(f"wrote {out}: {bridge.omega.size} modes at {x.size} points"
+               + (f"; {influence}: static influence lines" if influence is not None else ""),
+               err=True)
+    typer.echo(mx.bridge_toml(keys), nl=False)
+
+
+def _check_new_files(paths, loaded, overwrite: bool) -> None:
+    """Files a command writes: never over one that exists without --overwrite, never over
+    a folder, the case file or a data file the case reads, and only into a folder that
+    exists."""
+    from .study.readers import data_file_hashes
+
+    inputs = {Path(p).resolve() for p in data_file_hashes(loaded.case, loaded.base_dir)}
+    inputs.add(loaded.path.resolve())
+    if len({p.resolve() for p in paths}) < len(paths):
+        raise CaseError(f"{paths[0]}: given for two outputs; give each its own file")
+    for p in paths:
+        if p.resolve() in inputs:
+            raise CaseError(f"{p}: is an input of {loaded.path}; choose another file")
+        if p.is_dir() or (p.exists() and not p.is_file()):
+            raise CaseError(f"{p}: exists and is not a regular file; choose another name")
+        if p.exists() and not overwrite:
+            raise CaseError(f"{p}: already exists; use --overwrite to replace it or choose "
+                            f"another name")
+        if not p.parent.is_dir():
+            raise CaseError(f"{p}: folder {p.parent} does not exist; make it first or "
+                            f"choose another name")
+
+
+@app.command()
 def schema():
     """Print the JSON Schema of case files (for editor completion)."""
     typer.echo(json.dumps(Case.model_json_schema(by_alias=True), indent=2))
