@@ -625,9 +625,9 @@ def _check_new_files(paths, loaded, overwrite: bool) -> None:
     """Files a command writes: never over one that exists without --overwrite, never over
     a folder, the case file or a data file the case reads, and only into a folder that
     exists."""
-    from .study.readers import data_file_hashes
+    from .study.readers import data_file_paths
 
-    inputs = {Path(p).resolve() for p in data_file_hashes(loaded.case, loaded.base_dir)}
+    inputs = {p.resolve() for p in data_file_paths(loaded.case, loaded.base_dir)}
     inputs.add(loaded.path.resolve())
     if len({p.resolve() for p in paths}) < len(paths):
         raise CaseError(f"{paths[0]}: given for two outputs; give each its own file")

@@ -78,18 +78,22 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
         raise CaseError(f"{file}: roughness.profile_file: {p}: {exc}") from None
 
 
-def data_file_hashes(case: Case, base_dir: Path) -> dict:
-    """{absolute path: SHA-256} of the data files a case reads (profile, DMA, modes and
-    influence lines): recorded in the manifest so that a resume with changed file content
-    is refused."""
+def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
+    """The absolute paths of the data files a case reads (profile, DMA, modes and influence
+    lines)."""
     paths = []
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
     paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file) if f]
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
-    return {str(full): file_sha256(full) for full in
-            (Path(_absolute(p, base_dir)) for p in paths)}
+    return [Path(_absolute(p, base_dir)) for p in paths]
+
+
+def data_file_hashes(case: Case, base_dir: Path) -> dict:
+    """{absolute path: SHA-256} of the data files a case reads: recorded in the manifest so
+    that a resume with changed file content is refused."""
+    return {str(full): file_sha256(full) for full in data_file_paths(case, base_dir)}
 
 
 def file_sha256(path: Path) -> str:
