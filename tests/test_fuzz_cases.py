@@ -32,6 +32,8 @@ PATHS = [
     "pavement.contact_length", "pavement.contact_mass", "pavement.material",
     "bridge.span", "bridge.spans", "bridge.modes", "bridge.flexural_rigidity",
     "bridge.mass_per_length", "bridge.damping_ratio", "bridge.support_stiffness",
+    "bridge.model", "bridge.modes_file", "bridge.frequencies", "bridge.supports",
+    "bridge.length", "bridge.static_influence_file",
     "roughness.class", "roughness.seed", "roughness.realizations", "roughness.n_min",
     "roughness.n_max", "roughness.profile_file", "solver.dt", "solver.newmark_beta",
     "solver.approach_length", "solver.free_vibration", "output.histories",
