@@ -564,8 +564,9 @@ def modes(
     n_modes: Optional[int] = typer.Option(None, "--modes", min=1, max=1000,
                                           help="modes to write (default: the case's "
                                                "bridge.modes, \"auto\" resolved)"),
-    per_span: int = typer.Option(240, "--per-span", min=2, max=100000,
-                                 help="sample intervals between consecutive supports"),
+    per_span: Optional[int] = typer.Option(None, "--per-span", min=2, max=100000,
+                                           help="sample intervals between consecutive "
+                                                "supports (default 240)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace existing output "
                                    "files"),
     set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.spans="
@@ -597,7 +598,7 @@ def modes(
         bridge = bridge_from(case, loaded.base_dir)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise CaseError(f"{file}: bridge: {exc}") from None
-    x = mx.sample_points(bridge, per_span)
+    x = mx.sample_points(bridge, mx.PER_SPAN if per_span is None else per_span)
     ei = case.bridge.given_ei() if case.bridge.model_name() == "modal" else case.bridge.ei()
     writes = [(out, mx.csv_bytes([f"mode{n + 1}" for n in range(bridge.omega.size)], x,
                                  mx.mode_columns(bridge, x)))]

@@ -38,13 +38,13 @@ def span_points(supports) -> tuple[np.ndarray, tuple]:
 
 def influence_spline(x, y, x_point) -> PPoly:
     """A cubic spline through an influence line's samples (x, y), as one column (its values
-    are (len, 1) arrays). Where the output point
-    x_point is a sample, the spline is split there (one not-a-knot spline on each side):
-    a moment influence line has a kink under the point, a deflection line is smooth
-    across it either way."""
+    are (len, 1) arrays). Where the output point x_point is a sample (within 1e-9 of the
+    samples' extent), the spline is split there (one not-a-knot spline on each side): a
+    moment influence line has a kink under the point, a deflection line is smooth across
+    it either way."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float).reshape(-1, 1)
-    k = int(np.searchsorted(x, x_point))
-    if k < 1 or k > x.size - 2 or x[k] != x_point:
+    k = int(np.argmin(np.abs(x - x_point)))
+    if k < 1 or k > x.size - 2 or abs(x[k] - x_point) > 1e-9 * (x[-1] - x[0]):
         return CubicSpline(x, y)
     left, right = CubicSpline(x[:k + 1], y[:k + 1]), CubicSpline(x[k:], y[k:])
     return PPoly(np.concatenate([left.c, right.c], axis=1), x)

@@ -15,7 +15,7 @@ PER_SPAN = 240  # sample intervals between consecutive supports: even (mid-spans
 # samples) and a multiple of the FE beam's default 24 elements per span (so are its nodes)
 
 
-def sample_points(bridge, per_span: int = PER_SPAN) -> np.ndarray:
+def sample_points(bridge, per_span: int) -> np.ndarray:
     """x [m]: ``per_span`` equal intervals between consecutive breakpoints, the deck ends
     and the supports (a model without ``supports`` is taken as supported at its ends)."""
     L = float(bridge.length)
