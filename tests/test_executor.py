@@ -261,3 +261,19 @@ def test_dask_executor_without_dask_installed_says_how_to_get_it(tmp_path, monke
     r = invoke("run", p, "--out", tmp_path / "o", "--executor", "dask", "-q")
     assert r.exit_code == 2 and "pip install 'vpbi[dask]'" in r.stderr
     assert not (tmp_path / "o").exists()  # checked before the results folder is made
+
+
+def test_progress_moves_within_a_batch(tmp_path):
+    # issue 14: one batch of 18 scenarios is solved in parts, the progress callback hears
+    # each part (a fraction of the batch) before the batch is done; the summary equals the
+    # one of a run without a progress callback (a batch's split does not change results)
+    p = write(tmp_path, CASE.format(histories="false"))
+    calls = []
+    run_plan(make_plan(load_case(p)), tmp_path / "o",
+             progress=lambda done, total: calls.append((done, total)))
+    assert calls[-1] == (1, 1)
+    parts = [d for d, _ in calls[:-1]]
+    assert len(parts) >= 2 and all(0 < d < 1 for d in parts) and parts == sorted(parts)
+    run_plan(make_plan(load_case(p)), tmp_path / "quiet")
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "o" / "summary.parquet"),
+                                  pd.read_parquet(tmp_path / "quiet" / "summary.parquet"))

@@ -118,12 +118,14 @@ class _Progress:
     def __init__(self, enabled: bool):
         self.enabled = enabled
 
-    def __call__(self, done: int, total: int):
+    def __call__(self, done: float, total: int):
+        """done: batches finished, with a fraction for the one being solved."""
         if not self.enabled:
             return
         width = 30
         fill = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {done}/{total} batches")
+        sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {int(done)}/{total} "
+                         f"batches")
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()

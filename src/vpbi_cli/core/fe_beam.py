@@ -12,9 +12,12 @@ are interpolated with the element shape functions; their patch averages are inte
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.linalg import eigh
 
 from .contracts import register_bridge
+
+GAUSS3 = np.polynomial.legendre.leggauss(3)  # points and weights on [-1, 1]
 
 
 def _hermite(xi, h):
@@ -25,6 +28,88 @@ def _hermite(xi, h):
                    6 * xi - 6 * xi**2, h * (-2 * xi + 3 * xi**2)]) / h
     d2N = np.array([-6 + 12 * xi, h * (-4 + 6 * xi), 6 - 12 * xi, h * (-2 + 6 * xi)]) / h**2
     return N, dN, d2N
+
+
+@njit(cache=True, inline="always")
+def _element_at(nodes, L, x):
+    """(element, ξ, h) of x clipped to the deck [0, L]: searchsorted(side="right") − 1."""
+    xc = min(max(x, 0.0), L)
+    e = np.searchsorted(nodes, xc, side="right") - 1
+    e = min(max(e, 0), nodes.size - 2)
+    h = nodes[e + 1] - nodes[e]
+    return e, (xc - nodes[e]) / h, h
+
+
+@njit(cache=True, inline="always")
+def _basis(xi, h, deriv, j):
+    """Hermite shape function j at ξ (deriv 0), its first (1) or second (2) x-derivative:
+    the rows of _hermite."""
+    if deriv == 0:
+        if j == 0:
+            return 1 - 3 * xi**2 + 2 * xi**3
+        if j == 1:
+            return h * (xi - 2 * xi**2 + xi**3)
+        if j == 2:
+            return 3 * xi**2 - 2 * xi**3
+        return h * (-xi**2 + xi**3)
+    if deriv == 1:
+        if j == 0:
+            return (-6 * xi + 6 * xi**2) / h
+        if j == 1:
+            return h * (1 - 4 * xi + 3 * xi**2) / h
+        if j == 2:
+            return (6 * xi - 6 * xi**2) / h
+        return h * (-2 * xi + 3 * xi**2) / h
+    if j == 0:
+        return (-6 + 12 * xi) / h**2
+    if j == 1:
+        return h * (-4 + 6 * xi) / h**2
+    if j == 2:
+        return (6 - 12 * xi) / h**2
+    return h * (-2 + 6 * xi) / h**2
+
+
+@njit(cache=True)
+def _eval_fields(nodes, L, vectors, x, deriv, out):
+    """out (P, N): the fields with nodal DOFs ``vectors`` (or their first/second
+    x-derivative) at x (P,), 0 off the deck: ContinuousBeam._eval in compiled code (numpy
+    cost more than the kernel for a truck over three spans)."""
+    for p in range(x.size):
+        for k in range(vectors.shape[1]):
+            out[p, k] = 0.0
+        if x[p] < 0.0 or x[p] > L:
+            continue
+        e, xi, h = _element_at(nodes, L, x[p])
+        for j in range(4):
+            nj = _basis(xi, h, deriv, j)
+            for k in range(vectors.shape[1]):
+                out[p, k] += nj * vectors[2 * e + j, k]
+
+
+@njit(cache=True)
+def _integral_fields(nodes, L, vectors, cum, x, g, w, out):
+    """out (P, N): ∫_0^x of the fields (x clipped to the deck) from the per-node running
+    integrals cum and 3-point Gauss-Legendre on the last element part (exact for cubics)."""
+    nf = vectors.shape[1]
+    row = np.empty(nf)
+    for p in range(x.size):
+        xp = min(max(x[p], 0.0), L)
+        e, _, h = _element_at(nodes, L, xp)
+        a = nodes[e]
+        for k in range(nf):
+            out[p, k] = cum[e, k]
+        for q in range(g.size):
+            # the Gauss points lie in x's element, between its start a and x
+            xi = (0.5 * (a + xp) + 0.5 * (xp - a) * g[q] - a) / h
+            for k in range(nf):
+                row[k] = 0.0
+            for j in range(4):
+                nj = _basis(xi, h, 0, j)
+                for k in range(nf):
+                    row[k] += nj * vectors[2 * e + j, k]
+            f = 0.5 * (xp - a) * w[q]
+            for k in range(nf):
+                out[p, k] += f * row[k]
 
 
 class ContinuousBeam:
@@ -141,14 +226,10 @@ class ContinuousBeam:
         """(P, N) values (deriv 0), slopes (1) or curvatures (2) at x of the fields whose
         nodal DOFs are the columns of ``vectors`` (default: the modes); 0 off the deck."""
         vectors = self.modes if vectors is None else vectors
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        e, xi, h = self._element(x)
-        N = _hermite(xi, h)[deriv]  # (4, P)
-        out = np.zeros((x.size, vectors.shape[1]))
-        for j in range(4):
-            out += N[j][:, None] * vectors[2 * e + j]
-        inside = (x >= 0) & (x <= self.length)
-        return out * inside[:, None]
+        x = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=float)).ravel())
+        out = np.empty((x.size, vectors.shape[1]))
+        _eval_fields(self.nodes, self.length, np.ascontiguousarray(vectors), x, deriv, out)
+        return out
 
     def shape(self, x):
         return self._eval(x, 0)
@@ -161,7 +242,7 @@ class ContinuousBeam:
         the per-node running integrals are cached under ``key``."""
         vectors = self.modes if vectors is None else vectors
         x = np.atleast_1d(np.clip(np.asarray(x, dtype=float), 0.0, self.length))
-        g, w = np.polynomial.legendre.leggauss(3)
+        g, w = GAUSS3
         cache = self.__dict__.setdefault("_cum", {})
         if key not in cache:
             cum = np.zeros((self.nodes.size, vectors.shape[1]))
@@ -171,12 +252,9 @@ class ContinuousBeam:
                 cum[e + 1] = cum[e] + 0.5 * (b - a) * (
                     w[:, None] * self._eval(xs, 0, vectors)).sum(0)
             cache[key] = cum
-        e, _, _ = self._element(x)
-        a = self.nodes[e]
-        out = cache[key][e].copy()
-        for q in range(3):
-            xs = 0.5 * (a + x) + 0.5 * (x - a) * g[q]
-            out += (0.5 * (x - a) * w[q])[:, None] * self._eval(xs, 0, vectors)
+        out = np.empty((x.size, vectors.shape[1]))
+        _integral_fields(self.nodes, self.length, np.ascontiguousarray(vectors), cache[key],
+                         np.ascontiguousarray(x.ravel()), g, w, out)
         return out
 
     def _static_vectors(self, x_obs):

@@ -9,6 +9,7 @@ vehicle starts in (quasi-)static equilibrium on the approach; the bridge at rest
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from dataclasses import dataclass, field
@@ -101,9 +102,18 @@ class Scenario:
     def x_range(self) -> tuple[float, float]:
         """Span of x that any patch touches during the run (for generating profiles)."""
         t_end = self.n_steps * self.dt
-        ends = self.contact_positions(np.array([0.0, t_end]))
-        half = np.array([0.5 * c.length for c in self.vehicle.contacts])
-        return float((ends - half).min()), float((ends + half).max())
+        lo, hi = math.inf, -math.inf
+        for c, x0, v in zip(self.vehicle.contacts, self.x0s.tolist(), self.speeds.tolist()):
+            for x in (x0, x0 + t_end * v):
+                lo, hi = min(lo, x - 0.5 * c.length), max(hi, x + 0.5 * c.length)
+        return lo, hi
+
+    def on_road(self, profile) -> Scenario:
+        """This scenario on another road: a copy whose kinematics, computed once, carry
+        over (they do not depend on the road)."""
+        out = copy.copy(self)
+        object.__setattr__(out, "profile", profile)
+        return out
 
     def points(self):
         """(x [m] (n,), labels): the output points and their column labels."""
@@ -342,8 +352,17 @@ def solve(scenarios, metrics=None):
     NL = max(max(len(sc.vehicle.outputs) for sc in scenarios), 1)
     NC = max(max(sc.vehicle.n_contacts for sc in scenarios), 1)
     n_ch = 4 * NO + NL + 2 * NC
-    layout = [channel_layout(sc, NO, NL, NC) for sc in scenarios]
-    needs = [history_needs(sc, names, metrics) for sc, (names, _) in zip(scenarios, layout)]
+    # the channels and the histories the metrics need depend on the vehicle, the output
+    # points and the metrics asked for: once per distinct combination
+    memo = {}
+    for sc in scenarios:
+        key = (id(sc.vehicle), sc.points()[1], sc.metrics)
+        if key not in memo:
+            names, idx = channel_layout(sc, NO, NL, NC)
+            memo[key] = (names, idx), history_needs(sc, names, metrics)
+    chosen = [memo[(id(sc.vehicle), sc.points()[1], sc.metrics)] for sc in scenarios]
+    layout = [c[0] for c in chosen]
+    needs = [c[1] for c in chosen]
     record = [sc.record_history or bool(n) for sc, n in zip(scenarios, needs)]
     decim = [1 if n else sc.decimate for sc, n in zip(scenarios, needs)]
     kept = set()

@@ -59,16 +59,17 @@ class BatchTask:
     data_files: tuple = ()  # (path, SHA-256) the case reads: checked before solving
 
 
-def run_batch(task: BatchTask) -> dict:
+def run_batch(task: BatchTask, on_solved=None) -> dict:
     """Solve one batch and write parts/histories then parts/summary (the summary part marks
-    the batch complete). Returns {batch, rows, failed} only: no results go back."""
+    the batch complete). Returns {batch, rows, failed} only: no results go back.
+    ``on_solved(fraction)``: called as parts of the batch are solved (a progress bar)."""
     if task.single_thread:
         import numba
 
         numba.set_num_threads(1)  # processes share the cores; no threads inside each
     _check_data_files(task)
     items = items_range(task.grid, task.numbering, task.start, task.stop)
-    rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file)
+    rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file, on_solved)
     store = ResultStore(Path(task.out_dir))
     if hist is not None:
         store.write_part("histories", task.batch, stamped(with_units(
@@ -98,7 +99,9 @@ def _run_batch_in_process(task: BatchTask) -> dict:
 
 # ------------------------------------------------------------------------- executors
 
-def _local(tasks, workers, record):
+def _local(tasks, workers, record, partial=None):
+    """The batches in this process, or in ``workers`` spawned ones; ``partial(fraction)``
+    hears how far the batch solved in this process has got."""
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -110,7 +113,7 @@ def _local(tasks, workers, record):
                 record(fut.result())
     else:
         for t in tasks:
-            record(run_batch(t))
+            record(run_batch(t, partial))
 
 
 @contextlib.contextmanager
@@ -273,6 +276,12 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if progress:
             progress(len(done), n_batches)
 
+    def partial(fraction):
+        # the batch being solved in this process, part way: a bar that moves within a batch
+        # (progress gets a count of batches that is not whole)
+        if progress:
+            progress(len(done) + min(fraction, 0.999), n_batches)
+
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in done]
     skipped = n_batches - len(todo)
@@ -281,7 +290,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if client is not None:
             _dask(client, tasks, record)
         else:
-            _local(tasks, min(workers, len(tasks)), record)
+            _local(tasks, min(workers, len(tasks)), record, partial)
         # every part read back against the plan; a missing or wrong one is solved again
         todo = [b for b in range(n_batches)
                 if not store.batch_complete(b, *bounds(b), histories, stamp)]

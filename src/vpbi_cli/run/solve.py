@@ -3,6 +3,7 @@ row with its reason, never an exception that stops the others) and the history f
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -38,12 +39,19 @@ def _history_frame(case_id: int, sc, res) -> pd.DataFrame:
     return pd.DataFrame(frame)
 
 
-def solve_items(items, base_raw: dict, base_dir: str, file: str):
+def solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
     """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df).
     A scenario that cannot be built or solved is a failed row with its reason; numpy's
-    overflow warnings are silenced because such rows are marked failed instead."""
+    overflow warnings are silenced because such rows are marked failed instead.
+    ``on_solved(fraction)``: the batch is then solved in PROGRESS_PARTS parts (results do
+    not depend on how a batch is split: scenarios are solved independently), and told the
+    fraction done after each."""
     with np.errstate(all="ignore"):
-        return _solve_items(items, base_raw, base_dir, file)
+        return _solve_items(items, base_raw, base_dir, file, on_solved)
+
+
+PROGRESS_PARTS = 8  # parts of a batch solved between progress reports
+PROGRESS_MIN_PART = 8  # scenarios: no smaller parts (each kernel call has a fixed cost)
 
 
 def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: dict):
@@ -56,7 +64,7 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     return pc, sc, kp, cp
 
 
-def _solve_items(items, base_raw: dict, base_dir: str, file: str):
+def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
     cache: dict = {}
     points: dict = {}
     scen, meta, rows = [], [], []
@@ -87,13 +95,13 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str):
         rows.append(row)
     hist = []
     sc_of = {row["case_id"]: sc for row, sc in zip(meta, scen)}
-    for row, res in zip(meta, _solve_each_on_error(scen)):
+    for row, res in zip(meta, _solve_in_parts(scen, on_solved)):
         if isinstance(res, BaseException):
             _fail(row, res)
             continue
         row["status"] = "ok" if res.ok else f"failed: {res.message}"
         row.update(res.peaks)
-        bad = [k for k, v in res.peaks.items() if np.isinf(v)] if res.ok else []
+        bad = [k for k, v in res.peaks.items() if math.isinf(v)] if res.ok else []
         if bad or (res.ok and not _history_finite(res)):
             _fail(row, ArithmeticError(f"non-finite response ({', '.join(bad) or 'history'}); "
                                        f"the model is degenerate (check stiffness and "
@@ -103,6 +111,19 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str):
             hist.append(_history_frame(row["case_id"], sc_of[row["case_id"]], res))
     rows.sort(key=lambda r: r["case_id"])
     return rows, (pd.concat(hist, ignore_index=True) if hist else None)
+
+
+def _solve_in_parts(scen: list, on_solved) -> list:
+    """_solve_each_on_error over the batch, in parts with a report after each when
+    on_solved is given."""
+    if on_solved is None or len(scen) < 2 * PROGRESS_MIN_PART:
+        return _solve_each_on_error(scen)
+    size = max(PROGRESS_MIN_PART, math.ceil(len(scen) / PROGRESS_PARTS))
+    out = []
+    for a in range(0, len(scen), size):
+        out += _solve_each_on_error(scen[a:a + size])
+        on_solved(len(out) / len(scen))
+    return out
 
 
 def _solve_each_on_error(scen: list) -> list:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import copy
 import functools
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -228,7 +227,7 @@ def with_road(case: Case, sc: Scenario, realization: int, base_dir: Path,
         key = ("file", str(p))
         if key not in cache:
             cache[key] = load_profile_file(p)
-        return replace(sc, profile=cache[key])
+        return sc.on_road(cache[key])
     if rough.class_ == "smooth":
         return sc
     lo, hi = sc.x_range()
@@ -237,8 +236,8 @@ def with_road(case: Case, sc: Scenario, realization: int, base_dir: Path,
     # depend on batch composition; scenarios with the same rounded window share one Profile
     lo = math.floor((lo - 1.0) / ROAD_BLOCK) * ROAD_BLOCK
     hi = math.ceil((hi + 1.0) / ROAD_BLOCK) * ROAD_BLOCK
-    return replace(sc, profile=_road(rough.class_, rough.seed, realization, rough.n_min,
-                                     rough.n_max, lo, hi))
+    return sc.on_road(_road(rough.class_, rough.seed, realization, rough.n_min, rough.n_max,
+                            lo, hi))
 
 
 @functools.lru_cache(maxsize=32)

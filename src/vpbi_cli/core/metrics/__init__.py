@@ -136,8 +136,13 @@ def compute_metrics(sc, res, metrics=None, shared=None) -> None:
     scenario, or a quantity that does not apply). ``shared``: a dict kept over one batch."""
     ctx = Context(sc, res, shared=shared)
     ms = _selected(metrics, sc)
-    res.peaks = {name: math.nan for m in ms for c in m.columns
-                 for name in column_names(c, ctx)}
+    # the column names depend on the metrics, the vehicles and the output points only: a
+    # batch's scenarios mostly share them
+    key = ("columns", tuple(m.name for m in ms), tuple(s for _, s, _ in ctx.vehicles),
+           tuple(lab for lab, _ in ctx.points))
+    if key not in ctx.shared:
+        ctx.shared[key] = [name for m in ms for c in m.columns for name in column_names(c, ctx)]
+    res.peaks = dict.fromkeys(ctx.shared[key], math.nan)
     if not res.ok:
         return
     ctx.values = res.peaks
