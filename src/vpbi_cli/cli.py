@@ -114,30 +114,25 @@ def _plan_progress(quiet: bool):
     return report
 
 
-class _Progress:
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-
-    def __call__(self, done: float, total: int):
-        """done: batches finished, with a fraction for the one being solved."""
-        if not self.enabled:
-            return
-        width = 30
-        fill = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {int(done)}/{total} "
-                         f"batches")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def _progress_bar(done: float, total: int):
+    """The run's progress on stderr; done: batches finished, with a fraction for the one
+    being solved."""
+    width = 30
+    fill = int(width * done / max(total, 1))
+    sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {int(done)}/{total} batches")
+    if done >= total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
 
 
 def kernels_compiled() -> bool:
-    """Whether numba's on-disk cache holds the Newmark kernel (else the first solve compiles
-    it: the user is told, so the run does not sit silent)."""
+    """Whether numba's on-disk cache holds the Newmark kernels, general and lane (else the
+    first solve compiles them: the user is told, so the run does not sit silent)."""
     try:
-        from .core import newmark
+        from .core import lanes, newmark
 
-        return os.path.exists(newmark.newmark_kernel._cache._cache_file._index_path)
+        return all(os.path.exists(k._cache._cache_file._index_path)
+                   for k in (newmark.newmark_kernel, lanes.lane_kernel))
     except (AttributeError, OSError):  # a numba without this layout: say nothing
         return True
 
@@ -193,7 +188,7 @@ def run(
                    err=True)
     try:
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
-                           _Progress(show), executor, scheduler, force)
+                           _progress_bar if show else None, executor, scheduler, force)
     except KeyboardInterrupt:
         _interrupted(case_file, out, out_dir, set_)
     _warn(_result_warnings(outcome.out_dir), quiet)

@@ -279,8 +279,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     def partial(fraction):
         # the batch being solved in this process, part way: a bar that moves within a batch
         # (progress gets a count of batches that is not whole)
-        if progress:
-            progress(len(done) + min(fraction, 0.999), n_batches)
+        progress(len(done) + min(fraction, 0.999), n_batches)
 
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in done]
@@ -290,7 +289,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if client is not None:
             _dask(client, tasks, record)
         else:
-            _local(tasks, min(workers, len(tasks)), record, partial)
+            _local(tasks, min(workers, len(tasks)), record, partial if progress else None)
         # every part read back against the plan; a missing or wrong one is solved again
         todo = [b for b in range(n_batches)
                 if not store.batch_complete(b, *bounds(b), histories, stamp)]
