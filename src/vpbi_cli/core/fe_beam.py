@@ -3,7 +3,9 @@
 Implements core/contracts.ModalModel and AutoModes (shapes tabulated per step: ``closed_form
 = False``). DOFs per node:
 deflection w (downward +) and rotation θ = dw/dx. Supports: pinned (w = 0) at every span end,
-or elastic vertical springs [N/m] at the intermediate supports. Modes come from
+or elastic vertical springs [N/m] at the intermediate supports. Damage zones multiply EI
+over [x_start, x_end] by a factor; their ends are nodes of the mesh, so every element has one
+EI and the model is exact for the stepped beam (docs/theory.md "Damaged beams"). Modes come from
 scipy.linalg.eigh(K, M), mass-normalised (φᵀ M φ = 1, so every generalised mass M_n = 1), and
 are interpolated with the element shape functions; their patch averages are integrated exactly
 (Gauss-Legendre, exact for the cubic shape functions).
@@ -112,16 +114,93 @@ def _integral_fields(nodes, L, vectors, cum, x, g, w, out):
                 out[p, k] += f * row[k]
 
 
+# zone ends closer than this fraction of the deck to a support or to each other are one node
+# (they differ by rounding only: 12.500000000001 and 12.5)
+SNAP = 1e-9
+
+
+def _break_points(lo: float, hi: float, cuts, tol: float) -> list:
+    """The cuts strictly inside (lo, hi), sorted, those within tol of an end or of each other
+    merged into one."""
+    out = []
+    for c in sorted(cuts):
+        if lo + tol < c < hi - tol and (not out or c - out[-1] > tol):
+            out.append(c)
+    return out
+
+
+def fe_nodes(spans, elements_per_span: int, cuts=()) -> np.ndarray:
+    """Node positions [m] from x = 0: each span in ``elements_per_span`` equal elements; a span
+    holding cuts (damage-zone ends) [m] is split at them first and each piece gets
+    max(1, round(elements_per_span × piece / span)) equal elements, so every cut is a node."""
+    support_x = np.concatenate([[0.0], np.cumsum(spans)])
+    tol = SNAP * float(support_x[-1])
+    nodes = [0.0]
+    for i, L in enumerate(spans):
+        s0 = support_x[i]
+        inner = _break_points(s0, s0 + L, cuts, tol)
+        if not inner:
+            nodes += list(s0 + np.linspace(0, L, elements_per_span + 1)[1:])
+            continue
+        ends = [s0] + inner + [s0 + L]
+        for a, b in zip(ends[:-1], ends[1:]):
+            n = max(1, round(elements_per_span * (b - a) / L))
+            nodes += list(a + np.linspace(0, b - a, n + 1)[1:])
+    return np.array(nodes)
+
+
+def element_factors(nodes: np.ndarray, damage) -> np.ndarray:
+    """(n_elements,) the stiffness factor of each element: k of the zone (x_start, x_end, k)
+    that holds its mid-point, 1 outside every zone."""
+    mid = 0.5 * (nodes[:-1] + nodes[1:])
+    factor = np.ones(mid.size)
+    for x0, x1, k in damage:
+        factor[(mid > x0) & (mid < x1)] *= k
+    return factor
+
+
+def check_damage(damage, length: float) -> tuple:
+    """The zones as ((x_start, x_end, k), ...) [m, m, -], ValueError unless each lies on the
+    deck [0, length] with x_start < x_end and 0 < k <= 1, and no two overlap."""
+    zones = tuple((float(a), float(b), float(k)) for a, b, k in damage)
+    for i, (a, b, k) in enumerate(zones):
+        if not (0 <= a < b <= length * (1 + SNAP)):
+            raise ValueError(f"damage zone {i}: need 0 <= x_start < x_end <= {length:g} m "
+                             f"(got {a:g} to {b:g} m)")
+        if not 0 < k <= 1:
+            raise ValueError(f"damage zone {i}: stiffness factor must lie in (0, 1] "
+                             f"(got {k:g})")
+    ordered = sorted(zones)
+    for (a0, b0, _), (a1, b1, _) in zip(ordered, ordered[1:]):
+        if a1 < b0 - SNAP * length:
+            raise ValueError(f"damage zones {a0:g}-{b0:g} m and {a1:g}-{b1:g} m overlap")
+    return zones
+
+
+def _lowest_modes_inverted(K, M, n: int):
+    """The n lowest ω² [rad²/s²] and mass-normalised shapes of K φ = ω² M φ, from the
+    inverted pencil M φ = μ K φ (its n largest μ = 1/ω²). eigh's error is a fraction of the
+    pencil's largest eigenvalue: here the wanted 1/ω₁², not the ω² of the shortest element,
+    which the zone ends of a damaged beam make short (at a tenth of the others, f₁ is 5e-7
+    off instead of 5e-2 with 400 elements per span). The healthy beam keeps the direct pencil."""
+    N = K.shape[0]
+    mu, v = eigh(M, K, subset_by_index=[N - n, N - 1])
+    mu, v = mu[::-1], v[:, ::-1]
+    return 1.0 / mu, v / np.sqrt(mu)  # eigh gives vᵀ K v = 1, so vᵀ M v = μ
+
+
 class ContinuousBeam:
-    """Continuous beam over ``spans`` [m] with uniform EI [N m²] and m̄ [kg/m].
+    """Continuous beam over ``spans`` [m] with EI [N m²] and m̄ [kg/m].
 
     support_stiffness: None (all supports pinned) or a list of vertical spring stiffnesses
     [N/m] for the intermediate supports (None entries stay pinned). The two end supports are
-    always pinned.
+    always pinned. damage: ((x_start, x_end, stiffness_factor), ...) [m from x = 0, m, -]:
+    EI × factor over each zone (mass unchanged); zones on the deck, not overlapping.
     """
 
     def __init__(self, spans, flexural_rigidity, mass_per_length, n_modes=10,
-                 damping_ratio=0.02, elements_per_span=24, support_stiffness=None):
+                 damping_ratio=0.02, elements_per_span=24, support_stiffness=None,
+                 damage=()):
         spans = [float(s) for s in spans]
         if not spans or min(spans) <= 0:
             raise ValueError("spans must be positive")
@@ -132,10 +211,10 @@ class ContinuousBeam:
         self.m = float(mass_per_length)
         self.damping_ratio = float(damping_ratio)
         self.support_x = np.concatenate([[0.0], np.cumsum(spans)])
-        nodes = [0.0]
-        for i, L in enumerate(spans):
-            nodes += list(self.support_x[i] + np.linspace(0, L, elements_per_span + 1)[1:])
-        self.nodes = np.array(nodes)
+        self.damage = check_damage(damage, float(self.support_x[-1]))
+        cuts = [x for a, b, _ in self.damage for x in (a, b)]
+        self.nodes = fe_nodes(spans, elements_per_span, cuts)
+        self.element_ei = self.EI * element_factors(self.nodes, self.damage)
         K, M = self._assemble()
         fixed = []
         springs = list(support_stiffness or [None] * (len(spans) - 1))
@@ -156,7 +235,8 @@ class ContinuousBeam:
         n_modes = int(n_modes)
         if not 1 <= n_modes <= len(self.free):
             raise ValueError(f"n_modes must be between 1 and {len(self.free)}")
-        w2, vec = eigh(Kf, Mf, subset_by_index=[0, n_modes - 1])
+        w2, vec = (_lowest_modes_inverted(Kf, Mf, n_modes) if self.damage
+                   else eigh(Kf, Mf, subset_by_index=[0, n_modes - 1]))
         self.n_modes = n_modes
         self._omega = np.sqrt(np.maximum(w2, 0.0))
         full = np.zeros((K.shape[0], n_modes))
@@ -176,10 +256,10 @@ class ContinuousBeam:
         M = np.zeros((2 * n, 2 * n))
         for e in range(n - 1):
             h = self.nodes[e + 1] - self.nodes[e]
-            ke = self.EI / h**3 * np.array([[12, 6 * h, -12, 6 * h],
-                                            [6 * h, 4 * h * h, -6 * h, 2 * h * h],
-                                            [-12, -6 * h, 12, -6 * h],
-                                            [6 * h, 2 * h * h, -6 * h, 4 * h * h]])
+            ke = self.element_ei[e] / h**3 * np.array([[12, 6 * h, -12, 6 * h],
+                                                       [6 * h, 4 * h * h, -6 * h, 2 * h * h],
+                                                       [-12, -6 * h, 12, -6 * h],
+                                                       [6 * h, 2 * h * h, -6 * h, 4 * h * h]])
             me = self.m * h / 420 * np.array([[156, 22 * h, 54, -13 * h],
                                               [22 * h, 4 * h * h, 13 * h, -3 * h * h],
                                               [54, 13 * h, 156, -22 * h],
@@ -234,8 +314,15 @@ class ContinuousBeam:
     def shape(self, x):
         return self._eval(x, 0)
 
+    def flexural_rigidity_at(self, x) -> np.ndarray:
+        """EI [N m²] at x (that of the element holding x; at a node, the element to its
+        right, the last element at the far end)."""
+        return self.element_ei[self._element(x)[0]]
+
     def moment_shape(self, x):
-        return -self.EI * self._eval(x, 2)  # M = -EI w'' (sagging +, w downward)
+        # M = -EI w'' (sagging +, w downward), EI of the element the curvature is taken in
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        return -self.flexural_rigidity_at(x)[:, None] * self._eval(x, 2)
 
     def _integral(self, x, vectors=None, key="modes"):
         """∫_0^x of the fields (P, N), exact (Gauss-Legendre, 3 points per element part);
@@ -273,11 +360,12 @@ class ContinuousBeam:
             rhs = np.zeros((n, 2 * P))
             e, xi, h = self._element(x_obs)
             N, _, d2N = _hermite(xi, h)
+            ei = self.element_ei[e]
             for p in range(P):
                 if 0 <= x_obs[p] <= self.length:
                     for j in range(4):
                         rhs[2 * e[p] + j, p] += N[j][p]
-                        rhs[2 * e[p] + j, P + p] -= self.EI * d2N[j][p]
+                        rhs[2 * e[p] + j, P + p] -= ei[p] * d2N[j][p]
             U = np.zeros((n, 2 * P))
             U[self.free] = cho_solve(self._kf_factor, rhs[self.free])
             cache[key] = U
@@ -433,9 +521,15 @@ class ContinuousBeam:
     closed_form = False
 
 
+def fe_beam(b, spans) -> ContinuousBeam:
+    """The FE beam of [bridge] over ``spans`` [m]: ei() [N m²], mass_per_length [kg/m],
+    modes, damping_ratio, elements_per_span, support_stiffness [N/m] of the intermediate
+    supports, damage_zones() ((x_start, x_end, factor), ...)."""
+    return ContinuousBeam(spans, b.ei(), b.mass_per_length, b.modes, b.damping_ratio,
+                          b.elements_per_span, b.support_stiffness, b.damage_zones())
+
+
 @register_bridge("continuous")
 def continuous(b) -> ContinuousBeam:
-    """From [bridge]: spans [m], ei() [N m²], mass_per_length [kg/m], modes, damping_ratio,
-    elements_per_span, support_stiffness [N/m] of the intermediate supports."""
-    return ContinuousBeam(b.spans, b.ei(), b.mass_per_length, b.modes, b.damping_ratio,
-                          b.elements_per_span, b.support_stiffness)
+    """From [bridge]: the FE beam over spans (fe_beam)."""
+    return fe_beam(b, b.spans)

@@ -247,6 +247,12 @@ class SimplySupportedBeam:
 
 
 @register_bridge("simply_supported")
-def simply_supported(b) -> SimplySupportedBeam:
-    """From [bridge]: span [m], ei() [N m²], mass_per_length [kg/m], modes, damping_ratio."""
+def simply_supported(b):
+    """From [bridge]: span [m], ei() [N m²], mass_per_length [kg/m], modes, damping_ratio;
+    a span with damage zones is a one-span FE beam (core/fe_beam.py), the closed form has
+    uniform EI."""
+    if b.damage_zones():
+        from .fe_beam import fe_beam
+
+        return fe_beam(b, [b.span])
     return SimplySupportedBeam(b.span, b.ei(), b.mass_per_length, b.modes, b.damping_ratio)
