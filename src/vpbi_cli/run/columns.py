@@ -74,7 +74,7 @@ HISTORY = (
 )
 
 _PARTS = {"traffic": "vehicle", "layers": "layer", "axles": "axle", "bodies": "body",
-          "hinges": "hinge"}
+          "hinges": "hinge", "damage": "damage zone"}
 
 
 def axis_column(name: str) -> Column:

@@ -286,10 +286,11 @@ def output_points(case: Case, bridge):
 
 
 def bridge_cached(case: Case, cache: dict, base_dir: Path):
-    """FE models cost an eigen-solve and a modes file a read and its splines: reuse them
-    between scenarios of a batch (the closed-form beam is cheaper to build than to keep)."""
+    """FE models (a damaged simple span is one) cost an eigen-solve and a modes file a read
+    and its splines: reuse them between scenarios of a batch (the closed-form beam is
+    cheaper to build than to keep)."""
     b = case.bridge
-    if b.model_name() == "simply_supported":
+    if b.model_name() == "simply_supported" and not b.damage_zones():
         return bridge_from(case, base_dir)
     key = ("bridge", str(base_dir), b.model_dump_json())
     if key not in cache:

@@ -29,6 +29,10 @@ SHORTHANDS = {
     "Cp": ("pavement.damping",),
 }
 
+# list-of-tables keys swept as whole lists ("bridge.damage" = [[], [{...}]]): each value
+# replaces the list; their entries' keys are swept by index as well ("bridge.damage[0]...")
+TABLE_LIST_AXES = ("bridge.damage",)
+
 # summary column names for the shorthand axes (contact_patch gives two columns)
 AXIS_COLUMNS = {
     "contact_patch": ("contact_length", "contact_width"),
@@ -127,7 +131,8 @@ def _field(model, name):
 
 def _path_kind(path: str, case: Case | None = None):
     """'number', 'choice' (a Literal such as pavement.model), 'list' (a list of numbers such
-    as bridge.spans) or None if the path is not sweepable.
+    as bridge.spans), 'tables' (a whole list of tables: TABLE_LIST_AXES) or None if the path
+    is not sweepable.
 
     Paths are dotted keys; a list of tables is indexed 0-based (``traffic[1].speed_kmh``,
     ``vehicle.axles[2].mass``) or with ``[*]`` for every entry (``traffic[*].speed_kmh``).
@@ -155,6 +160,8 @@ def _path_kind(path: str, case: Case | None = None):
         last = i == len(parts) - 1
         if not last:
             model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+    if path in TABLE_LIST_AXES:
+        return "tables"
     if typing.get_origin(ann) is typing.Literal:
         return "choice"
     if typing.get_origin(ann) is list and _unwrap_optional(typing.get_args(ann)[0]) in (
@@ -226,6 +233,10 @@ def _path_problem(path: str, case: Case) -> str | None:
             if name == "traffic" and idx != "*" and (val is None or int(idx) >= len(val)):
                 have = len(val) if val else 0
                 return f"the case has {have} [[traffic]] entries (0-based index {idx})"
+            if name == "damage" and idx != "*" and (val is None or int(idx) >= len(val)):
+                return (f"the case has {len(val) if val else 0} bridge.damage zones (0-based "
+                        f"index {idx}): give the zone in [bridge] (damage = [{{x_start, "
+                        f"x_end, stiffness_factor}}]) and sweep its key")
             nxt.extend(val if idx == "*" else [None])
         nodes = [n for n in nxt if n is not None]
         if not nodes:
@@ -234,10 +245,18 @@ def _path_problem(path: str, case: Case) -> str | None:
 
 
 def column_value(v):
-    """A grid value as stored in the summary: lists (bridge.spans) as text '[30, 30]'."""
+    """A grid value as stored in the summary: lists as text, '[30, 30]' (bridge.spans),
+    '[{x_start = 10, x_end = 12, stiffness_factor = 0.5}]' (bridge.damage)."""
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(f"{x:g}" for x in v) + "]"
+        return "[" + ", ".join(_item_text(x) for x in v) + "]"
     return v
+
+
+def _item_text(x) -> str:
+    """One entry of a list value as text: a number by %g, a table as {key = value, ...}."""
+    if isinstance(x, dict):
+        return "{" + ", ".join(f"{k} = {_item_text(val)}" for k, val in x.items()) + "}"
+    return f"{x:g}" if is_finite_number(x) else repr(x)
 
 
 def _expand_values(name: str, spec, file: str) -> list:
@@ -320,6 +339,9 @@ def build_grid(case: Case, file: str) -> Grid:
                                     f"positive numbers (got {v!r})")
             axes.append(Axis(name, paths, [([float(x) for x in v],) for v in spec], (name,)))
             continue
+        if kind == "tables":
+            axes.append(_tables_axis(name, spec, file))
+            continue
         if kind == "choice":
             if not isinstance(spec, list) or not spec or not all(isinstance(x, str)
                                                                  for x in spec):
@@ -346,6 +368,7 @@ def build_grid(case: Case, file: str) -> Grid:
             tuples.append(tuple(float(x) if isinstance(x, float) else x for x in v))
         cols = AXIS_COLUMNS.get(name, (name,))
         axes.append(Axis(name, paths, tuples, cols))
+    _check_inside_tables(axes, file)
     if combine == "zip" and axes:
         lengths = {a.name: len(a.values) for a in axes}
         if len(set(lengths.values())) > 1:
@@ -360,6 +383,31 @@ def build_grid(case: Case, file: str) -> Grid:
             seen[p] = a.name
     _check_speed(case, seen, file)
     return Grid(tuple(axes), combine)
+
+
+def _tables_axis(name: str, spec, file: str) -> Axis:
+    """The axis of a whole list of tables (TABLE_LIST_AXES): each value a list of tables,
+    [] allowed (bridge.damage = []: a healthy deck); the tables' keys are checked per grid
+    point by the schema."""
+    where = f"{file}: sweep.{name}"
+    if not isinstance(spec, list) or not spec:
+        raise CaseError(f"{where}: expected a list of lists of tables, e.g. [[], [{{x_start = "
+                        f"10, x_end = 12, stiffness_factor = 0.5}}]] (got {spec!r})")
+    for i, v in enumerate(spec):
+        if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+            raise CaseError(f"{where}[{i}]: expected a list of tables ({{key = value, ...}}; "
+                            f"[] for none) (got {v!r})")
+    return Axis(name, (name,), [(v,) for v in spec], (name,))
+
+
+def _check_inside_tables(axes, file: str) -> None:
+    """An axis on a key inside a list that another axis replaces as a whole is refused
+    (which of the two wins would depend on the axis order)."""
+    for whole in (a for a in axes if a.name in TABLE_LIST_AXES):
+        inner = [a.name for a in axes if a.name.startswith(whole.name + "[")]
+        if inner:
+            raise CaseError(f"{file}: sweep.{inner[0]}: sets a key inside the list that "
+                            f"sweep.{whole.name} replaces as a whole; sweep one or the other")
 
 
 def _check_speed(case: Case, swept: dict, file: str):

@@ -19,6 +19,7 @@ import os
 import re
 import stat
 import sys
+import typing
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
@@ -376,6 +377,60 @@ class PavementCfg(_Model):
         return self.density * self.thickness * self.area()
 
 
+MIN_STIFFNESS_FACTOR = 1e-3  # below it a zone is a hinge, which no beam element models
+DAMAGEABLE = ("simply_supported", "continuous")  # the bridge models with FE beams
+
+
+class DamageCfg(_Model):
+    """A damage zone of a beam bridge: EI × stiffness_factor over [x_start, x_end]."""
+
+    x_start: float = Field(ge=0, le=1e5, description="m from the x = 0 support")
+    x_end: float = Field(gt=0, le=1e5, description="m from the x = 0 support, beyond "
+                                                   "x_start")
+    stiffness_factor: float = Field(
+        description="-, EI inside the zone over the healthy EI, in [0.001, 1] (1: healthy)")
+
+    @field_validator("stiffness_factor")
+    @classmethod
+    def _factor(cls, v):
+        if not MIN_STIFFNESS_FACTOR <= v <= 1:
+            raise ValueError(f"must lie in [{MIN_STIFFNESS_FACTOR:g}, 1]: the zone's EI over "
+                             f"the healthy EI (1 = healthy; a lower factor is a hinge, "
+                             f"which the beam elements do not model)")
+        return v
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.x_start >= self.x_end:
+            raise ValueError(f"x_start ({self.x_start:g} m) must be below x_end "
+                             f"({self.x_end:g} m)")
+        return self
+
+
+def _short_element(zones, spans, elements_per_span: int) -> str | None:
+    """Why a zone end would make an FE element shorter than a tenth of the span's others
+    (which spoils the eigen-solve), else None: each end must lie on a support or another
+    zone end (within 1e-9 of the deck), or at least span / elements_per_span / 10 from them."""
+    supports = [0.0]
+    for L in spans:
+        supports.append(supports[-1] + L)
+    snap = 1e-9 * supports[-1]
+    ends = [(f"damage[{i}].{key} = {getattr(z, key):g} m", getattr(z, key))
+            for i, z in enumerate(zones) for key in ("x_start", "x_end")]
+    anchors = [(f"the support at {x:g} m", x) for x in supports] + ends
+    for name, x in ends:
+        i = next(k for k in range(len(spans)) if x <= supports[k + 1] + snap)
+        gap = spans[i] / elements_per_span / 10
+        for other, y in anchors:
+            if other != name and snap < abs(x - y) < gap:
+                return (f"{name} is {abs(x - y):.3g} m from {other}; "
+                        f"allowed: on it, or at least {gap:.3g} m away (a tenth of an "
+                        f"element: span {spans[i]:g} m / elements_per_span "
+                        f"{elements_per_span} / 10; a shorter element spoils the "
+                        f"eigen-solve)")
+    return None
+
+
 class BridgeCfg(_Model):
     model: Optional[str] = Field(
         default=None, description="a registered bridge model (core/contracts.BRIDGE_MODELS): "
@@ -399,7 +454,8 @@ class BridgeCfg(_Model):
         default=None, max_length=MAX_SPANS,
         description="N/m; elastic intermediate supports (one per support)")
     elements_per_span: int = Field(default=24, ge=4, le=400,
-                                   description="FE elements per span (continuous beams)")
+                                   description="FE elements per span (continuous beams and "
+                                               "damaged simple spans)")
     flexural_rigidity: Optional[float] = Field(default=None, gt=0, le=1e16,
                                                description="EI, N m^2 (default 4.87e10)")
     elastic_modulus: Optional[float] = Field(default=None, gt=0, description="E, Pa")
@@ -438,6 +494,13 @@ class BridgeCfg(_Model):
                                   "[m/N] and/or {point}_moment [N m/N] at default output "
                                   "points under a unit load at x; replaces the modal "
                                   "static reference there; relative to the case")
+
+    damage: Optional[list[DamageCfg]] = Field(
+        default=None, max_length=MAX_PARTS,
+        description="damage zones of a beam (simply_supported or continuous): "
+                    "[{x_start, x_end, stiffness_factor}] [m, m, -], EI x factor inside "
+                    "each; zones may touch, not overlap; a damaged simple span is solved "
+                    "as a one-span FE beam")
 
     @field_validator("modes", mode="before")
     @classmethod
@@ -520,6 +583,37 @@ class BridgeCfg(_Model):
         if has_e != has_i:
             raise ValueError("elastic_modulus and second_moment must be given together")
         return self
+
+    @model_validator(mode="after")
+    def _damage_on_the_deck(self):
+        """Damage zones need a beam, lie on its deck and do not overlap."""
+        if not self.damage:
+            return self
+        if self.model_name() not in DAMAGEABLE:
+            raise ValueError(f"damage: only for the beam models ({', '.join(DAMAGEABLE)}), "
+                             f"not for model = {self.model_name()!r}; remove damage")
+        length = sum(self.spans) if self.spans is not None else self.span
+        for i, z in enumerate(self.damage):
+            if z.x_end > length * (1 + 1e-9):
+                raise ValueError(f"damage[{i}].x_end = {z.x_end:g} m lies beyond the deck "
+                                 f"(length {length:g} m); allowed: 0 <= x_start < x_end <= "
+                                 f"{length:g} m")
+        order = sorted(range(len(self.damage)), key=lambda i: self.damage[i].x_start)
+        for i, j in zip(order, order[1:]):
+            if self.damage[j].x_start < self.damage[i].x_end - 1e-9 * length:
+                raise ValueError(f"damage[{j}] ({self.damage[j].x_start:g}-"
+                                 f"{self.damage[j].x_end:g} m) overlaps damage[{i}] "
+                                 f"({self.damage[i].x_start:g}-{self.damage[i].x_end:g} m); "
+                                 f"zones may touch but not overlap")
+        problem = _short_element(self.damage, self.spans or [self.span],
+                                 self.elements_per_span)
+        if problem:
+            raise ValueError(problem)
+        return self
+
+    def damage_zones(self) -> tuple:
+        """((x_start, x_end, stiffness_factor), ...) [m, m, -]; () for a healthy deck."""
+        return tuple((z.x_start, z.x_end, z.stiffness_factor) for z in self.damage or ())
 
     def model_name(self) -> str:
         """The registered bridge model this section builds."""
@@ -709,18 +803,31 @@ def _allowed_keys(model_cls, loc) -> list[str]:
     """Keys allowed at the parent of ``loc`` (for unknown-key messages)."""
     cls = model_cls
     for part in loc[:-1]:
-        field = cls.model_fields.get(part) if isinstance(part, str) else None
+        if isinstance(part, int):  # an entry of a list of tables: its table's keys
+            continue
+        field = cls.model_fields.get(part)
         if field is None:
             # alias lookup
             for name, f in cls.model_fields.items():
                 if f.alias == part:
                     field = f
                     break
-        if field is None or not isinstance(field.annotation, type) or not issubclass(
-                field.annotation, BaseModel):
+        table = _table_type(field.annotation) if field is not None else None
+        if table is None:
             return []
-        cls = field.annotation
+        cls = table
     return [f.alias or n for n, f in cls.model_fields.items()]
+
+
+def _table_type(ann):
+    """The model class of a table key (T, Optional[T], list[T] or Optional[list[T]]), else
+    None."""
+    while typing.get_origin(ann) in (Union, list):
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(args) != 1:
+            return None
+        ann = args[0]
+    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
 
 
 def format_validation_error(path: str, err: ValidationError, model_cls=None,
