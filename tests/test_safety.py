@@ -394,11 +394,11 @@ def test_limits_are_checked_by_validate_and_dry_run_too(tmp_path):
     p2 = write(tmp_path, no_run_up, "h.toml")
     info = json.loads(invoke("validate", p2, "--json").stdout)
     # no run-up, 20 m + 0.2 m patch at 20 m/s, dt = 1 ms: 1010 steps + the first row,
-    # 11 columns
+    # 13 columns (case_id, t, x; 4 at mid-span; 2 of the body; 4 of the axle)
     assert info["history_rows"] == 1011
-    assert info["estimated_history_bytes"] == 1011 * 12 * 8
+    assert info["estimated_history_bytes"] == 1011 * 13 * 8
     r = invoke("run", p2, "--dry-run", "--json", "--out", tmp_path / "d")
-    assert r.exit_code == 0 and json.loads(r.stdout)["estimated_history_bytes"] == 1011 * 96
+    assert r.exit_code == 0 and json.loads(r.stdout)["estimated_history_bytes"] == 1011 * 104
     # --force lets a user who means it past a limit (validate only: nothing runs)
     r = invoke("validate", p, "--set", "solver.dt=2e-7", "--set", "bridge.span=200", "--force")
     assert r.exit_code == 0, r.stderr

@@ -161,6 +161,7 @@ def planar_vehicle(bodies, axles, hinges=(), pavement="rigid", pavement_stiffnes
             outputs[f"pavement_deformation_{j}"] = _row(n, nc, d={j: 1.0})
         else:
             outputs[f"tire_force_{j}"] = _row(n, nc, F={j: 1.0})
+        outputs[f"axle_acceleration_{j}"] = _row(n, nc, a={idx[2 * nb + j]: 1.0})
     return Vehicle(name, Mr, Cr, Kr, fr, tuple(contacts), outputs,
                    "spring_damper" if plates else "rigid")
 

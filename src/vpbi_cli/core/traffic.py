@@ -4,7 +4,7 @@ Each vehicle keeps its own DOFs (the combined matrices are block-diagonal) and c
 contacts carry their own start positions and signed speeds, which the kernel uses directly.
 Vehicle 1 keeps the output names of a single vehicle (body_displacement, body_acceleration,
 tire_force_i ...); vehicle k >= 2 gets the suffix ``_v{k}`` on its body outputs, and tyre /
-pavement outputs use the global contact index.
+pavement / axle outputs use the global contact index.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
 
 
 def _rename(name: str, k: int, c0: int) -> str:
-    for base in ("tire_force_", "pavement_deformation_"):
+    for base in ("tire_force_", "pavement_deformation_", "axle_acceleration_"):
         if name.startswith(base):
             return f"{base}{int(name[len(base):]) + c0}"
     return name if k == 0 else f"{name}_v{k + 1}"

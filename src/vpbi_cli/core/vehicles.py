@@ -16,6 +16,9 @@ patch a × b [m]. Outputs are linear combinations (rows of ``outputs``) of the s
 [u (nv), u̇ (nv), ü (nv), F (nc), d (nc), d̈ (nc)], where d_i is the pavement (or tyre)
 compression u_dof - w̄ + r̄ of a spring contact, or the displacement w̄ - r̄ of a rigid one,
 and d̈_i its second time derivative for rigid contacts (ü_dof for spring contacts).
+Per contact i: ``tire_force_i`` [N], ``pavement_deformation_i`` [m] and, for a vehicle with
+axles (quarter car, planar), ``axle_acceleration_i`` [m/s², downward +], the acceleration
+of the unsprung mass above contact i.
 """
 
 from __future__ import annotations
@@ -141,6 +144,7 @@ def quarter_car(
             "body_displacement": _row(2, 1, u={0: 1.0}),
             "body_acceleration": _row(2, 1, a={0: 1.0}),
             "tire_force_0": _row(2, 1, F={0: 1.0}),
+            "axle_acceleration_0": _row(2, 1, a={1: 1.0}),
         }
         return Vehicle("quarter_car", M, C, K, f, (contact,), outputs, "rigid")
     kp, cp = _pavement_springs(pavement_stiffness, pavement_damping, contact_length, contact_width,
@@ -157,6 +161,7 @@ def quarter_car(
         "tire_force_0": _row(3, 1, u={1: tire_stiffness, 2: -tire_stiffness},
                              v={1: tire_damping, 2: -tire_damping}),
         "pavement_deformation_0": _row(3, 1, d={0: 1.0}),
+        "axle_acceleration_0": _row(3, 1, a={1: 1.0}),
     }
     return Vehicle("quarter_car", M, C, K, f, (contact,), outputs, "spring_damper")
 

@@ -71,6 +71,9 @@ HISTORY = (
        "axle"),
     column("pavement_deformation", "m", "pavement deformation", "pavement compression under "
        "the tyre (NaN on a rigid pavement)", MM, "axle"),
+    column("axle_acceleration", "m/s^2", "axle acceleration", "vertical acceleration of the "
+       "axle (unsprung mass), downward positive (NaN for a vehicle without axles: moving "
+       "force, moving mass, sprung mass)", None, "axle"),
 )
 
 _PARTS = {"traffic": "vehicle", "layers": "layer", "axles": "axle", "bodies": "body",
@@ -170,7 +173,8 @@ def pretty(u: str) -> str:
 def history_name(channel: str, groups) -> str | None:
     """The histories.parquet name of a kernel channel (None: not written). groups:
     ((k, contact indices), ...) of the scenario's vehicles."""
-    m = re.match(r"^(tire_force|contact_force|pavement_deformation)_(\d+)$", channel)
+    m = re.match(r"^(tire_force|contact_force|pavement_deformation|axle_acceleration)_(\d+)$",
+                 channel)
     if m:
         i = int(m.group(2))
         for k, idx in groups:

@@ -188,9 +188,9 @@ HISTORY_COPIES = 4  # kernel buffer, the result's arrays, the frame and its Arro
 
 def history_width(sc: Scenario) -> int:
     """Columns of histories.parquet for a scenario (run/columns.py HISTORY): case_id, t, x;
-    four per output point; two per vehicle; three per axle."""
+    four per output point; two per vehicle; four per axle."""
     n_veh = len(sc.vehicle.groups) or 1
-    return 3 + 4 * len(sc.points()[0]) + 2 * n_veh + 3 * sc.vehicle.n_contacts
+    return 3 + 4 * len(sc.points()[0]) + 2 * n_veh + 4 * sc.vehicle.n_contacts
 
 
 def signal_bytes(sc: Scenario) -> int:

@@ -31,11 +31,13 @@ def _history_frame(case_id: int, sc, res) -> pd.DataFrame:
         if name is not None:
             frame[name] = (values if moments or not name.endswith("_moment")
                            else np.full(n, np.nan))
-    for k, idx in groups:  # a rigid pavement has no deformation: NaN, same columns
+    # a rigid pavement has no deformation and a vehicle without axles no axle acceleration:
+    # NaN, so every scenario has the same columns
+    for k, idx in groups:
         for j in range(len(idx)):
-            name = "pavement_deformation" + (f"_v{k}" if k > 1 else "") + (
-                f"_a{j + 1}" if j else "")
-            frame.setdefault(name, np.full(n, np.nan))
+            sfx = (f"_v{k}" if k > 1 else "") + (f"_a{j + 1}" if j else "")
+            for base in ("pavement_deformation", "axle_acceleration"):
+                frame.setdefault(base + sfx, np.full(n, np.nan))
     return pd.DataFrame(frame)
 
 
