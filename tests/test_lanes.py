@@ -92,7 +92,8 @@ def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
     stats = np.full((1, 12, 4), np.nan)
     status = np.zeros(1, dtype=np.int64)
     lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
-                      lanes.lane_inverse(B, lanes.eligible(B)), stats, status)
+                      lanes.lane_inverse(B, lanes.eligible(B)), stats, np.zeros((1, 1)),
+                      status)
     assert status[0] == lanes.STATUS_FALLBACK
     fast = solve([sc])[0]
     assert fast.ok and fast.peaks["contact_loss_time"] > 0
@@ -133,7 +134,23 @@ def test_batched_start_states_equal_the_active_set_solution():
     assert not act0.all()  # some trucks start with a tyre off the road
 
 
-def test_solver_uses_the_lanes_for_summary_only_runs(monkeypatch):
+def test_lane_histories_equal_the_general_kernel(monkeypatch):
+    # every channel's history, decimated and at full rate, and the metrics that read them
+    # (comfort: the body acceleration history at every step)
+    batch = [replace(sc, record_history=True, decimate=d, metrics=("all",) if d == 1 else ())
+             for sc, d in zip(family_batch(), (1, 3, 1, 2, 1, 5, 1))]
+    fast = solve(batch)
+    general_only(monkeypatch)
+    slow = solve(batch)
+    for a, b in zip(fast, slow):
+        assert a.ok and a.history.keys() == b.history.keys()
+        for k, v in b.history.items():
+            np.testing.assert_allclose(a.history[k], v, rtol=1e-10,
+                                       atol=1e-10 * (np.abs(v).max() + 1e-30), err_msg=k)
+        assert_same(a, b)
+
+
+def test_solver_uses_the_lanes(monkeypatch):
     calls = []
     real = lanes.lane_kernel
     monkeypatch.setattr(solver_mod.lanes, "lane_kernel",
@@ -144,4 +161,8 @@ def test_solver_uses_the_lanes_for_summary_only_runs(monkeypatch):
     assert calls == [2]  # seven scenarios of one layout, four lanes: two groups
     calls.clear()
     solve([replace(sc, record_history=True) for sc in batch])
-    assert calls == []  # histories: the general kernel
+    assert calls == [2]  # with histories too
+    calls.clear()
+    solve([replace(sc, unilateral=True, profile=iso8608_profile("H", 1, -10.0, 60.0),
+                   speed=33.0, dt=5e-4) for sc in batch[:2]])
+    assert calls == [1]  # lanes tried; their tyres leave the road: the general kernel

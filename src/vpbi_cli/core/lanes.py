@@ -3,7 +3,8 @@ scenarios side by side so that the compiler can keep them in one SIMD register.
 
 Family (``eligible``): one spring contact (a quarter car, sprung mass or moving mass on a
 pavement spring, or a tyre on a rigid deck) on the closed-form simply supported beam,
-summary only (no history rows), starting with the tyre on the road. With one contact the
+starting with the tyre on the road; peaks and history rows as the general kernel keeps
+them. With one contact the
 small system of newmark.py (module docstring) has one coupling unknown z = Vᵀq̈, and the
 vehicle block S_vv is constant while the tyre stays on the road, so its inverse is formed
 once (``pack.lane_inverse``) and a step solves
@@ -33,8 +34,8 @@ STATUS_FALLBACK = -1  # lane handed back to the general kernel
 
 def eligible(B) -> np.ndarray:
     """(S,) True where scenario s of the packed batch B belongs to the lane family."""
-    return ((B.nc == 1) & (B.ckind[:, 0] == 0) & (B.shape_kind == 0) & ~B.record
-            & B.act0[:, 0] & (B.nv >= 1))
+    return ((B.nc == 1) & (B.ckind[:, 0] == 0) & (B.shape_kind == 0) & B.act0[:, 0]
+            & (B.nv >= 1))
 
 
 def lane_groups(B, which) -> np.ndarray:
@@ -72,7 +73,10 @@ def lane_inverse(B, which) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _stat_lane(st, c, l, val, t, use):
+def _stat_lane(st, c, l, val, t, use, hist, hcol, hrow):
+    """newmark._stat for lane l; hrow >= 0: also write the history row."""
+    if hrow >= 0 and hcol[c] >= 0:
+        hist[hrow, hcol[c]] = val
     if use:
         if val > st[c, 0, l]:
             st[c, 0, l] = val
@@ -83,7 +87,7 @@ def _stat_lane(st, c, l, val, t, use):
 
 
 @njit(cache=True, parallel=True)
-def lane_kernel(B, groups, Sinv, stats, status):
+def lane_kernel(B, groups, Sinv, stats, hist, status):
     """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
     (the general kernel's output arrays, core/pack.Outputs); Sinv (S, NV, NV) holds each
     scenario's S_vv⁻¹. Lanes run to their group's longest scenario; a lane's peaks stop at
@@ -93,11 +97,11 @@ def lane_kernel(B, groups, Sinv, stats, status):
     NC = B.ckind.shape[1]
     nch = stats.shape[1]
     for gi in prange(groups.shape[0]):
-        _lane_group(B, groups[gi], Sinv, stats, status, NO, NL, NC, nch)
+        _lane_group(B, groups[gi], Sinv, stats, hist, status, NO, NL, NC, nch)
 
 
 @njit(cache=True)
-def _lane_group(B, grp, Sinv, stats, status, NO, NL, NC, nch):
+def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     L = LANES
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)
@@ -274,9 +278,21 @@ def _lane_group(B, grp, Sinv, stats, status, NO, NL, NC, nch):
     # vehicle output rows: only their nonzero terms (in the general kernel's order)
     toff, tcol = _row_terms(Lo, nl, nlo)
     zero = np.zeros((no, L))
+    # history rows: from hist_off[s], every decim[s]-th step, where the scenario records
+    # them (a padded lane never does)
+    hbase = np.empty(L, dtype=np.int64)
+    dec = np.empty(L, dtype=np.int64)
+    recd = np.empty(L, dtype=np.bool_)
+    for l in range(L):
+        s = lane_s[l]
+        hbase[l] = B.hist_off[s]
+        dec[l] = B.decim[s]
+        recd[l] = B.record[s] and grp[l] >= 0
+    hcol = B.hcol
     for l in range(L):
         _record_lane(l, 0.0, nv, no, nl, u, v, a, F, d, dd, zero, zero, zero, zero, RW, RM,
-                     Lo, toff, tcol, NO, NL, NC, st, on[l])
+                     Lo, toff, tcol, NO, NL, NC, st, on[l], hist, hcol,
+                     hbase[l] if recd[l] else -1)
     patch = clen[0] > 0.0  # the same in every lane (lane_groups)
     xl = np.empty(L)
     live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
@@ -436,8 +452,9 @@ def _lane_group(B, grp, Sinv, stats, status, NO, NL, NC, nch):
                 continue  # this lane has ended: its peaks stay
             if not (np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT):
                 bad[l] = True
+            hrow = hbase[l] + k // dec[l] if recd[l] and k % dec[l] == 0 else -1
             _record_lane(l, k * h[l], nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW,
-                         RM, Lo, toff, tcol, NO, NL, NC, st, on[l])
+                         RM, Lo, toff, tcol, NO, NL, NC, st, on[l], hist, hcol, hrow)
     for l in range(L):
         s = grp[l]
         if s < 0:
@@ -539,15 +556,15 @@ _row_terms = njit(cache=True)(_row_terms)
 
 @njit(cache=True, inline="always")
 def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
-                 tcol, NO, NL, NC, st, on):
-    """newmark's _record for lane l (peaks only) from the modal sums bw, bacc, bmom, bvel
-    at the output points: bridge channels at every step, vehicle and contact channels while
-    the patch is on the deck."""
+                 tcol, NO, NL, NC, st, on, hist, hcol, hrow):
+    """newmark's _record for lane l from the modal sums bw, bacc, bmom, bvel at the output
+    points: peaks of the bridge channels at every step, of the vehicle and contact channels
+    while the patch is on the deck; every kept channel into history row hrow (>= 0)."""
     for p in range(no):
-        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True)
-        _stat_lane(st, NO + p, l, bacc[p, l], t, True)
-        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True)
-        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True)
+        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True, hist, hcol, hrow)
+        _stat_lane(st, NO + p, l, bacc[p, l], t, True, hist, hcol, hrow)
+        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True, hist, hcol, hrow)
+        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True, hist, hcol, hrow)
     base = 4 * NO
     for r in range(nl):
         val = 0.0
@@ -566,7 +583,7 @@ def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, 
             else:
                 x = dd[l]
             val += Lo[r, c, l] * x
-        _stat_lane(st, base + r, l, val, t, on)
+        _stat_lane(st, base + r, l, val, t, on, hist, hcol, hrow)
     base += NL
-    _stat_lane(st, base, l, F[l], t, on)
-    _stat_lane(st, base + NC, l, d[l], t, on)
+    _stat_lane(st, base, l, F[l], t, on, hist, hcol, hrow)
+    _stat_lane(st, base + NC, l, d[l], t, on, hist, hcol, hrow)

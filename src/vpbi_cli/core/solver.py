@@ -378,8 +378,8 @@ def solve(scenarios, metrics=None):
     # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
     family = lanes.eligible(batch)
     if family.any():
-        lanes.lane_kernel(batch, lanes.lane_groups(batch, family), lanes.lane_inverse(batch, family),
-                          out.stats, out.status)
+        lanes.lane_kernel(batch, lanes.lane_groups(batch, family),
+                          lanes.lane_inverse(batch, family), out.stats, out.hist, out.status)
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         nm.newmark_kernel(batch, todo, *out)
