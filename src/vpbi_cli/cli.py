@@ -596,7 +596,8 @@ def modes(
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise CaseError(f"{file}: bridge: {exc}") from None
     x = mx.sample_points(bridge, mx.PER_SPAN if per_span is None else per_span)
-    ei = case.bridge.given_ei() if case.bridge.model_name() == "modal" else case.bridge.ei()
+    ei = (case.bridge.given_ei() if case.bridge.model_name() in ("modal", "opensees")
+          else case.bridge.ei())
     writes = [(out, mx.csv_bytes([f"mode{n + 1}" for n in range(bridge.omega.size)], x,
                                  mx.mode_columns(bridge, x)))]
     if influence is not None:

@@ -223,3 +223,11 @@ def modal(data) -> ModalFileBridge:
     """From the keyword arguments of ModalFileBridge, as study/readers.modal_inputs reads
     them from [bridge] and its files (the core gets arrays, not file names)."""
     return ModalFileBridge(**data)
+
+
+@register_bridge("opensees")
+def opensees(data) -> ModalFileBridge:
+    """A bridge built by an OpenSeesPy script: study/opensees.opensees_inputs runs it and
+    samples its modes at the lane nodes (the same keywords as ``modal``; OpenSees itself
+    stays out of the core)."""
+    return ModalFileBridge(**data)

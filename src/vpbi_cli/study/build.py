@@ -310,7 +310,7 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
                 layer["dma_file"] = _absolute(layer["dma_file"], loaded.base_dir)
     # the resolved case lives in the results folder: keep its files findable
     for section, key in (("roughness", "profile_file"), ("bridge", "modes_file"),
-                         ("bridge", "static_influence_file")):
+                         ("bridge", "static_influence_file"), ("bridge", "script")):
         if key in data[section]:
             data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # a planar vehicle takes the axle keys only where given (they override every axle)
@@ -325,7 +325,7 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         data.pop("vehicle", None)
     if case.bridge.spans is not None:
         data["bridge"].pop("span", None)
-    if case.bridge.model_name() == "modal":
+    if case.bridge.model_name() in ("modal", "opensees"):
         for k in BEAM_KEYS:
             data["bridge"].pop(k, None)
     for cfg, out in [(case.vehicle, data.get("vehicle"))] + list(

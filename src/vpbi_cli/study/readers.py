@@ -80,11 +80,12 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
 
 def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
     """The absolute paths of the data files a case reads (profile, DMA, modes and influence
-    lines)."""
+    lines, an OpenSees script)."""
     paths = []
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
-    paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file) if f]
+    paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file,
+                          case.bridge.script) if f]
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
     return [Path(_absolute(p, base_dir)) for p in paths]
@@ -306,7 +307,14 @@ def check_bridge_inputs(case: Case, base_dir: Path, where: str) -> None:
         reader(case.bridge, base_dir, where, check_modes=True)
 
 
+def _opensees_inputs(b, base_dir: Path, where: str = "", check_modes: bool = False) -> dict:
+    """study/opensees.opensees_inputs, imported when a case asks for it."""
+    from .opensees import opensees_inputs
+
+    return opensees_inputs(b, base_dir, where, check_modes)
+
+
 # [bridge] models whose settings come with data files: model name -> reader of
 # (BridgeCfg, base_dir, where, check_modes) -> the settings its builder
 # (core/contracts.BRIDGE_MODELS) takes
-BRIDGE_INPUTS = {"modal": modal_inputs}
+BRIDGE_INPUTS = {"modal": modal_inputs, "opensees": _opensees_inputs}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+from collections import Counter
 import math
 import os
 import re
@@ -87,6 +88,9 @@ MAX_FILE_MODES = 1000  # mode columns of a modes file
 BEAM_KEYS = ("span", "spans", "support_stiffness", "elements_per_span", "mass_per_length")
 MODAL_KEYS = ("modes_file", "frequencies", "modal_masses", "length", "supports",
               "static_influence_file")
+# [bridge] keys of a bridge from an OpenSeesPy script (model = "opensees"), which also takes
+# supports, damping_ratio (one value), flexural_rigidity and modes
+OPENSEES_KEYS = ("script", "lane_nodes")
 
 
 def check_study_name(name: str) -> str:
@@ -494,6 +498,15 @@ class BridgeCfg(_Model):
                                   "[m/N] and/or {point}_moment [N m/N] at default output "
                                   "points under a unit load at x; replaces the modal "
                                   "static reference there; relative to the case")
+    script: Optional[str] = Field(
+        default=None, description="model = \"opensees\": an OpenSeesPy script that builds "
+                                  "the bridge (nodes, elements, masses, supports; no "
+                                  "analysis), vertical axis y (2-D) or z (3-D) pointing up; "
+                                  "relative to the case")
+    lane_nodes: Optional[list[int]] = Field(
+        default=None, min_length=4, max_length=100000,
+        description="model = \"opensees\": node tags along the wheel path, in order from "
+                    "the entry end (x is the distance along them)")
 
     damage: Optional[list[DamageCfg]] = Field(
         default=None, max_length=MAX_PARTS,
@@ -523,6 +536,8 @@ class BridgeCfg(_Model):
     def _model_keys(self):
         """Keys of the other kind of bridge would be silently ignored: refused."""
         given = self.model_fields_set
+        if self.model_name() == "opensees":
+            return self  # its keys: _opensees_keys
         if self.model_name() == "modal":
             if self.modes_file is None or self.frequencies is None:
                 raise ValueError("model = \"modal\" needs modes_file and frequencies (one "
@@ -548,6 +563,41 @@ class BridgeCfg(_Model):
         if isinstance(self.damping_ratio, list):
             raise ValueError("damping_ratio: one value per mode applies to model = "
                              "\"modal\"; give one number")
+        return self
+
+    @model_validator(mode="after")
+    def _opensees_keys(self):
+        """model = "opensees" takes script and lane_nodes (and supports, one damping ratio,
+        EI for moments, modes); the beam's and the modes file's keys would be ignored."""
+        given = self.model_fields_set
+        if self.model_name() != "opensees":
+            ours = [k for k in OPENSEES_KEYS if k in given]
+            if ours:
+                raise ValueError(f"{', '.join(ours)}: only for model = \"opensees\" (a "
+                                 f"bridge from an OpenSeesPy script), not for "
+                                 f"{self.model_name()!r}")
+            return self
+        if self.script is None or self.lane_nodes is None:
+            raise ValueError("model = \"opensees\" needs script (an OpenSeesPy file that "
+                             "builds the model) and lane_nodes (node tags along the wheel "
+                             "path, in order)")
+        other = [k for k in BEAM_KEYS + MODAL_KEYS if k in given and k != "supports"]
+        if other:
+            raise ValueError(f"{', '.join(other)}: not for model = \"opensees\" (the "
+                             f"script describes the bridge); remove "
+                             f"{'it' if len(other) == 1 else 'them'}")
+        if isinstance(self.damping_ratio, list):
+            raise ValueError("damping_ratio: give one number for model = \"opensees\" "
+                             "(every mode)")
+        repeated = sorted(n for n, c in Counter(self.lane_nodes).items() if c > 1)
+        if repeated:
+            raise ValueError(f"lane_nodes: node {repeated[0]} appears more than once; give "
+                             f"each node along the wheel path once, in order")
+        if self.supports is not None and (
+                len(self.supports) < 2
+                or any(b <= a for a, b in zip(self.supports, self.supports[1:]))):
+            raise ValueError("supports needs at least two positions [m along the lane], "
+                             "strictly ascending")
         return self
 
     @model_validator(mode="after")
@@ -619,6 +669,8 @@ class BridgeCfg(_Model):
         """The registered bridge model this section builds."""
         if self.model is not None:
             return self.model
+        if self.script is not None:
+            return "opensees"
         if self.modes_file is not None:
             return "modal"
         return "continuous" if self.spans is not None else "simply_supported"
