@@ -8,8 +8,8 @@ wheel path from the entry end):
 - x [m]: the distance along the lane, node to node (straight chords) from the first node;
 - the vertical direction: the model's y axis in 2-D (ndm = 2), z in 3-D, positive up in
   the script; vpbi turns it into its own convention, positive downward;
-- the modes: an eigen analysis (OpenSees' default solver) of min(MAX_MODES, equations − 1)
-  modes; each is scaled to unit modal mass with the model's own mass matrix (assembled by
+- the modes: an eigen analysis (OpenSees' default solver) of min(MAX_MODES, half the free
+  DOFs that carry mass) modes; each is scaled to unit modal mass with the model's own mass matrix (assembled by
   OpenSees, read back with ``printA``): φᵀMφ = 1 over every DOF of the model, so a mode
   that moves the arch more than the deck gets its small lane shape. The shapes at the lane
   nodes become the splines of core/modal_file.ModalFileBridge;
@@ -131,10 +131,13 @@ def _analyse(ops, script: str, lanes: tuple) -> LaneModes:
         raise CaseError(f"{script}: the model has {n_eq} equations; allowed: at most "
                         f"{MAX_EQUATIONS} (vpbi reads its mass matrix back dense to "
                         f"mass-normalise the modes)")
-    if n_eq < 2:
-        raise CaseError(f"{script}: the model has {n_eq} free DOFs; a bridge needs more")
-    n_modes = min(MAX_MODES, n_eq - 1)
     mass, eqs = _mass_matrix(ops, n_eq, script)
+    # the eigen solver's Krylov space needs about twice the modes asked for, within the
+    # DOFs that carry mass (a massless rotation has no finite frequency)
+    n_modes = min(MAX_MODES, int(np.count_nonzero(np.diag(mass) > 0)) // 2)
+    if n_modes < 1:
+        raise CaseError(f"{script}: {int(np.count_nonzero(np.diag(mass) > 0))} of the "
+                        f"model's {n_eq} free DOFs carry mass; a bridge needs at least 2")
     ops.wipeAnalysis()
     try:
         lam = np.asarray(ops.eigen(n_modes), dtype=float)

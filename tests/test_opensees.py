@@ -1,0 +1,203 @@
+"""Bridges from an OpenSeesPy script (bridge.model = "opensees"): the 2 x 25 m beam built in
+OpenSees against the built-in FE route, the mass normalisation, the per-process cache and
+bad scripts. Skipped where OpenSeesPy cannot be imported (pip install 'vpbi[opensees]';
+on Debian/Ubuntu it also needs apt-get install libblas3 liblapack3)."""
+
+import json
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import EI, MBAR, invoke, write
+from test_modal_file import RESPONSES, TWO_SPANS, modal_case, run_summary
+
+try:
+    import openseespy.opensees  # noqa: F401
+
+    HAVE_OPENSEES = True
+except ImportError:
+    HAVE_OPENSEES = False
+
+needs_opensees = pytest.mark.skipif(
+    not HAVE_OPENSEES, reason="OpenSeesPy not importable: pip install 'vpbi[opensees]' "
+    "(on Debian/Ubuntu also apt-get install libblas3 liblapack3)")
+
+PER_SPAN = 24  # elements per span, as the built-in beam's default
+
+# the 2 x 25 m beam of TWO_SPANS in OpenSees: elasticBeamColumn elements with the built-in
+# beam's EI and m̄ (A = 1, E = EI, I = 1) and consistent mass (-cMass: the same Hermite
+# element matrices as core/fe_beam.py), pinned at 0, 25 and 50 m, axial DOFs fixed (the
+# built-in beam has none); {mass} switches to lumped mass
+BEAM_SCRIPT = """
+import openseespy.opensees as ops
+
+ops.model("basic", "-ndm", 2, "-ndf", 3)
+n = 2 * {per_span} + 1
+for i in range(n):
+    ops.node(i + 1, 50.0 * i / (n - 1), 0.0)
+    ops.fix(i + 1, 1, 1 if i in (0, {per_span}, n - 1) else 0, 0)
+ops.geomTransf("Linear", 1)
+for i in range(n - 1):
+    ops.element("elasticBeamColumn", i + 1, i + 1, i + 2, 1.0, {ei!r}, 1.0, 1,
+                "-mass", {mbar!r}{mass})
+{extra}
+"""
+
+
+def beam_script(folder, name="beam.py", lumped=False, extra=""):
+    text = BEAM_SCRIPT.format(per_span=PER_SPAN, ei=EI, mbar=MBAR,
+                              mass="" if lumped else ', "-cMass"', extra=extra)
+    return write(folder, text, name)
+
+
+LANE = list(range(1, 2 * PER_SPAN + 2))
+
+
+def opensees_case(folder, script="beam.py", **keys):
+    bridge = {"script": script, "lane_nodes": LANE, "modes": 6, **keys}
+    return write(folder, modal_case(TWO_SPANS, bridge).replace('name = "fe"',
+                                                               'name = "os"'), "os.toml")
+
+
+def modes_json(case, folder, *extra):
+    r = invoke("modes", case, "--out", folder / "modes.csv", "--json", "--overwrite", *extra)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    return json.loads(r.stdout)
+
+
+@needs_opensees
+def test_opensees_two_span_beam_gives_the_fe_route_results(tmp_path):
+    """The 2 x 25 m beam built in OpenSees (24 consistent-mass elasticBeamColumn elements
+    per span, EI = 4.87e10 N m², m̄ = 18358 kg/m) against the built-in FE route (spans =
+    [25, 25], the same element matrices): the first 20 frequencies, f₁ = 4.0935 Hz (a
+    simple span's (π/25)² √(EI/m̄)/2π, the symmetric mode of two equal spans), within
+    0.1 % (measured 1e-10: the same matrices); every deflection, velocity, acceleration,
+    vehicle and tyre peak, the static reference (unit-load analyses at the lane nodes) and
+    the DAF of a quarter car at 72 km/h on class B, 6 modes, within 0.1 % (measured 3e-6:
+    the shapes between the nodes are splines through the nodal values, not the Hermite
+    cubics)."""
+    beam_script(tmp_path)
+    os_case = opensees_case(tmp_path)
+    fe_case = write(tmp_path, TWO_SPANS, "fe.toml")
+    f_os = modes_json(os_case, tmp_path, "--modes", "20")["bridge"]["frequencies"]
+    f_fe = modes_json(fe_case, tmp_path, "--modes", "20")["bridge"]["frequencies"]
+    assert f_os[0] == pytest.approx((np.pi / 25) ** 2 * np.sqrt(EI / MBAR) / (2 * np.pi),
+                                    rel=1e-4)
+    np.testing.assert_allclose(f_os, f_fe, rtol=1e-3)
+    info = modes_json(os_case, tmp_path)
+    assert info["bridge"]["supports"] == [0.0, 25.0, 50.0]  # the fixed lane nodes
+    fe, op = run_summary(tmp_path, fe_case, "fe"), run_summary(tmp_path, os_case, "os")
+    for col in RESPONSES:
+        assert op[col] == pytest.approx(fe[col], rel=1e-3), col
+    assert op["static_midspan_displacement"] == pytest.approx(
+        fe["static_midspan_displacement"], rel=1e-9)
+    assert op["modes"] == 6 and op["span"] == 50.0
+    assert np.isnan(op["max_midspan_moment"])  # no flexural_rigidity: no moments
+
+
+@needs_opensees
+def test_opensees_modes_are_mass_normalised_with_the_model_mass(tmp_path):
+    """Lumped mass (elasticBeamColumn without -cMass: m̄h/2 on each end node's
+    translations, none on rotations): φᵀMφ = Σᵢ mᵢ φ(xᵢ)² over the nodes must be 1 for the
+    shapes vpbi reads (measured 1e-13), whatever scaling OpenSees' eigenvectors come
+    with. `vpbi modes` writes 240 samples per span, among them every node (x = 25/24 k)."""
+    beam_script(tmp_path, lumped=True)
+    case = opensees_case(tmp_path)
+    modes_json(case, tmp_path, "--modes", "10")
+    modes = pd.read_csv(tmp_path / "modes.csv")
+    h = 25.0 / PER_SPAN
+    nodes = modes.iloc[::10]  # 240 / 24: every tenth sample is a node
+    assert np.allclose(nodes["x"], h * np.arange(2 * PER_SPAN + 1))
+    m = np.full(len(nodes), MBAR * h)
+    m[[0, -1]] /= 2
+    for n in range(1, 11):
+        assert m @ nodes[f"mode{n}"] ** 2 == pytest.approx(1.0, rel=1e-9), n
+
+
+@needs_opensees
+def test_opensees_script_runs_once_per_bridge_not_per_scenario(tmp_path):
+    """Three speeds and "auto" modes (a 3-mode probe, then the resolved count): the script
+    runs once in the process (it appends a line to a file each time it runs)."""
+    log = tmp_path / "runs.txt"
+    beam_script(tmp_path, extra=f"open({str(log)!r}, 'a').write('run\\n')")
+    case = opensees_case(tmp_path, modes="auto")
+    text = case.read_text().replace("[output]", "[sweep]\nspeed_kmh = [60.0, 72.0, 90.0]\n"
+                                                "[output]")
+    case.write_text(text)
+    r = invoke("run", case, "--out", tmp_path / "out", "-q", "--workers", "1")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert log.read_text().count("run") == 1
+    summary = pd.read_parquet(tmp_path / "out" / "summary.parquet")
+    assert (summary["status"] == "ok").all() and len(summary) == 3
+    resolved = (tmp_path / "out" / "case.toml").read_text()
+    assert str((tmp_path / "beam.py").resolve()) in resolved
+
+
+BAD_SCRIPTS = [
+    ("raises", 'raise RuntimeError("no deck today")', {},
+     "the script failed: RuntimeError: no deck today"),
+    ("exits", "import sys\nsys.exit(3)", {}, "the script exited (SystemExit 3)"),
+    ("empty", "x = 1", {}, "the script built no nodes"),
+    ("missing node", None, {"lane_nodes": LANE + [500]},
+     "node 500 is not in the model"),
+    ("mechanism", "ops.remove('sp', 1, 2)\nops.remove('sp', 25, 2)\n"
+                  "ops.remove('sp', 49, 2)", {}, "is the model a mechanism"),
+]
+
+
+@needs_opensees
+@pytest.mark.parametrize("name,body,keys,expect", BAD_SCRIPTS,
+                         ids=[b[0] for b in BAD_SCRIPTS])
+def test_bad_opensees_scripts_are_exit_2_naming_the_script(tmp_path, name, body, keys,
+                                                           expect):
+    """A script that raises, exits, builds nothing, lacks a lane node or builds an
+    unsupported model (a zero eigenvalue): exit 2 with the case file, bridge.script, the script's path and
+    what is wrong; no traceback."""
+    if body is None or body.startswith("ops."):
+        beam_script(tmp_path, extra=body or "")
+    else:
+        write(tmp_path, body, "beam.py")
+    case = opensees_case(tmp_path, **keys)
+    r = invoke("run", case, "--out", tmp_path / "out", "-q")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    msg = r.stderr
+    assert "os.toml: bridge.script" in msg and str(tmp_path / "beam.py") in msg, msg
+    assert expect in msg, msg
+    assert "Traceback" not in msg and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("keys,expect", [
+    ({"lane_nodes": None}, "needs script"),
+    ({"lane_nodes": [1, 2, 3, 2]}, "node 2 appears more than once"),
+    ({"lane_nodes": [1, 2, 3]}, "at least 4 items"),
+    ({"spans": [25.0, 25.0]}, "spans: not for model = \"opensees\""),
+    ({"modes_file": "m.csv"}, "modes_file: not for model = \"opensees\""),
+    ({"damping_ratio": [0.02, 0.03]}, "give one number"),
+], ids=["no lane", "repeated", "short", "spans", "modes_file", "zetas"])
+def test_bad_opensees_keys_are_exit_2(tmp_path, keys, expect):
+    """Keys of an OpenSees bridge checked before the script runs (no OpenSeesPy needed)."""
+    bridge = {"script": "beam.py", "lane_nodes": LANE, **keys}
+    bridge = {k: v for k, v in bridge.items() if v is not None}
+    case = write(tmp_path, modal_case(TWO_SPANS, bridge), "os.toml")
+    r = invoke("validate", case)
+    assert r.exit_code == 2 and "bridge" in r.stderr and expect in r.stderr, r.stderr
+
+
+def test_script_key_is_refused_on_other_bridges(tmp_path):
+    """script / lane_nodes beside a beam would be ignored: exit 2."""
+    case = write(tmp_path, TWO_SPANS.replace("modes = 6", "modes = 6\nlane_nodes = [1, 2, "
+                                                          "3, 4]"), "fe.toml")
+    r = invoke("validate", case)
+    assert r.exit_code == 2 and "lane_nodes: only for model = \"opensees\"" in r.stderr
+
+
+def test_missing_openseespy_is_exit_2_with_the_install_line(tmp_path, monkeypatch):
+    """Without OpenSeesPy (import blocked here) an OpenSees case is exit 2 saying how to
+    install it: the extra and, on Debian/Ubuntu, the system BLAS/LAPACK."""
+    monkeypatch.setitem(sys.modules, "openseespy.opensees", None)
+    beam_script(tmp_path)
+    r = invoke("run", opensees_case(tmp_path, modes=4), "--out", tmp_path / "out", "-q")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "pip install 'vpbi[opensees]'" in r.stderr and "libblas3" in r.stderr
