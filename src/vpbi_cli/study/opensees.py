@@ -165,13 +165,14 @@ def _analyse(ops, script: str, lanes: tuple) -> LaneModes:
 
 
 def _static_analysis(ops) -> None:
-    """A linear static analysis (banded solver): what the unit-load lines use."""
+    """A linear static analysis (sparse solver, the stiffness factorised once): what the
+    unit-load lines use, one solve per lane node."""
     ops.wipeAnalysis()
-    ops.system("BandGeneral")
+    ops.system("UmfPack")
     ops.numberer("RCM")
     ops.constraints("Transformation")
     ops.integrator("LoadControl", 1.0)
-    ops.algorithm("Linear")
+    ops.algorithm("Linear", "-factorOnce")
     ops.analysis("Static")
 
 
