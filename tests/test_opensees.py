@@ -5,6 +5,7 @@ on Debian/Ubuntu it also needs apt-get install libblas3 liblapack3)."""
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -24,6 +25,7 @@ needs_opensees = pytest.mark.skipif(
     not HAVE_OPENSEES, reason="OpenSeesPy not importable: pip install 'vpbi[opensees]' "
     "(on Debian/Ubuntu also apt-get install libblas3 liblapack3)")
 
+ROOT = Path(__file__).resolve().parents[1]
 PER_SPAN = 24  # elements per span, as the built-in beam's default
 
 # the 2 x 25 m beam of TWO_SPANS in OpenSees: elasticBeamColumn elements with the built-in
@@ -201,3 +203,55 @@ def test_missing_openseespy_is_exit_2_with_the_install_line(tmp_path, monkeypatc
     r = invoke("run", opensees_case(tmp_path, modes=4), "--out", tmp_path / "out", "-q")
     assert r.exit_code == 2, r.stdout + r.stderr
     assert "pip install 'vpbi[opensees]'" in r.stderr and "libblas3" in r.stderr
+
+
+ARCH = ROOT / "examples" / "arch_bridge"
+
+
+def arch_files():
+    from vpbi_cli.study.schema import tomllib
+
+    case = tomllib.loads((ARCH / "seed004_arch.toml").read_text())
+    modes = pd.read_csv(ARCH / "arch_modes.csv")
+    line = pd.read_csv(ARCH / "arch_influence.csv")
+    return np.array(case["bridge"]["frequencies"]), modes, line
+
+
+def test_shipped_arch_modes_are_mass_normalised_against_their_static_line():
+    """The shipped arch modes (100, mass-normalised) and the exact static line at the
+    mid-point (unit-load analyses): the modal flexibility Σₙ φₙ(108)² / ωₙ² over the first
+    M modes grows with M towards the static deflection and never passes it (every term is
+    positive); with 100 modes it holds 99 % of it (measured 99.42 %). A mode scaled by c
+    would enter with c²: a normalisation error shows here. No OpenSees needed."""
+    f, modes, line = arch_files()
+    x = modes["x"].to_numpy()
+    k = int(np.argmin(np.abs(x - 108.0)))
+    assert x[k] == pytest.approx(108.0) and modes.shape[1] == f.size + 1 == 101
+    phi = modes.iloc[k, 1:].to_numpy()
+    partial = np.cumsum(phi**2 / (2 * np.pi * f) ** 2)
+    exact = line["midspan_displacement"].iloc[k]
+    assert np.all(np.diff(partial) >= 0) and partial[-1] <= exact
+    assert partial[-1] == pytest.approx(exact, rel=0.01)
+
+
+def test_shipped_arch_case_validates_without_opensees():
+    r = invoke("validate", ARCH / "seed004_arch.toml", "-q")
+    assert r.exit_code == 0, r.stderr
+
+
+@needs_opensees
+def test_shipped_arch_files_are_what_arch_py_gives(tmp_path):
+    """`vpbi modes` on arch_opensees.toml (the script run by vpbi) writes the shipped files
+    again: 100 frequencies (f₁ = 1.415 Hz), shapes and the mid-point static line, rel 1e-9
+    of each file's largest value."""
+    f, modes, line = arch_files()
+    r = invoke("modes", ARCH / "arch_opensees.toml", "--modes", "100", "--per-span", "480",
+               "--out", tmp_path / "m.csv", "--influence", tmp_path / "i.csv", "--json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    np.testing.assert_allclose(json.loads(r.stdout)["bridge"]["frequencies"], f, rtol=1e-9)
+    assert f[0] == pytest.approx(1.415, abs=1e-3)
+    for new, old in ((pd.read_csv(tmp_path / "m.csv"), modes),
+                     (pd.read_csv(tmp_path / "i.csv"), line)):
+        assert list(new.columns) == list(old.columns)
+        np.testing.assert_allclose(new.to_numpy(), old.to_numpy(), rtol=0,
+                                   atol=1e-9 * np.abs(old.to_numpy()[:, 1:]).max())

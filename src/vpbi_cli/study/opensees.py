@@ -203,19 +203,34 @@ def _mass_matrix(ops, n_eq: int, script: str):
     if ops.analyze(1, 0.0) != 0 or int(ops.systemSize()) != n_eq:
         raise CaseError(f"{script}: assembling the mass matrix failed")
     mass = np.array(ops.printA("-ret"), dtype=float).reshape(n_eq, n_eq)
-    eqs = {n: ops.nodeDOFs(n) for n in ops.getNodeTags()}
+    eqs = _node_equations(ops)
     ops.wipeAnalysis()
     return mass, eqs
+
+
+def _node_equations(ops) -> dict:
+    """{node: [(DOF index from 0, its equation number), ...]} for the DOFs that have an
+    equation of their own. A node tied to another by a multi-point constraint (equalDOF,
+    rigidLink) lists its own free DOFs first, in order, then the retained node's equations
+    for its tied DOFs (which move with the retained node): only the first are its own."""
+    tied = {}
+    for c in ops.getConstrainedNodes():
+        tied.setdefault(c, set()).update(ops.getConstrainedDOFs(c))
+    out = {}
+    for node in ops.getNodeTags():
+        numbers = ops.nodeDOFs(node)
+        own = [d for d in range(len(numbers)) if d + 1 not in tied.get(node, ())]
+        out[node] = [(d, eq) for d, eq in zip(own, numbers) if eq >= 0]
+    return out
 
 
 def _equation_vector(ops, eqs: dict, n_eq: int, mode: int) -> np.ndarray:
     """Mode ``mode`` (1-based) of the eigen analysis as a vector over the equations."""
     v = np.zeros(n_eq)
-    for node, numbers in eqs.items():
+    for node, pairs in eqs.items():
         values = ops.nodeEigenvector(node, mode)
-        for eq, val in zip(numbers, values):
-            if eq >= 0:
-                v[eq] = val
+        for d, eq in pairs:
+            v[eq] = values[d]
     return v
 
 
