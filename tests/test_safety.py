@@ -525,10 +525,10 @@ def test_set_on_a_swept_key_replaces_the_axis(tmp_path):
 def test_ctrl_c_says_how_to_resume(tmp_path, monkeypatch):
     import vpbi_cli.cli as cli
 
-    def interrupt(self, done, total):
+    def interrupt(done, total):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli._Progress, "__call__", interrupt)
+    monkeypatch.setattr(cli, "_run_progress", lambda quiet: interrupt)
     p = write(tmp_path, case_text("false", SWEEP))
     out = tmp_path / "o"
     r = invoke("run", p, "--out", out, "--batch-size", "3")
@@ -543,8 +543,8 @@ def test_workers_are_capped_by_the_batches(tmp_path, monkeypatch):
 
     seen = []
     real = ex._local
-    monkeypatch.setattr(ex, "_local", lambda tasks, workers, record: (
-        seen.append(workers), real(tasks, 1, record))[1])
+    monkeypatch.setattr(ex, "_local", lambda tasks, workers, record, *rest: (
+        seen.append(workers), real(tasks, 1, record, *rest))[1])
     p = write(tmp_path, case_text("false", SWEEP))
     assert invoke("run", p, "--out", tmp_path / "o", "--workers", "16",
                   "--batch-size", "4", "-q").exit_code == 0
@@ -740,11 +740,11 @@ def test_a_data_file_edited_mid_run_stops_the_run(tmp_path, monkeypatch):
     real = ex.run_batch
     calls = []
 
-    def edit_after_first(task):
+    def edit_after_first(task, *rest):
         calls.append(task.batch)
         if len(calls) == 2:
             road.write_text(road.read_text() + "\n41,0.001")
-        return real(task)
+        return real(task, *rest)
 
     monkeypatch.setattr(ex, "run_batch", edit_after_first)
     r = invoke("run", p, "--out", tmp_path / "o", "--batch-size", "2")

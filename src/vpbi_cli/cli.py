@@ -114,6 +114,12 @@ def _plan_progress(quiet: bool):
     return report
 
 
+def _run_progress(quiet: bool):
+    """The progress callback of `vpbi run`: a bar where stderr is a terminal, else none
+    (then no batch is split to report on it)."""
+    return _progress_bar if not quiet and sys.stderr.isatty() else None
+
+
 def _progress_bar(done: float, total: int):
     """The run's progress on stderr; done: batches finished, with a fraction for the one
     being solved."""
@@ -182,13 +188,12 @@ def run(
         info = plan_dry_run(plan, batch_size or 256, workers, executor)
         _print_dry_run({**info, **_output_estimate(plan)}, loaded, out_dir, executor, as_json)
         return
-    show = (not quiet) and sys.stderr.isatty()
     if not quiet and not kernels_compiled():
         typer.echo("compiling the solver kernels, first run only (a minute or two)...",
                    err=True)
     try:
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
-                           _progress_bar if show else None, executor, scheduler, force)
+                           _run_progress(quiet), executor, scheduler, force)
     except KeyboardInterrupt:
         _interrupted(case_file, out, out_dir, set_)
     _warn(_result_warnings(outcome.out_dir), quiet)

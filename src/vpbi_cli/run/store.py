@@ -125,6 +125,11 @@ class FolderLock:
                 # lock held through every try is another run's
                 if attempt == LOCK_TRIES - 1:
                     holder = _read_fd(fd)
+                    for _ in range(25):  # the holder writes its name just after locking
+                        if holder:
+                            break
+                        time.sleep(0.02)
+                        holder = _read_fd(fd)
                     os.close(fd)
                     raise CaseError(f"{self.path.parent}: in use by another vpbi run "
                                     f"({holder or 'holder unknown'}); wait for it to finish "
