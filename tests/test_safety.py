@@ -841,3 +841,25 @@ def test_resolved_case_keeps_kp_of_a_rigid_base_with_a_swept_model(tmp_path):
     b = pd.read_parquet(tmp_path / "b" / "summary.parquet")
     assert a["pavement_stiffness"].iloc[1] == 2e9
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_default_batch_size_shrinks_to_fit_the_memory_limit(tmp_path, monkeypatch):
+    # a grid whose default batch (256) would hold more than the limit is run in smaller
+    # batches instead of refused; an explicit --batch-size is still checked as given
+    from vpbi_cli.run.plan import batch_memory, fitting_batch_size, make_plan
+    from vpbi_cli.study import checks
+    from vpbi_cli.study.schema import load_case
+
+    p = write(tmp_path, case_text("true", '[sweep]\nspan = { start = 20.0, stop = 34.0, '
+                                          'step = 2.0 }\n'))  # 8 scenarios
+    plan = make_plan(load_case(p))
+    one = batch_memory(plan, 1)
+    monkeypatch.setitem(checks.LIMITS, "batch_memory_bytes",
+                        (3.5 * one, *checks.LIMITS["batch_memory_bytes"][1:]))
+    n = fitting_batch_size(plan, 256)
+    assert 1 <= n < 8 and batch_memory(plan, n) <= 3.5 * one < batch_memory(plan, n + 1)
+    assert invoke("run", p, "--out", tmp_path / "o", "-q").exit_code == 0
+    man = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    assert man["batch_size"] == n and man["batches_total"] == -(-8 // n)
+    r = invoke("run", p, "--out", tmp_path / "x", "--batch-size", "8")
+    assert r.exit_code == 2 and "--batch-size" in r.stderr

@@ -32,7 +32,7 @@ from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
 from ..study.readers import file_sha256
 from ..study.schema import CaseError
-from .plan import Plan, check_batch_memory, items_range
+from .plan import Plan, check_batch_memory, fitting_batch_size, items_range
 from .columns import summary_units
 from .solve import solve_items
 from .store import IntegrityError, ResultStore, run_stamp, stamped, with_units
@@ -183,7 +183,7 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
              batch_size=None, progress=None, executor="local", scheduler=None,
              force=False) -> RunOutcome:
     """Solve the plan into ``out_dir``. ``batch_size`` None: the manifest's on --resume,
-    else DEFAULT_BATCH. Everything the user can get wrong is checked (CaseError) before
+    else DEFAULT_BATCH, or fewer where such a batch would pass the memory limit. Everything the user can get wrong is checked (CaseError) before
     anything is written; the folder is locked while the run uses it."""
     if executor not in EXECUTORS:
         raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
@@ -195,7 +195,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
     # folder errors first (no cluster started for them), then the cluster, then writing
     man = store.check(overwrite, resume, resolved, plan.data_files)
     if batch_size is None:
-        batch_size = int((man or {}).get("batch_size", DEFAULT_BATCH))
+        batch_size = int((man or {}).get("batch_size", fitting_batch_size(plan,
+                                                                          DEFAULT_BATCH)))
     check_batch_memory(plan, batch_size, force)
     # no more worker processes (local or a LocalCluster) than there are batches
     workers = max(1, min(workers, math.ceil(plan.n_scenarios / batch_size)))

@@ -10,7 +10,7 @@ import numpy as np
 from ..core.solver import Scenario
 from ..core.vehicles import RIGID
 from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
-from ..study.checks import _check_limit, _road_warning, physics_checks
+from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
 from ..study.grid import Grid, build_grid
 from ..study.readers import _check_profile_file, check_bridge_inputs, data_file_hashes
 from ..study.schema import Case, CaseError, LoadedCase
@@ -203,12 +203,28 @@ def signal_bytes(sc: Scenario) -> int:
     return 8 * (sc.n_steps + 1) * (len(needs) + 1) if needs else 0  # + 1: the time axis
 
 
-def check_batch_memory(plan: "Plan", batch_size: int, force: bool) -> None:
-    """Histories of one batch are held in memory until its part is written, and an FE
-    bridge's per-step shape tables while the batch is solved."""
-    n = min(batch_size, plan.n_scenarios)
+def batch_memory(plan: "Plan", n: int) -> float:
+    """Bytes a batch of n scenarios may hold [B]: its histories, kept until its part is
+    written, and an FE bridge's per-step shape tables while it is solved."""
     tables = -(-n // plan.min_realizations) + 1  # realisations of a point share theirs
-    mem = n * plan.max_scenario_memory + tables * plan.max_table_bytes
+    return n * plan.max_scenario_memory + tables * plan.max_table_bytes
+
+
+def fitting_batch_size(plan: "Plan", default: int) -> int:
+    """``default``, or fewer scenarios where a batch of them would hold more than the
+    memory limit (LIMITS["batch_memory_bytes"]); at least 1 (a single scenario over the
+    limit is then reported by check_batch_memory)."""
+    limit = LIMITS["batch_memory_bytes"][0]
+    n = max(1, min(default, plan.n_scenarios))
+    while n > 1 and batch_memory(plan, n) > limit:
+        n = max(1, min(n - 1, int(n * limit / batch_memory(plan, n))))
+    return n
+
+
+def check_batch_memory(plan: "Plan", batch_size: int, force: bool) -> None:
+    """A batch holds no more than the memory limit (batch_memory), or --force."""
+    n = min(batch_size, plan.n_scenarios)
+    mem = batch_memory(plan, n)
     _check_limit("batch_memory_bytes", mem, force, str(plan.loaded.path),
                  f"{n} scenarios x up to {plan.max_scenario_memory / 2**20:,.1f} MiB of "
                  f"histories"
