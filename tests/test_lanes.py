@@ -139,6 +139,8 @@ def test_lane_histories_equal_the_general_kernel(monkeypatch):
     # (comfort: the body acceleration history at every step)
     batch = [replace(sc, record_history=True, decimate=d, metrics=("all",) if d == 1 else ())
              for sc, d in zip(family_batch(), (1, 3, 1, 2, 1, 5, 1))]
+    # three output points on one of them: the others' histories lack those channels
+    batch[1] = replace(batch[1], output_points=(20.0, 10.0, 30.0))
     fast = solve(batch)
     general_only(monkeypatch)
     slow = solve(batch)

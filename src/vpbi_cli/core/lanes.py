@@ -73,10 +73,10 @@ def lane_inverse(B, which) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _stat_lane(st, c, l, val, t, use, hist, hcol, hrow):
-    """newmark._stat for lane l; hrow >= 0: also write the history row."""
-    if hrow >= 0 and hcol[c] >= 0:
-        hist[hrow, hcol[c]] = val
+def _stat_lane(st, c, l, val, t, use):
+    """newmark._stat for lane l; st[c, 4, l] keeps the value for the history row (written
+    after the step's record: a store into the history inside it cost the loop a third)."""
+    st[c, 4, l] = val
     if use:
         if val > st[c, 0, l]:
             st[c, 0, l] = val
@@ -236,7 +236,7 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     Gs = np.empty(L)
     on = np.empty(L, dtype=np.bool_)
     bad = np.zeros(L, dtype=np.bool_)
-    st = np.empty((nch, 4, L))
+    st = np.empty((nch, 5, L))  # max, min, t_max, t_min, value now
     jj = np.full((L, 2), -1, dtype=np.int64)
     tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (_ends_lane)
     k1s = np.empty(L)  # π/L [1/m]
@@ -274,6 +274,7 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             st[c, 1, l] = np.inf
             st[c, 2, l] = np.nan
             st[c, 3, l] = np.nan
+            st[c, 4, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
         on[l] = x0[l] + 0.5 * clen[l] >= 0.0 and x0[l] - 0.5 * clen[l] <= span[l]
     # vehicle output rows: only their nonzero terms (in the general kernel's order)
     toff, tcol = _row_terms(Lo, nl, nlo)
@@ -561,10 +562,10 @@ def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, 
     points: peaks of the bridge channels at every step, of the vehicle and contact channels
     while the patch is on the deck; every kept channel into history row hrow (>= 0)."""
     for p in range(no):
-        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True, hist, hcol, hrow)
-        _stat_lane(st, NO + p, l, bacc[p, l], t, True, hist, hcol, hrow)
-        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True, hist, hcol, hrow)
-        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True, hist, hcol, hrow)
+        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True)
+        _stat_lane(st, NO + p, l, bacc[p, l], t, True)
+        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True)
+        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True)
     base = 4 * NO
     for r in range(nl):
         val = 0.0
@@ -583,7 +584,11 @@ def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, 
             else:
                 x = dd[l]
             val += Lo[r, c, l] * x
-        _stat_lane(st, base + r, l, val, t, on, hist, hcol, hrow)
+        _stat_lane(st, base + r, l, val, t, on)
     base += NL
-    _stat_lane(st, base, l, F[l], t, on, hist, hcol, hrow)
-    _stat_lane(st, base + NC, l, d[l], t, on, hist, hcol, hrow)
+    _stat_lane(st, base, l, F[l], t, on)
+    _stat_lane(st, base + NC, l, d[l], t, on)
+    if hrow >= 0:
+        for c in range(hcol.size):
+            if hcol[c] >= 0:
+                hist[hrow, hcol[c]] = st[c, 4, l]
