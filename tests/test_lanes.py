@@ -45,7 +45,7 @@ def family_batch():
         Scenario(b40, qcar(), 30.0, prof, dt=1e-3, unilateral=True, **ga, **one),
         Scenario(b20, rigid, 33.0, prof, dt=1e-3, unilateral=True, **one),
         Scenario(b40, plate, 12.0, prof, dt=1e-3, **ga, **one),
-        Scenario(b20, mass, 20.0, None, dt=5e-4, **one),
+        Scenario(b20, mass, 20.0, None, dt=5e-4, unilateral=True, **one),
         Scenario(b40, qcar(), 22.0, prof, dt=1e-3, static_correction=False, **one),
     ]
 
@@ -70,6 +70,13 @@ def test_every_member_of_the_lane_family_is_in_it():
     assert lanes.eligible(B).all()
     groups = lanes.lane_groups(B, lanes.eligible(B))
     assert sorted(int(s) for s in groups.ravel() if s >= 0) == list(range(len(batch)))
+    # and the lane kernel finishes every one itself (none handed back: no tyre leaves these
+    # roads; the moving mass on the pavement has no tyre to check)
+    stats = np.full((len(batch), 12, 4), np.nan)
+    status = np.full(len(batch), 99, dtype=np.int64)
+    lanes.lane_kernel(B, groups, lanes.lane_inverse(B, lanes.eligible(B)), stats,
+                      np.zeros((1, 1)), status)
+    assert (status == 0).all(), status
 
 
 def test_lane_kernel_equals_the_general_kernel(monkeypatch):

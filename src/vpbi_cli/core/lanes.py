@@ -392,7 +392,8 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             for r in range(nv):
                 a[r, l] = y[r, l] + Si[r, j, l] * z
             F[l] = Ft[l] - z + alpha[l] * a[j, l]
-        if uni:  # the tyre would leave the road: the general kernel takes the lane
+        if uni and ja != -2:  # (-2: nothing can leave the road, a mass on the pavement)
+            # the tyre would leave the road: the general kernel takes the lane
             for l in range(L):
                 if ja == -1:
                     f = F[l]
