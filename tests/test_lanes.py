@@ -74,7 +74,7 @@ def test_every_member_of_the_lane_family_is_in_it():
     # roads; the moving mass on the pavement has no tyre to check)
     stats = np.full((len(batch), 12, 4), np.nan)
     status = np.full(len(batch), 99, dtype=np.int64)
-    lanes.lane_kernel(B, groups, lanes.lane_inverse(B, lanes.eligible(B)), stats,
+    lanes.lane_kernel(B, groups, lanes.lane_inverse(B, lanes.eligible(B))[0], stats,
                       np.zeros((1, 1)), status)
     assert (status == 0).all(), status
 
@@ -99,7 +99,7 @@ def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
     stats = np.full((1, 12, 4), np.nan)
     status = np.zeros(1, dtype=np.int64)
     lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
-                      lanes.lane_inverse(B, lanes.eligible(B)), stats, np.zeros((1, 1)),
+                      lanes.lane_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
                       status)
     assert status[0] == lanes.STATUS_FALLBACK
     fast = solve([sc])[0]
@@ -109,10 +109,14 @@ def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
 
 
 def test_a_lane_family_batch_equals_its_scenarios_alone():
+    # exactly: a lane's arithmetic does not depend on the other lanes or on the batch's
+    # padding (S_vv is inverted at each scenario's own size)
     batch = family_batch()
     together = solve(batch)
     for sc, res in zip(batch, together):
-        assert_same(res, solve([sc])[0], rtol=1e-12)
+        alone = solve([sc])[0]
+        assert np.array_equal(res.stats, alone.stats, equal_nan=True)
+        assert_same(res, alone, rtol=1e-15)
 
 
 def test_batched_start_states_equal_the_active_set_solution():

@@ -7,7 +7,7 @@ starting with the tyre on the road; peaks and history rows as the general kernel
 them. With one contact the
 small system of newmark.py (module docstring) has one coupling unknown z = Vᵀq̈, and the
 vehicle block S_vv is constant while the tyre stays on the road, so its inverse is formed
-once (``pack.lane_inverse``) and a step solves
+once (``lane_inverse``) and a step solves
 
     ü_v = S_vv⁻¹ (r̃_v − e_j F̃) + w z,   w = S_vv⁻¹ e_j,
     z = (h + G F̃ + G α ü⁰_j) / (1 + G − G α w_j)
@@ -54,22 +54,32 @@ def lane_groups(B, which) -> np.ndarray:
         for start in range(0, len(members), LANES):
             row = members[start:start + LANES]
             groups.append(row + [-1] * (LANES - len(row)))
-    # the threads take contiguous shares of the groups: deal them out by cost in turn
-    groups.sort(key=lambda g: -steps[g[0]])
+    # the threads take contiguous shares of the groups: deal them out by cost (the longest
+    # lane's steps) in turn
+    groups.sort(key=lambda g: -max(steps[s] for s in g if s >= 0))
     groups = groups[0::2] + groups[1::2]
     return np.array(groups, dtype=np.int64).reshape(-1, LANES)
 
 
-def lane_inverse(B, which) -> np.ndarray:
-    """(S, NV, NV) S_vv⁻¹ of the scenarios ``which`` (identity on the padding; zeros for
-    the others)."""
-    NV = B.Svv.shape[1]
-    dof = np.arange(NV)
-    padded = B.Svv[which].copy()
-    padded[:, dof, dof] += dof[None, :] >= B.nv[which][:, None]
+def lane_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
+    """(inv (S, NV, NV), ok (S,)): S_vv⁻¹ of the scenarios ``which``, each inverted at its
+    own size nv (so a scenario's numbers do not depend on the batch around it); ok is False
+    where S_vv is singular (such a scenario goes to the general kernel, which reports it)."""
     inv = np.zeros_like(B.Svv)
-    inv[which] = np.linalg.inv(padded)
-    return inv
+    ok = np.zeros(B.nv.size, dtype=np.bool_)
+    for n in np.unique(B.nv[which]):
+        idx = np.flatnonzero(which & (B.nv == n))
+        try:
+            inv[idx, :n, :n] = np.linalg.inv(B.Svv[idx, :n, :n])
+            ok[idx] = True
+        except np.linalg.LinAlgError:  # one singular among them: one at a time
+            for s in idx:
+                try:
+                    inv[s, :n, :n] = np.linalg.inv(B.Svv[s, :n, :n])
+                    ok[s] = True
+                except np.linalg.LinAlgError:
+                    pass
+    return inv, ok
 
 
 @njit(cache=True, inline="always")
@@ -223,7 +233,6 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     rb = np.empty((nb, L))
     Bb = np.zeros((nb, L))
     PH = np.zeros((nb, L))
-    DPH = np.zeros((nb, L))
     RW = np.zeros((no, L))
     RM = np.zeros((no, L))
     RB = np.zeros(L)
@@ -361,7 +370,6 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                 sl, slp = 2.0 * cl1 * sl - slp, sl
                 cl, clp = 2.0 * cl1 * cl - clp, cl
                 PH[n, l] = ph
-                DPH[n, l] = dph
                 ww += ph * qt_
                 wwd += ph * qdt_ + dph * qt_
                 vn = alpha[l] * ph + bhc[l] * dph

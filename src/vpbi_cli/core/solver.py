@@ -352,15 +352,15 @@ def solve(scenarios, metrics=None):
     NL = max(max(len(sc.vehicle.outputs) for sc in scenarios), 1)
     NC = max(max(sc.vehicle.n_contacts for sc in scenarios), 1)
     n_ch = 4 * NO + NL + 2 * NC
-    # the channels and the histories the metrics need depend on the vehicle, the output
-    # points and the metrics asked for: once per distinct combination
+    # the channels and the histories the metrics need depend on the vehicle, the bridge
+    # and its output points and the metrics asked for: once per distinct combination
     memo = {}
-    for sc in scenarios:
-        key = (id(sc.vehicle), sc.points()[1], sc.metrics)
+    keys = [(id(sc.vehicle), id(sc.bridge), sc.points()[1], sc.metrics) for sc in scenarios]
+    for sc, key in zip(scenarios, keys):
         if key not in memo:
             names, idx = channel_layout(sc, NO, NL, NC)
             memo[key] = (names, idx), history_needs(sc, names, metrics)
-    chosen = [memo[(id(sc.vehicle), sc.points()[1], sc.metrics)] for sc in scenarios]
+    chosen = [memo[key] for key in keys]
     layout = [c[0] for c in chosen]
     needs = [c[1] for c in chosen]
     record = [sc.record_history or bool(n) for sc, n in zip(scenarios, needs)]
@@ -378,8 +378,10 @@ def solve(scenarios, metrics=None):
     # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
     family = lanes.eligible(batch)
     if family.any():
-        lanes.lane_kernel(batch, lanes.lane_groups(batch, family),
-                          lanes.lane_inverse(batch, family), out.stats, out.hist, out.status)
+        inverse, invertible = lanes.lane_inverse(batch, family)
+        family &= invertible
+        lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
+                          out.hist, out.status)
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         nm.newmark_kernel(batch, todo, *out)
