@@ -641,14 +641,19 @@ def _check_new_files(paths, loaded, overwrite: bool) -> None:
     for p in paths:
         if p.resolve() in inputs:
             raise CaseError(f"{p}: is an input of {loaded.path}; choose another file")
-        if p.is_dir() or (p.exists() and not p.is_file()):
-            raise CaseError(f"{p}: exists and is not a regular file; choose another name")
-        if p.exists() and not overwrite:
-            raise CaseError(f"{p}: already exists; use --overwrite to replace it or choose "
-                            f"another name")
-        if not p.parent.is_dir():
-            raise CaseError(f"{p}: folder {p.parent} does not exist; make it first or "
-                            f"choose another name")
+        _check_new_file(p, overwrite, "use --overwrite to replace it")
+
+
+def _check_new_file(path: Path, replace: bool, how: str) -> None:
+    """A file vpbi may write: a regular file or none, replaced only when the user said so
+    (``how`` names the flag), in a folder that exists."""
+    if path.is_dir() or (path.exists() and not path.is_file()):
+        raise CaseError(f"{path}: exists and is not a regular file; choose another name")
+    if path.exists() and not replace:
+        raise CaseError(f"{path}: already exists; {how} or choose another name")
+    if not path.parent.is_dir():
+        raise CaseError(f"{path}: folder {path.parent} does not exist; make it first or "
+                        f"choose another name")
 
 
 @app.command()
@@ -725,14 +730,7 @@ def init(
     path = Path(name if name.endswith(".toml") else f"{name}.toml")
     if not path.stem or path.name.startswith("."):
         raise CaseError(f"{name!r}: give a case name such as my_case (the file my_case.toml)")
-    if path.is_dir() or (path.exists() and not path.is_file()):
-        raise CaseError(f"{path}: exists and is not a regular file; choose another name")
-    if path.exists() and not force:
-        raise CaseError(f"{path}: already exists; use --force to overwrite it or choose "
-                        f"another name")
-    if not path.parent.is_dir():
-        raise CaseError(f"{path}: folder {path.parent} does not exist; make it first or "
-                        f"choose another name")
+    _check_new_file(path, force, "use --force to overwrite it")
     try:
         atomic_write_bytes(path, STARTER.format(name=path.name,
                                                 stem=_safe_name(path.stem)).encode())

@@ -532,6 +532,7 @@ def _seed_end(rec, l, e, s1, c1):
     rec[e + 4, l] = c1
 
 
+@njit(cache=True)
 def _row_terms(Lo, nl, nlo):
     """(toff (nl+1,), tcol): the columns of vehicle output row r with a nonzero coefficient
     in any lane are tcol[toff[r]:toff[r+1]], in the order the general kernel sums them
@@ -559,9 +560,6 @@ def _row_terms(Lo, nl, nlo):
                 k += 1
         toff[r + 1] = k
     return toff, cols[:k]
-
-
-_row_terms = njit(cache=True)(_row_terms)
 
 
 @njit(cache=True, inline="always")

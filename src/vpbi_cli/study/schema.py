@@ -435,6 +435,14 @@ def _short_element(zones, spans, elements_per_span: int) -> str | None:
     return None
 
 
+def _check_supports(supports, unit: str) -> None:
+    """bridge.supports: None, or at least two positions [unit], strictly ascending."""
+    if supports is not None and (len(supports) < 2 or any(
+            b <= a for a, b in zip(supports, supports[1:]))):
+        raise ValueError(f"supports needs at least two positions [{unit}], strictly "
+                         f"ascending")
+
+
 class BridgeCfg(_Model):
     model: Optional[str] = Field(
         default=None, description="a registered bridge model (core/contracts.BRIDGE_MODELS): "
@@ -550,11 +558,7 @@ class BridgeCfg(_Model):
             if list(self.frequencies) != sorted(self.frequencies):
                 raise ValueError("frequencies must be ascending (mode 1 first), in the order "
                                  "of the mode columns")
-            if self.supports is not None and (
-                    len(self.supports) < 2
-                    or any(b <= a for a, b in zip(self.supports, self.supports[1:]))):
-                raise ValueError("supports needs at least two positions [m], strictly "
-                                 "ascending")
+            _check_supports(self.supports, "m")
             return self
         modal = [k for k in MODAL_KEYS if k in given]
         if modal:
@@ -593,11 +597,7 @@ class BridgeCfg(_Model):
         if repeated:
             raise ValueError(f"lane_nodes: node {repeated[0]} appears more than once; give "
                              f"each node along the wheel path once, in order")
-        if self.supports is not None and (
-                len(self.supports) < 2
-                or any(b <= a for a, b in zip(self.supports, self.supports[1:]))):
-            raise ValueError("supports needs at least two positions [m along the lane], "
-                             "strictly ascending")
+        _check_supports(self.supports, "m along the lane")
         return self
 
     @model_validator(mode="after")
