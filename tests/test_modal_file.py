@@ -72,7 +72,10 @@ def test_fe_two_span_beam_written_out_and_read_back_gives_the_same_peaks(tmp_pat
     2e-4 (measured 5e-5): the FE curvature is linear in each element and jumps at the
     nodes by about (k h)²/12 = (π/25 · 25/24)²/12 = 1.4e-3 of mode 1's, while the spline
     is C²; only the dynamic part of the moment (about 9 % here, DAF 1.09) uses the
-    curvature, its static part comes from the same influence line: 1.4e-3 x 0.09 = 1.3e-4."""
+    curvature, its static part comes from the same influence line: 1.4e-3 x 0.09 = 1.3e-4.
+    With the modal moments written too (`--moments`, read back as moment_shapes_file, linear
+    between samples like the FE moment in an element) the moments agree to 1e-6 as well: the
+    output points are samples, so the model's own modal moments are used there."""
     fe_case = write(tmp_path, TWO_SPANS, "fe.toml")
     r = invoke("modes", fe_case, "--out", tmp_path / "modes.csv", "--influence",
                tmp_path / "influence.csv", "--json")
@@ -82,6 +85,13 @@ def test_fe_two_span_beam_written_out_and_read_back_gives_the_same_peaks(tmp_pat
     keys = {**info["bridge"], "modes_file": "modes.csv",
             "static_influence_file": "influence.csv", "modes": 6}
     assert keys["supports"] == [0.0, 25.0, 50.0] and keys["flexural_rigidity"] == EI
+    r = invoke("modes", fe_case, "--out", tmp_path / "modes2.csv", "--moments",
+               tmp_path / "moments.csv", "--json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    moment_keys = json.loads(r.stdout)["bridge"]
+    assert moment_keys["moment_shapes_file"].endswith("moments.csv")
+    assert "flexural_rigidity" not in moment_keys
+    assert (tmp_path / "modes2.csv").read_bytes() == (tmp_path / "modes.csv").read_bytes()
     # the FE beam's mass-normalised shapes: φᵀMφ = 1, so ∫ m̄ φ₁² dx = 1 (trapezoid on
     # 481 samples, O(h²) = 1e-5)
     modes = pd.read_csv(tmp_path / "modes.csv")
@@ -94,6 +104,12 @@ def test_fe_two_span_beam_written_out_and_read_back_gives_the_same_peaks(tmp_pat
     for col in ("max_midspan_moment", "max_span2_mid_moment"):
         assert mf[col] == pytest.approx(fe[col], rel=2e-4), col
     assert mf["modes"] == 6 and mf["span"] == 50.0
+    keys = {k: v for k, v in keys.items() if k != "flexural_rigidity"}
+    mm_case = write(tmp_path, modal_case(TWO_SPANS, {**keys, "moment_shapes_file":
+                                                     "moments.csv"}), "mm.toml")
+    mm = run_summary(tmp_path, mm_case, "mm")
+    for col in RESPONSES + ["max_midspan_moment", "max_span2_mid_moment"]:
+        assert mm[col] == pytest.approx(fe[col], rel=1e-6), col
 
 
 def sine_modes(L, n_modes, x):
@@ -265,8 +281,11 @@ def test_bad_modes_files_are_exit_2_naming_file_row_and_column(name, content, ke
 
 def test_bad_influence_files_and_keys_are_exit_2(tmp_path):
     """An influence column that names no output point, a moment line without EI, supports
-    off the deck, keys of the beam models beside a modes file: exit 2 with the key."""
+    off the deck, keys of the beam models beside a modes file, a moment shapes file with
+    a column per mode missing or short of the deck, or beside EI: exit 2 with the key."""
     (tmp_path / "modes.csv").write_text(bad_file(ROWS))
+    (tmp_path / "one.csv").write_text("x,mode1\n0,0\n5,1\n10,2\n20,0\n")
+    (tmp_path / "short.csv").write_text("x,mode1,mode2\n0,0,0\n5,1,1\n10,2,2\n15,0,0\n")
     (tmp_path / "w.csv").write_text("x,span2_mid_displacement\n0,0\n5,1\n10,2\n20,0\n")
     (tmp_path / "m.csv").write_text("x,midspan_moment\n0,0\n5,1\n10,2\n20,0\n")
     base = {"modes_file": "modes.csv", "frequencies": [4.0, 9.0], "modes": 2}
@@ -277,7 +296,15 @@ def test_bad_influence_files_and_keys_are_exit_2(tmp_path):
               ["column 2 (midspan_moment): a moment line needs bridge.flexural_rigidity"]),
              ({"supports": [0.0, 30.0]}, ["bridge.supports", "allowed: on the deck"]),
              ({"span": 20.0}, ["span: not for model = \"modal\""]),
-             ({"frequencies": [9.0, 4.0]}, ["frequencies must be ascending"])]
+             ({"frequencies": [9.0, 4.0]}, ["frequencies must be ascending"]),
+             ({"moment_shapes_file": "one.csv"},
+              ["bridge.moment_shapes_file", "one.csv", "1 moment columns but "
+               "bridge.modes_file has 2 mode columns"]),
+             ({"moment_shapes_file": "short.csv"},
+              ["bridge.moment_shapes_file", "row 4 (line 5), column 1 (x): the last x is 15 m, short "
+               "of the deck's end at 20 m"]),
+             ({"moment_shapes_file": "one.csv", "flexural_rigidity": 1e9},
+              ["moment_shapes_file and flexural_rigidity", "keep one"])]
     for i, (keys, expect) in enumerate(cases):
         text = modal_case(MINIMAL_CASE, {**base, **keys})
         r = invoke("validate", write(tmp_path, text, f"c{i}.toml"))
@@ -312,6 +339,11 @@ def test_vpbi_modes_never_replaces_a_file_it_was_not_told_to(tmp_path):
         "modes_file": "modes.csv", "frequencies": f, "modes": 3}), "m.toml")
     r = invoke("modes", modal, "--out", out, "--overwrite")
     assert r.exit_code == 2 and "is an input of" in r.stderr
+    # a modes file without EI or moment shapes has no moments to write
+    r = invoke("modes", modal, "--out", tmp_path / "again.csv", "--moments",
+               tmp_path / "mom.csv")
+    assert r.exit_code == 2 and "--moments: this bridge gives no moments" in r.stderr
+    assert not (tmp_path / "again.csv").exists() and not (tmp_path / "mom.csv").exists()
     r = invoke("modes", case, "--out", tmp_path / "no" / "m.csv")
     assert r.exit_code == 2 and "does not exist" in r.stderr
     r = invoke("modes", case, "--out", tmp_path / "a.csv", "--influence", tmp_path / "a.csv")

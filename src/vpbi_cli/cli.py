@@ -566,6 +566,10 @@ def modes(
     influence: Optional[Path] = typer.Option(
         None, "--influence", help="also write the static influence lines at the default "
         "output points (a CSV for bridge.static_influence_file)"),
+    moments: Optional[Path] = typer.Option(
+        None, "--moments", help="also write each mode's bending moment [N m per unit modal "
+        "coordinate] at the samples (a CSV for bridge.moment_shapes_file: the moments then "
+        "read back as the model computes them, not from the curvature of the splines)"),
     n_modes: Optional[int] = typer.Option(None, "--modes", min=1, max=1000,
                                           help="modes to write (default: the case's "
                                                "bridge.modes, \"auto\" resolved)"),
@@ -589,7 +593,7 @@ def modes(
     from .study.readers import check_bridge_inputs
 
     loaded = load_case(case_file, set_)
-    targets = [p for p in (out, influence) if p is not None]
+    targets = [p for p in (out, influence, moments) if p is not None]
     _check_new_files(targets, loaded, overwrite)
     file = str(case_file)
     case = point_case(resolved_base(loaded), build_grid(loaded.case, file).point(0)[1], file)
@@ -606,24 +610,33 @@ def modes(
     x = mx.sample_points(bridge, mx.PER_SPAN if per_span is None else per_span)
     ei = (case.bridge.given_ei() if case.bridge.model_name() in ("modal", "opensees")
           else case.bridge.ei())
-    writes = [(out, mx.csv_bytes([f"mode{n + 1}" for n in range(bridge.omega.size)], x,
-                                 mx.mode_columns(bridge, x)))]
+    mode_names = [f"mode{n + 1}" for n in range(bridge.omega.size)]
+    writes = [(out, mx.csv_bytes(mode_names, x, mx.mode_columns(bridge, x)))]
+    with_moments = getattr(bridge, "gives_moments", True)
+    if moments is not None:
+        if not with_moments:
+            raise CaseError(f"{file}: --moments: this bridge gives no moments (a modes "
+                            f"file without bridge.flexural_rigidity or "
+                            f"bridge.moment_shapes_file)")
+        writes.append((moments, mx.csv_bytes(mode_names, x, mx.moment_columns(bridge, x))))
     if influence is not None:
-        names, values = mx.influence_columns(bridge, x, ei is not None)
+        names, values = mx.influence_columns(bridge, x, with_moments)
         writes.append((influence, mx.csv_bytes(names, x, values)))
     for path, data in writes:
         try:
             atomic_write_bytes(path, data)
         except OSError as exc:
             raise CaseError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    keys = mx.bridge_keys(bridge, str(out), None if influence is None else str(influence), ei)
+    keys = mx.bridge_keys(bridge, str(out), None if influence is None else str(influence),
+                          ei, None if moments is None else str(moments))
     if as_json:
         typer.echo(json.dumps({"modes_file": str(out), "influence_file": keys.get(
             "static_influence_file"), "modes": int(bridge.omega.size), "samples": int(x.size),
             "bridge": keys}))
         return
     typer.echo(f"wrote {out}: {bridge.omega.size} modes at {x.size} points"
-               + (f"; {influence}: static influence lines" if influence is not None else ""),
+               + (f"; {influence}: static influence lines" if influence is not None else "")
+               + (f"; {moments}: modal moments" if moments is not None else ""),
                err=True)
     typer.echo(mx.bridge_toml(keys), nl=False)
 

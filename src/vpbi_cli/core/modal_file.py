@@ -15,9 +15,13 @@ usual mass-normalised export), moments sagging positive, M = −EI w''.
   modes, δ(x, ξ) = Σ_{n ≤ M} φ_n(x) φ_n(ξ) / (ω_n² M_n), truncated at mode M; or, where an
   influence line is given for an output point, that line (a spline through its samples,
   split at the output point, where a moment line has its kink).
-- Without ``flexural_rigidity`` the model gives no moments (``gives_moments = False``): its
-  moment rows are zero for the kernel and the results report NaN (core/metrics/peaks.py,
-  run/solve.py).
+- Moments: from ``moment_shapes`` where given, the modal bending moments an FE program
+  exports (sagging +, per unit modal coordinate), linear between their samples as the
+  moment of a beam element under nodal loads is; else −EI φ'' of the spline with
+  ``flexural_rigidity`` (twice differentiated samples: smoother than the FE curvature,
+  which jumps at the nodes). With neither the model gives no moments (``gives_moments =
+  False``): its moment rows are zero for the kernel and the results report NaN
+  (core/metrics/peaks.py, run/solve.py).
 """
 
 from __future__ import annotations
@@ -50,6 +54,16 @@ def influence_spline(x, y, x_point) -> PPoly:
     return PPoly(np.concatenate([left.c, right.c], axis=1), x)
 
 
+def piecewise_linear(xs, ys, x) -> np.ndarray:
+    """(len(x), k) values of the columns ys (P, k) at x, linear between the samples xs
+    (P,) and extended linearly beyond the ends; a sample position returns its row
+    exactly."""
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    k = np.clip(np.searchsorted(xs, x, side="right") - 1, 0, xs.size - 2)
+    t = ((x - xs[k]) / (xs[k + 1] - xs[k]))[:, None]
+    return ys[k] * (1.0 - t) + ys[k + 1] * t
+
+
 def _patch_mean(spline, integral, xc, a, L):
     """Mean over [xc − a/2, xc + a/2] ∩ [0, L] of a spline (divided by a: the part off the
     deck carries nothing; 0 where the patch is off it), from its antiderivative
@@ -71,14 +85,15 @@ class ModalFileBridge:
     ascending, modal_masses (M,) [kg] (None: 1, mass-normalised), damping_ratio ζ (one, or
     M values), n_modes N ≤ M kept by the solver (None: M; more is clipped to M, the case
     file check refuses it), length [m] (None: the last x), supports [m] (None: [0, length]),
-    flexural_rigidity EI [N m²] (None: no moments), influence {(label, "displacement" |
-    "moment"): (x, values)}: static influence lines at the default output points under a
-    unit load at x [m/N, N m/N].
+    flexural_rigidity EI [N m²] (moments −EI φ''), moment_shapes (x (Q,), (Q, M)): the
+    modal bending moments [N m per unit q_n, sagging +] sampled at x (in place of EI; with
+    neither, no moments), influence {(label, "displacement" | "moment"): (x, values)}:
+    static influence lines at the default output points under a unit load at x [m/N, N m/N].
     """
 
     def __init__(self, x, shapes, frequencies, modal_masses=None, damping_ratio=0.02,
                  n_modes=None, length=None, supports=None, flexural_rigidity=None,
-                 influence=None):
+                 moment_shapes=None, influence=None):
         x = np.asarray(x, dtype=float)
         shapes = np.asarray(shapes, dtype=float).reshape(x.size, -1)
         f = np.asarray(frequencies, dtype=float)
@@ -103,7 +118,18 @@ class ModalFileBridge:
         self.damping_ratios = np.broadcast_to(np.asarray(damping_ratio, dtype=float),
                                               (M,))[:N].copy()
         self.EI = None if flexural_rigidity is None else float(flexural_rigidity)
-        self.gives_moments = self.EI is not None
+        if moment_shapes is not None:
+            if self.EI is not None:
+                raise ValueError("give the moments either by flexural_rigidity or by "
+                                 "moment shapes, not both")
+            mx, mv = (np.asarray(a, dtype=float) for a in moment_shapes)
+            mv = mv.reshape(mx.size, -1)
+            if mx.size < 2 or np.any(np.diff(mx) <= 0) or mv.shape[1] != M:
+                raise ValueError(f"moment shapes need 2 or more strictly increasing x and "
+                                 f"{M} columns (one per mode)")
+            moment_shapes = (mx, mv)
+        self._moments = moment_shapes
+        self.gives_moments = self.EI is not None or moment_shapes is not None
         self._phi = CubicSpline(x, shapes[:, :N])
         self._dphi, self._d2phi = self._phi.derivative(1), self._phi.derivative(2)
         self._iphi = self._phi.antiderivative()
@@ -124,12 +150,23 @@ class ModalFileBridge:
         x = np.atleast_1d(np.asarray(x, dtype=float))
         return np.where(self._on_deck(x), self._phi(x), 0.0)
 
-    def moment_shape(self, x):
-        """−EI φ_n''(x) [N m per unit q_n]; zeros when EI is not given (no moments)."""
+    def _moment_all(self, x, every: bool):
+        """(len(x), N) sagging moments [N m per unit q_n] of the solver's modes (every: of
+        all M file modes) at x on the deck: the given moment shapes, else −EI φ''; zeros
+        without either (no moments) and off the deck."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
+        modes = self._omega_all.size if every else self.n_modes
         if not self.gives_moments:
-            return np.zeros((x.size, self.n_modes))
-        return np.where(self._on_deck(x), -self.EI * self._d2phi(x), 0.0)
+            return np.zeros((x.size, modes))
+        if self._moments is not None:
+            values = piecewise_linear(*self._moments, x)[:, :modes]
+        else:
+            values = -self.EI * (self._all(x, 2) if every else self._d2phi(x))
+        return np.where(self._on_deck(x), values, 0.0)
+
+    def moment_shape(self, x):
+        """Sagging moment [N m per unit q_n] of the solver's modes at x (_moment_all)."""
+        return self._moment_all(x, every=False)
 
     def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):
         """The exact mean of the splines over the patch, and scale1 d/dxc, scale2 d²/dxc² of
@@ -151,13 +188,13 @@ class ModalFileBridge:
                                      0.0)
 
     def _modal_static(self, x_obs):
-        """(M,) φ_n(x_obs)/K_n and −EI φ_n''(x_obs)/K_n (zeros without EI), K_n = ω_n² M_n:
-        the point's rows of the modal flexibility over every file mode."""
+        """(M,) φ_n(x_obs)/K_n and M_n(x_obs)/K_n (the modal moment, zeros without
+        moments), K_n = ω_n² M_n: the point's rows of the modal flexibility over every file
+        mode."""
         k = self._omega_all**2 * self._mass_all
         inside = 0.0 <= x_obs <= self.length
         w = self._all(x_obs) / k if inside else np.zeros(k.size)
-        m = (-self.EI * self._all(x_obs, 2) / k if inside and self.gives_moments
-             else np.zeros(k.size))
+        m = self._moment_all(x_obs, every=True)[0] / k
         return w, m
 
     def _line(self, x_obs, quantity):

@@ -310,7 +310,8 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
                 layer["dma_file"] = _absolute(layer["dma_file"], loaded.base_dir)
     # the resolved case lives in the results folder: keep its files findable
     for section, key in (("roughness", "profile_file"), ("bridge", "modes_file"),
-                         ("bridge", "static_influence_file"), ("bridge", "script")):
+                         ("bridge", "static_influence_file"),
+                         ("bridge", "moment_shapes_file"), ("bridge", "script")):
         if key in data[section]:
             data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # a planar vehicle takes the axle keys only where given (they override every axle)

@@ -30,6 +30,12 @@ def mode_columns(bridge, x) -> np.ndarray:
     return bridge.shape(x) / np.sqrt(np.asarray(bridge.modal_mass, dtype=float))[None, :]
 
 
+def moment_columns(bridge, x) -> np.ndarray:
+    """(len(x), N) sagging moments [N m] of the modes scaled as mode_columns: M_n(x) / √M_n
+    per unit of the mass-normalised coordinate."""
+    return bridge.moment_shape(x) / np.sqrt(np.asarray(bridge.modal_mass, dtype=float))[None, :]
+
+
 def influence_columns(bridge, x, with_moments: bool) -> tuple[list, np.ndarray]:
     """(names, (len(x), k) values): at each default output point the static deflection
     [m/N] (``{label}_displacement``) and, with_moments, the sagging moment [N m/N]
@@ -57,17 +63,21 @@ def csv_bytes(names, x, values) -> bytes:
 
 
 def bridge_keys(bridge, modes_file: str, influence_file: str | None,
-                flexural_rigidity: float | None) -> dict:
+                flexural_rigidity: float | None, moments_file: str | None = None) -> dict:
     """The [bridge] keys that read the written files back as ``model = "modal"``: the
     frequencies [Hz] of the written columns, the supports [m], the damping ratio (one value
-    when every mode has the same), EI [N m²] for the moments where the case has one."""
+    when every mode has the same); for the moments the written moment shapes, else EI
+    [N m²] where the case has one. The mode columns are scaled to unit modal mass, the
+    moment columns alike (moment_columns)."""
     zeta = [float(z) for z in bridge.damping_ratios]
     keys = {"model": "modal", "modes_file": modes_file,
             "frequencies": [float(w) / (2 * math.pi) for w in bridge.omega],
             "supports": [float(s) for s in getattr(bridge, "supports",
                                                    (0.0, bridge.length))],
             "damping_ratio": zeta[0] if len(set(zeta)) == 1 else zeta}
-    if flexural_rigidity is not None:
+    if moments_file is not None:
+        keys["moment_shapes_file"] = moments_file
+    elif flexural_rigidity is not None:
         keys["flexural_rigidity"] = float(flexural_rigidity)
     if influence_file is not None:
         keys["static_influence_file"] = influence_file

@@ -85,7 +85,7 @@ def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
     paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file,
-                          case.bridge.script) if f]
+                          case.bridge.moment_shapes_file, case.bridge.script) if f]
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
     return [Path(_absolute(p, base_dir)) for p in paths]
@@ -259,15 +259,37 @@ def modal_inputs(b, base_dir: Path, where: str = "", check_modes: bool = False) 
         raise CaseError(f"{lead}bridge.supports: {supports[0]:g} to {supports[-1]:g} m; "
                         f"allowed: on the deck, 0 to {length:g} m")
     ei = b.given_ei()
+    moments = _moment_shapes(b, base_dir, lead, n_modes, length)
     return {"x": x, "shapes": shapes, "frequencies": np.array(b.frequencies),
             "modal_masses": None if b.modal_masses is None else np.array(b.modal_masses),
             "damping_ratio": np.array(b.damping_ratio), "n_modes": b.modes,
             "length": length, "supports": np.array(supports), "flexural_rigidity": ei,
-            "influence": _influence_lines(b, base_dir, lead, supports, length, ei)}
+            "moment_shapes": moments,
+            "influence": _influence_lines(b, base_dir, lead, supports, length,
+                                          ei is not None or moments is not None)}
+
+
+def _moment_shapes(b, base_dir: Path, lead: str, n_modes: int, length: float):
+    """(x, (Q, M) modal moments) of moment_shapes_file, one column per mode column of the
+    modes file, covering the deck; None where the case gives none."""
+    if b.moment_shapes_file is None:
+        return None
+    path = _case_path(b.moment_shapes_file, base_dir)
+    key = f"{lead}bridge.moment_shapes_file: {path}"
+    names, data, lines, header = read_table(path, "moment shapes file",
+                                            f"{lead}bridge.moment_shapes_file")
+    if data.shape[1] - 1 != n_modes:
+        raise CaseError(f"{key}: line {header} (the header): {data.shape[1] - 1} moment "
+                        f"columns but bridge.modes_file has {n_modes} mode columns; give "
+                        f"one per mode column, in the same order")
+    problem = _check_positions(data[:, 0], names, lines, length, "moment shapes")
+    if problem:
+        raise CaseError(f"{key}: {problem}")
+    return data[:, 0], data[:, 1:]
 
 
 def _influence_lines(b, base_dir: Path, lead: str, supports: list, length: float,
-                     ei) -> dict:
+                     moments: bool) -> dict:
     """{(point label, "displacement" | "moment"): (x, values)} of static_influence_file."""
     from ..core.modal_file import span_points
 
@@ -287,10 +309,10 @@ def _influence_lines(b, base_dir: Path, lead: str, supports: list, length: float
                             f"{why}; allowed: {', '.join(allowed)} (the default output "
                             f"points of bridge.supports)")
         label, quantity = name.rsplit("_", 1)
-        if quantity == "moment" and ei is None:
+        if quantity == "moment" and not moments:
             raise CaseError(f"{key}: column {j + 1} ({name}): a moment line needs "
-                            f"bridge.flexural_rigidity (without it the bridge gives no "
-                            f"moments)")
+                            f"bridge.flexural_rigidity or bridge.moment_shapes_file "
+                            f"(without them the bridge gives no moments)")
         out[(label, quantity)] = (data[:, 0], data[:, j])
     problem = _check_positions(data[:, 0], names, lines, length, "influence lines")
     if problem:

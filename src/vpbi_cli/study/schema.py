@@ -87,7 +87,7 @@ MAX_FILE_MODES = 1000  # mode columns of a modes file
 # each is refused beside the other kind
 BEAM_KEYS = ("span", "spans", "support_stiffness", "elements_per_span", "mass_per_length")
 MODAL_KEYS = ("modes_file", "frequencies", "modal_masses", "length", "supports",
-              "static_influence_file")
+              "static_influence_file", "moment_shapes_file")
 # [bridge] keys of a bridge from an OpenSeesPy script (model = "opensees"), which also takes
 # supports, damping_ratio (one value), flexural_rigidity and modes
 OPENSEES_KEYS = ("script", "lane_nodes")
@@ -506,6 +506,12 @@ class BridgeCfg(_Model):
                                   "[m/N] and/or {point}_moment [N m/N] at default output "
                                   "points under a unit load at x; replaces the modal "
                                   "static reference there; relative to the case")
+    moment_shapes_file: Optional[str] = Field(
+        default=None, description="CSV with a header: x [m], then one column per mode column "
+                                  "of modes_file: its bending moment [N m per unit modal "
+                                  "coordinate, sagging +], linear between samples; the "
+                                  "moments in place of flexural_rigidity; relative to the "
+                                  "case (model = \"modal\")")
     script: Optional[str] = Field(
         default=None, description="model = \"opensees\": an OpenSeesPy script that builds "
                                   "the bridge (nodes, elements, masses, supports; no "
@@ -558,6 +564,10 @@ class BridgeCfg(_Model):
             if list(self.frequencies) != sorted(self.frequencies):
                 raise ValueError("frequencies must be ascending (mode 1 first), in the order "
                                  "of the mode columns")
+            if self.moment_shapes_file is not None and self.given_ei() is not None:
+                raise ValueError("moment_shapes_file and flexural_rigidity (or "
+                                 "elastic_modulus, second_moment) both give the moments; "
+                                 "keep one")
             _check_supports(self.supports, "m")
             return self
         modal = [k for k in MODAL_KEYS if k in given]
