@@ -348,3 +348,50 @@ def test_vpbi_modes_never_replaces_a_file_it_was_not_told_to(tmp_path):
     assert r.exit_code == 2 and "does not exist" in r.stderr
     r = invoke("modes", case, "--out", tmp_path / "a.csv", "--influence", tmp_path / "a.csv")
     assert r.exit_code == 2 and "given for two outputs" in r.stderr
+
+
+def test_a_sweep_of_modes_files_zips_each_file_with_its_frequencies(tmp_path):
+    """`vpbi modes` writes the 2 x 25 m FE beam twice (EI and 2 EI: f scales by √2) with
+    their influence lines; one case sweeps bridge.modes_file, bridge.static_influence_file
+    and bridge.frequencies together (combine = "zip"). Each row equals the run of its own
+    single-file case (rel 1e-12: the same inputs), the summary's axis column holds the file
+    names as given, the resolved case.toml names them by absolute path (it lives in the
+    results folder) and the manifest records both files' SHA-256. A file name that does
+    not exist is exit 2 naming the sweep point; a number on a file axis is exit 2."""
+    fe = write(tmp_path, TWO_SPANS, "fe.toml")
+    keys = {}
+    for tag, ei in (("a", EI), ("b", 2 * EI)):
+        r = invoke("modes", fe, "--set", f"bridge.flexural_rigidity={ei!r}", "--out",
+                   tmp_path / f"m{tag}.csv", "--influence", tmp_path / f"i{tag}.csv", "--json")
+        assert r.exit_code == 0, r.stdout + r.stderr
+        keys[tag] = {**json.loads(r.stdout)["bridge"], "modes_file": f"m{tag}.csv",
+                     "static_influence_file": f"i{tag}.csv", "modes": 6}
+    fa, fb = keys["a"]["frequencies"], keys["b"]["frequencies"]
+    assert fb[0] == pytest.approx(math.sqrt(2) * fa[0], rel=1e-9)
+    single = {t: run_summary(tmp_path, write(tmp_path, modal_case(TWO_SPANS, k), f"{t}.toml"),
+                             f"out_{t}") for t, k in keys.items()}
+    sweep = (f'[sweep]\ncombine = "zip"\n"bridge.modes_file" = ["ma.csv", "mb.csv"]\n'
+             f'"bridge.static_influence_file" = ["ia.csv", "ib.csv"]\n'
+             f'"bridge.frequencies" = [{json.dumps(fa)}, {json.dumps(fb)}]\n')
+    case = write(tmp_path, modal_case(TWO_SPANS, keys["a"]) + sweep, "sweep.toml")
+    r = invoke("run", case, "--out", tmp_path / "sw", "-q")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    rows = pd.read_parquet(tmp_path / "sw" / "summary.parquet")
+    assert list(rows["bridge.modes_file"]) == ["ma.csv", "mb.csv"]
+    for i, t in enumerate("ab"):
+        for col in RESPONSES:
+            assert rows[col].iloc[i] == pytest.approx(single[t][col], rel=1e-12), (t, col)
+    assert rows["daf"].iloc[0] != pytest.approx(rows["daf"].iloc[1], rel=1e-3)
+    resolved = (tmp_path / "sw" / "case.toml").read_text()
+    for name in ("ma.csv", "mb.csv", "ia.csv", "ib.csv"):
+        assert json.dumps(str((tmp_path / name).resolve())) in resolved, name
+    files = json.loads((tmp_path / "sw" / "manifest.json").read_text())["data_files"]
+    assert {str((tmp_path / n).resolve()) for n in ("ma.csv", "mb.csv", "ia.csv",
+                                                    "ib.csv")} <= set(files)
+    bad = write(tmp_path, case.read_text().replace('"mb.csv"]', '"nope.csv"]'), "bad.toml")
+    r = invoke("run", bad, "--out", tmp_path / "bad", "-q")
+    assert r.exit_code == 2 and "nope.csv" in r.stderr and "sweep point 1" in r.stderr, r.stderr
+    bad = write(tmp_path, case.read_text().replace('["ma.csv", "mb.csv"]', "[1.0, 2.0]"),
+                "bad2.toml")
+    r = invoke("validate", bad)
+    assert r.exit_code == 2 and "expected a list of file names" in r.stderr, r.stderr

@@ -26,7 +26,7 @@ from ..core.roughness import iso8608_profile
 from ..core.solver import Scenario, acceleration_cutoff
 from ..core.traffic import TrafficVehicle, traffic_scenario
 from ..core.vehicles import RIGID, SPRING
-from .grid import build_grid, set_path
+from .grid import FILE_AXES, build_grid, set_path
 from .material import pavement_coefficients
 from .readers import BRIDGE_INPUTS, _absolute, _cached_profile, load_profile_file
 from .schema import (
@@ -356,4 +356,6 @@ def resolved_sweep(loaded: LoadedCase) -> dict:
     for name in sweep:
         axis = grid.axis(name)
         out[name] = [list(v) if len(v) > 1 else v[0] for v in axis.values]
+        if name in FILE_AXES:  # the resolved case lives in the results folder
+            out[name] = [_absolute(v, loaded.base_dir) for v in out[name]]
     return out

@@ -1,7 +1,9 @@
 """Sweep expansion: the [sweep] table of a case into grid points.
 
 Axis names: the shorthands below, any numeric key by its dotted path
-("vehicle.body_mass"), or a choice key with a list of names ("pavement.model"). Values: a list, or {start, stop, step} (stop included when it falls on
+("vehicle.body_mass"), a choice key with a list of names ("pavement.model"), or a bridge's
+data file with a list of file names (FILE_AXES: "bridge.modes_file" swept with its
+"bridge.frequencies", combine = "zip"). Values: a list, or {start, stop, step} (stop included when it falls on
 the grid) or {start, stop, num}. ``combine = "product"`` (default; the first axis varies
 slowest) or ``"zip"`` (equal lengths). ``contact_patch`` takes [length, width] pairs.
 """
@@ -32,6 +34,11 @@ SHORTHANDS = {
 # list-of-tables keys swept as whole lists ("bridge.damage" = [[], [{...}]]): each value
 # replaces the list; their entries' keys are swept by index as well ("bridge.damage[0]...")
 TABLE_LIST_AXES = ("bridge.damage",)
+
+# data-file keys swept by name (relative to the case file, as in the case): a modes file
+# with its frequencies and static lines (combine = "zip"), or an OpenSees script
+FILE_AXES = ("bridge.modes_file", "bridge.static_influence_file", "bridge.moment_shapes_file",
+             "bridge.script")
 
 # summary column names for the shorthand axes (contact_patch gives two columns)
 AXIS_COLUMNS = {
@@ -131,8 +138,8 @@ def _field(model, name):
 
 def _path_kind(path: str, case: Case | None = None):
     """'number', 'choice' (a Literal such as pavement.model), 'list' (a list of numbers such
-    as bridge.spans), 'tables' (a whole list of tables: TABLE_LIST_AXES) or None if the path
-    is not sweepable.
+    as bridge.spans), 'tables' (a whole list of tables: TABLE_LIST_AXES), 'file' (a data
+    file by name: FILE_AXES) or None if the path is not sweepable.
 
     Paths are dotted keys; a list of tables is indexed 0-based (``traffic[1].speed_kmh``,
     ``vehicle.axles[2].mass``) or with ``[*]`` for every entry (``traffic[*].speed_kmh``).
@@ -162,6 +169,8 @@ def _path_kind(path: str, case: Case | None = None):
             model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
     if path in TABLE_LIST_AXES:
         return "tables"
+    if path in FILE_AXES:
+        return "file"
     if typing.get_origin(ann) is typing.Literal:
         return "choice"
     if typing.get_origin(ann) is list and _unwrap_optional(typing.get_args(ann)[0]) in (
@@ -327,7 +336,8 @@ def build_grid(case: Case, file: str) -> Grid:
                 f"{file}: sweep.{name}: unknown axis; allowed: {', '.join(SHORTHANDS)}, a "
                 f"numeric key by its dotted path such as \"vehicle.body_mass\", "
                 f"\"traffic[1].speed_kmh\" or \"vehicle.axles[0].mass\", a choice key such "
-                f"as \"pavement.model\", or a list key such as \"bridge.spans\"")
+                f"as \"pavement.model\", a list key such as \"bridge.spans\", or a data file: "
+                f"{', '.join(FILE_AXES)}")
         if kind == "list":
             if not isinstance(spec, list) or not spec:
                 raise CaseError(f"{file}: sweep.{name}: expected a list of lists of numbers, "
@@ -342,10 +352,11 @@ def build_grid(case: Case, file: str) -> Grid:
         if kind == "tables":
             axes.append(_tables_axis(name, spec, file))
             continue
-        if kind == "choice":
-            if not isinstance(spec, list) or not spec or not all(isinstance(x, str)
-                                                                 for x in spec):
-                raise CaseError(f"{file}: sweep.{name}: expected a list of names "
+        if kind in ("choice", "file"):
+            if not isinstance(spec, list) or not spec or not all(
+                    isinstance(x, str) and x for x in spec):
+                what = "file names" if kind == "file" else "names"
+                raise CaseError(f"{file}: sweep.{name}: expected a list of {what} "
                                 f"(got {spec!r})")
             axes.append(Axis(name, paths, [(x,) for x in spec], (name,)))
             continue

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.roughness import Profile
+from .grid import FILE_AXES
 from .schema import Case, CaseError, read_user_file
 
 
@@ -80,12 +81,14 @@ def load_profile_file(p: Path, file: str = "") -> Profile:
 
 def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
     """The absolute paths of the data files a case reads (profile, DMA, modes and influence
-    lines, an OpenSees script)."""
+    lines, an OpenSees script), those of a data-file sweep axis too."""
     paths = []
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
     paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file,
                           case.bridge.moment_shapes_file, case.bridge.script) if f]
+    paths += [f for name in FILE_AXES for f in (case.sweep.get(name) or [])
+              if isinstance(f, str) and f]
     if case.pavement.material is not None:
         paths += [L.dma_file for L in case.pavement.material.layers if L.dma_file]
     return [Path(_absolute(p, base_dir)) for p in paths]
