@@ -255,3 +255,85 @@ def test_shipped_arch_files_are_what_arch_py_gives(tmp_path):
         assert list(new.columns) == list(old.columns)
         np.testing.assert_allclose(new.to_numpy(), old.to_numpy(), rtol=0,
                                    atol=1e-9 * np.abs(old.to_numpy()[:, 1:]).max())
+
+
+PILE_SLAB = ROOT / "examples" / "pile_slab"
+# pier height [m] -> its script and the tag of its shipped files (modes_<tag>.csv,
+# influence_<tag>.csv); pile_slab.py itself is the 8.4 m model
+PIER_SCRIPTS = {5.4: ("pile_slab_h5p4.py", "h5p4"), 8.4: ("pile_slab.py", "h8p4"),
+                11.4: ("pile_slab_h11p4.py", "h11p4")}
+
+
+def pile_slab_files(height):
+    """(frequencies of the swept case, shipped modes, shipped influence lines) of a pier
+    height."""
+    from vpbi_cli.study.schema import tomllib
+
+    case = tomllib.loads((PILE_SLAB / "seed003_pile_slab.toml").read_text())
+    tag = PIER_SCRIPTS[height][1]
+    sweep = case["sweep"]
+    k = sweep["bridge.modes_file"].index(f"modes_{tag}.csv")
+    assert sweep["bridge.static_influence_file"][k] == f"influence_{tag}.csv"
+    return (np.array(sweep["bridge.frequencies"][k]), pd.read_csv(PILE_SLAB / f"modes_{tag}.csv"),
+            pd.read_csv(PILE_SLAB / f"influence_{tag}.csv"))
+
+
+@pytest.mark.parametrize("height", sorted(PIER_SCRIPTS))
+def test_shipped_pile_slab_modes_are_mass_normalised_against_their_static_line(height):
+    """The shipped pile-slab modes (100 per pier height, mass-normalised, 241 deck nodes)
+    against the shipped exact static line at the side-span middle (4 m): the modal
+    flexibility Σₙ≤M φₙ(4)²/ωₙ² grows with M and never passes the static deflection (about
+    9.3e-9 ... 9.9e-9 m/N); with 100 modes it holds 97 % of it (measured 98.5-98.7 %: the
+    rest sits in pile and high deck modes). The base case's frequencies are the 8.4 m
+    file's. No OpenSees needed."""
+    f, modes, line = pile_slab_files(height)
+    x = modes["x"].to_numpy()
+    assert modes.shape == (241, 101) and f.size == 100 and np.all(np.diff(f) > 0)
+    assert x[8] == pytest.approx(4.0)
+    phi = modes.iloc[8, 1:].to_numpy()
+    partial = np.cumsum(phi**2 / (2 * np.pi * f) ** 2)
+    exact = line["midspan_displacement"].iloc[8]
+    assert np.all(np.diff(partial) >= 0) and partial[-1] <= exact
+    assert partial[-1] == pytest.approx(exact, rel=0.03)
+    if height == 8.4:
+        from vpbi_cli.study.schema import tomllib
+
+        base = tomllib.loads((PILE_SLAB / "seed003_pile_slab.toml").read_text())["bridge"]
+        assert base["modes_file"] == "modes_h8p4.csv"
+        np.testing.assert_array_equal(base["frequencies"], f)
+
+
+def test_shipped_pile_slab_case_validates_without_opensees():
+    """`vpbi validate` on the shipped pier-height sweep: three grid points (the three
+    files zipped with their frequencies), four roads each."""
+    r = invoke("validate", PILE_SLAB / "seed003_pile_slab.toml", "--json")
+    assert r.exit_code == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["scenarios"] == 12, info
+
+
+@needs_opensees
+@pytest.mark.parametrize("height", [
+    pytest.param(5.4, marks=pytest.mark.slow), 8.4, pytest.param(11.4, marks=pytest.mark.slow)])
+def test_shipped_pile_slab_files_are_what_the_scripts_give(tmp_path, height):
+    """`vpbi modes` on pile_slab_opensees.toml (the script of that pier height run by vpbi,
+    --set bridge.script) writes the shipped files again: 100 frequencies, the shapes at the
+    241 deck nodes and the static lines at the 15 span mid-points, rel 1e-9 of each file's
+    largest value. The first mode is the deck's longitudinal sway on the piles (0.75 Hz at
+    8.4 m: Xu et al. 2025, Table 1, 0.811 Hz solid / 0.76 Hz beam grid). The 8.4 m height
+    runs by default; 5.4 and 11.4 m with -m slow (each run of the script takes about
+    10 s)."""
+    f, modes, line = pile_slab_files(height)
+    script = PIER_SCRIPTS[height][0]
+    r = invoke("modes", PILE_SLAB / "pile_slab_opensees.toml", "--modes", "100", "--per-span",
+               "16", "--set", f"bridge.script={script}", "--out", tmp_path / "m.csv",
+               "--influence", tmp_path / "i.csv", "--json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    np.testing.assert_allclose(json.loads(r.stdout)["bridge"]["frequencies"], f, rtol=1e-9)
+    if height == 8.4:
+        assert f[0] == pytest.approx(0.752, abs=1e-3)
+    for new, old in ((pd.read_csv(tmp_path / "m.csv"), modes),
+                     (pd.read_csv(tmp_path / "i.csv"), line)):
+        assert list(new.columns) == list(old.columns)
+        np.testing.assert_allclose(new.to_numpy(), old.to_numpy(), rtol=0,
+                                   atol=1e-9 * np.abs(old.to_numpy()[:, 1:]).max())
