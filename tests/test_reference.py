@@ -1,7 +1,16 @@
 """Results stay what they were: a recorded reference set (tests/data/reference.csv, made by
 `VPBI_RECORD=1 python -m pytest tests/test_reference.py` on the commit before the speed work
 of issue 14) must be reproduced to 1e-10 by every later change that claims to be only
-faster."""
+faster.
+
+The set depends on the numerical libraries a little: with numpy 2.4.6 / scipy 1.17.1 the
+pre-speed code itself moved the HS20 rows by up to 6e-10 (accelerations) and 4e-9 (im,
+a small difference of two peaks) from the set recorded with the libraries of 2026-12-14:
+the three equal FE spans have near-equal modes, whose eigenvectors LAPACK returns a little
+differently. Where the libraries change, record the set again from that commit (a worktree
+of 7e46b74's parent code: `git worktree add /tmp/ref 7e46b74`, then the command above with
+PYTHONPATH=/tmp/ref/src) and check the current code against it; never from the current
+code."""
 
 import os
 from pathlib import Path
