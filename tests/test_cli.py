@@ -293,3 +293,23 @@ def test_a_first_run_says_it_is_compiling(tmp_path, monkeypatch):
     assert r.exit_code == 0 and "compiling the solver kernels, first run only" in r.stderr
     r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "q", "-q")
     assert r.exit_code == 0 and "compiling" not in r.stderr
+
+
+def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch):
+    """With some kernel cached (not a fresh install) but not the one this case needs, the
+    solver announces that kernel as it compiles it (not with --quiet); the hook is gone
+    after the run."""
+    import vpbi_cli.cli as cli
+    from vpbi_cli.core import solver
+
+    monkeypatch.setattr(cli, "kernels_compiled", lambda: True)
+    monkeypatch.setattr(solver, "_uncompiled", lambda kernel: True)
+    r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "o")
+    assert r.exit_code == 0
+    assert "compiling the solver's one-contact kernel (about 30 s), first use only" in r.stderr
+    assert solver.compile_notice is None
+    r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "q", "-q")
+    assert r.exit_code == 0 and "compiling" not in r.stderr
+    # a kernel this process has loaded is not announced again
+    monkeypatch.undo()
+    assert not solver._uncompiled(solver.lanes.lane_kernel)

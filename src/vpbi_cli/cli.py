@@ -132,15 +132,22 @@ def _progress_bar(done: float, total: int):
 
 
 def kernels_compiled() -> bool:
-    """Whether numba's on-disk cache holds the Newmark kernels, general and lane (else the
-    first solve compiles them: the user is told, so the run does not sit silent)."""
+    """Whether numba's on-disk cache holds any of the Newmark kernels (general, one-contact,
+    multi-contact); False on a fresh install, whose first solve compiles (the user is told
+    before the run starts, worker processes included). A kernel first needed later is
+    announced by the solver in this process (core/solver.compile_notice)."""
     try:
-        from .core import lanes, newmark
+        from .core import lanes, multilanes, newmark
 
-        return all(os.path.exists(k._cache._cache_file._index_path)
-                   for k in (newmark.newmark_kernel, lanes.lane_kernel))
+        return any(os.path.exists(k._cache._cache_file._index_path)
+                   for k in (newmark.newmark_kernel, lanes.lane_kernel,
+                             multilanes.multi_kernel))
     except (AttributeError, OSError):  # a numba without this layout: say nothing
         return True
+
+
+def _compile_notice(what: str) -> None:
+    typer.echo(f"compiling the solver's {what}, first use only...", err=True)
 
 
 @app.command()
@@ -191,14 +198,20 @@ def run(
                             workers, executor)
         _print_dry_run({**info, **_output_estimate(plan)}, loaded, out_dir, executor, as_json)
         return
+    from .core import solver
+
     if not quiet and not kernels_compiled():
         typer.echo("compiling the solver kernels, first run only (a minute or two)...",
                    err=True)
+    elif not quiet:  # a kernel first needed by this case says so when it compiles
+        solver.compile_notice = _compile_notice
     try:
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
                            _run_progress(quiet), executor, scheduler, force)
     except KeyboardInterrupt:
         _interrupted(case_file, out, out_dir, set_)
+    finally:
+        solver.compile_notice = None
     _warn(_result_warnings(outcome.out_dir), quiet)
     info = {
         "study": loaded.case.study.name,
