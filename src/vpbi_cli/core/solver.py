@@ -419,11 +419,15 @@ def solve(scenarios, metrics=None):
         nm.newmark_kernel(batch, todo, *out)
     del batch
     results, shared = [], {}
+    index = {}  # channel name -> row of res.stats, once per layout (ScenarioResult._index)
     for s, sc in enumerate(scenarios):
         names, idx = layout[s]
         st = int(out.status[s])
         res = ScenarioResult(st, nm.STATUS_MESSAGES[st], names, out.stats[s, idx, :].copy(),
                              sc.n_steps, airborne=out.airborne[s, :sc.vehicle.n_contacts].copy())
+        if id(names) not in index:
+            index[id(names)] = {c: i for i, c in enumerate(names)}
+        res.__dict__["_index"] = index[id(names)]  # (the layouts' lists live in ``memo``)
         if st != nm.STATUS_OK:
             res.stats[:] = np.nan
         elif record[s]:

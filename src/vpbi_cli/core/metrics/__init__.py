@@ -58,18 +58,29 @@ class Context:
         # point have the same bridge, vehicle and kinematics: one static reference)
         self.shared = {} if shared is None else shared
         self.names = list(names) if res is None else res.channels
+        # vehicles and points depend on the vehicle and the output points only: once per
+        # distinct pair over the batch (realisations and speeds of a grid point share them)
         veh = sc.vehicle
-        groups = veh.groups or ((1, tuple(range(veh.n_contacts))),)
-        self.vehicles = [(k, "" if k == 1 else f"_v{k}", idx) for k, idx in groups]
         xp, labels = sc.points()
-        self.points = list(zip(labels, (float(x) for x in xp)))
+        key = ("context", id(veh), labels, xp.tobytes())
+        if key not in self.shared:
+            groups = veh.groups or ((1, tuple(range(veh.n_contacts))),)
+            self.shared[key] = ([(k, "" if k == 1 else f"_v{k}", idx) for k, idx in groups],
+                                list(zip(labels, (float(x) for x in xp))), veh)
+        vehicles, points, _ = self.shared[key]  # (the vehicle is kept so its id stays its)
+        self.vehicles, self.points = list(vehicles), list(points)
 
     def has(self, channel: str) -> bool:
         return channel in self._names
 
     @functools.cached_property
     def _names(self) -> frozenset:
-        return frozenset(self.names)
+        # the channel list of a result is shared by the scenarios of one layout (solve())
+        key = ("names", id(self.names))
+        hit = self.shared.get(key)
+        if hit is None or hit[0] is not self.names:
+            hit = self.shared[key] = (self.names, frozenset(self.names))
+        return hit[1]
 
     def stat(self, channel: str) -> np.ndarray:
         """(max, min, t_max, t_min) of a channel over the run (vehicle and contact channels:
@@ -135,14 +146,17 @@ def compute_metrics(sc, res, metrics=None, shared=None) -> None:
     """Fill ``res.peaks`` with every column of the metrics (NaN where not computed: a failed
     scenario, or a quantity that does not apply). ``shared``: a dict kept over one batch."""
     ctx = Context(sc, res, shared=shared)
-    ms = _selected(metrics, sc)
-    # the column names depend on the metrics, the vehicles and the output points only: a
-    # batch's scenarios mostly share them
-    key = ("columns", tuple(m.name for m in ms), tuple(s for _, s, _ in ctx.vehicles),
+    # the metrics and their column names depend on the metrics asked for, the vehicles and
+    # the output points only: a batch's scenarios mostly share them
+    key = ("columns", None if metrics is None else tuple(id(m) for m in metrics),
+           sc.metrics, tuple(s for _, s, _ in ctx.vehicles),
            tuple(lab for lab, _ in ctx.points))
     if key not in ctx.shared:
-        ctx.shared[key] = [name for m in ms for c in m.columns for name in column_names(c, ctx)]
-    res.peaks = dict.fromkeys(ctx.shared[key], math.nan)
+        ms = _selected(metrics, sc)
+        ctx.shared[key] = (ms, [name for m in ms for c in m.columns
+                                for name in column_names(c, ctx)], metrics)
+    ms, names, _ = ctx.shared[key]
+    res.peaks = dict.fromkeys(names, math.nan)
     if not res.ok:
         return
     ctx.values = res.peaks

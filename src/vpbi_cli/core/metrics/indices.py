@@ -79,7 +79,7 @@ class StaticAndDaf:
         lab0, x0 = ctx.points[0]
         sc = ctx.sc
         # the same loads on the same bridge along the same path: the same number
-        key = ("static", id(sc.bridge), id(sc.vehicle), tuple(sc.x0s), tuple(sc.speeds),
+        key = ("static", id(sc.bridge), id(sc.vehicle), sc.x0s.tobytes(), sc.speeds.tobytes(),
                sc.exit_time, x0)
         if key not in ctx.shared:
             ctx.shared[key] = static_reference(sc, x0)
