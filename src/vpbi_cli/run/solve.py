@@ -3,6 +3,7 @@ row with its reason, never an exception that stops the others) and the history f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -61,9 +62,28 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     its realisations differ only in the road."""
     pc = resolve_auto(point_case(base_raw, sets, file), base_dir, cache)
     sc = build_scenario(pc, 0, base_dir, cache, with_profile=False)
+    veh = _interned(sc.vehicle, cache)
+    if veh is not sc.vehicle:
+        sc = dataclasses.replace(sc, vehicle=veh)
     rigid = pc.pavement.model == "rigid"
     kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, base_dir)
     return pc, sc, kp, cp
+
+
+def _interned(veh, cache: dict):
+    """The batch's vehicle equal to ``veh`` (same matrices, contacts and outputs), or veh
+    itself if it is the first such: grid points that sweep the speed or the bridge build
+    equal vehicles, and what solve() works out per vehicle (start operator, channel layout,
+    static reference) is keyed by the vehicle object. Vehicles are read-only, so an equal
+    one gives the same numbers."""
+    key = ("vehicle", veh.model, veh.pavement, veh.groups, repr(veh.contacts),
+           tuple((a.shape, a.tobytes()) for a in (veh.mass, veh.damping, veh.stiffness,
+                                                   veh.gravity_load)),
+           tuple((k, np.asarray(r).tobytes()) for k, r in veh.outputs.items()))
+    try:
+        return cache.setdefault(key, veh)
+    except TypeError:  # something unhashable in a vehicle of another kind: not shared
+        return veh
 
 
 def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
