@@ -60,6 +60,36 @@ def _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, x0, rlen, vel, nc)
     return rb0, drb0
 
 
+def _road_arrays(scenarios):
+    """((pxs, pr, pslope, pcum), {id(profile): first sample}): the batch's distinct road
+    profiles one after another. The last batch's arrays are kept and reused when the next
+    batch has the same profiles (the realisations of a grid of equal road windows come back
+    in every batch; each holds about 10^5 samples a realisation); the kernels only read them."""
+    profiles = {}
+    for sc in scenarios:
+        if sc.profile is not None:
+            profiles.setdefault(id(sc.profile), sc.profile)
+    if not profiles:
+        return (np.zeros(1),) * 4, {}
+    key = frozenset(profiles)
+    hit = _LAST_ROADS.get("key")
+    if hit is not None and hit[0] == key:
+        return hit[2], hit[3]
+    pos, n = {}, 0
+    for k, prof in profiles.items():
+        pos[k] = n
+        n += prof.x.size
+    arrays = tuple(np.concatenate(a) for a in
+                   zip(*(p.kernel_arrays() for p in profiles.values())))
+    # (not flagged read-only: numba would compile the kernels again for read-only arrays)
+    # the profiles are kept with their arrays, so their ids stay theirs while the key lives
+    _LAST_ROADS["key"] = (key, list(profiles.values()), arrays, pos)
+    return arrays, pos
+
+
+_LAST_ROADS: dict = {}
+
+
 def _rows_key(sc, steps):
     """What a scenario's packed rows other than its road and start state depend on."""
     return (id(sc.vehicle), id(sc.bridge), steps, sc.dt, sc.gamma, sc.beta, sc.alpha_m,
@@ -159,22 +189,11 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     # road profiles: each distinct Profile object is stored once
     prof_start = np.full(S, -1, dtype=np.int64)
     prof_end = np.full(S, -1, dtype=np.int64)
-    prof_parts, prof_pos, n_prof = [], {}, 0
+    (pxs, pr, pslope, pcum), prof_pos = _road_arrays(scenarios)
     for s, sc in enumerate(scenarios):
-        if sc.profile is None:
-            continue
-        key = id(sc.profile)
-        if key not in prof_pos:
-            prof_pos[key] = n_prof
-            prof_parts.append(sc.profile)
-            n_prof += sc.profile.x.size
-        prof_start[s] = prof_pos[key]
-        prof_end[s] = prof_pos[key] + sc.profile.x.size
-    if prof_parts:
-        pxs, pr, pslope, pcum = (np.concatenate(a) for a in
-                                 zip(*(p.kernel_arrays() for p in prof_parts)))
-    else:
-        pxs = pr = pslope = pcum = np.zeros(1)
+        if sc.profile is not None:
+            prof_start[s] = prof_pos[id(sc.profile)]
+            prof_end[s] = prof_start[s] + sc.profile.x.size
     # rows at the output points: deflection, acceleration (the modes up to the cut-off
     # only), moment
     obs = np.zeros((S, 3, NO, NB))
