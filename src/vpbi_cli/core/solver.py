@@ -304,37 +304,49 @@ def _start_operator(veh: Vehicle):
 def _start_states(scenarios, RB0, DRB0, NV: int, NC: int):
     """(u0, u̇0, ü0, on the road) of every scenario, padded to (S, NV) and (S, NC), from the
     road under the contacts at t = 0, RB0 and DRB0 (S, NC): through one linear operator per
-    vehicle (_start_operator) where every tyre starts on the road, else _initial_state."""
+    vehicle (_start_operator) where every tyre starts on the road, else _initial_state.
+    The scenarios of one vehicle are done together (a stacked product per scenario, the
+    same arithmetic as one scenario's own: a batch's numbers do not depend on the batch)."""
     S = len(scenarios)
     u0, v0, a0 = np.zeros((S, NV)), np.zeros((S, NV)), np.zeros((S, NV))
     act0 = np.ones((S, NC), dtype=np.bool_)
-    ops = {}
+    by_vehicle = {}
     for s, sc in enumerate(scenarios):
-        veh = sc.vehicle
+        by_vehicle.setdefault(id(sc.vehicle), []).append(s)
+    for members in by_vehicle.values():
+        veh = scenarios[members[0]].vehicle
         nv, nc = veh.n_dof, veh.n_contacts
-        rb, drb = RB0[s, :nc], DRB0[s, :nc]
-        if id(veh) not in ops:
-            ops[id(veh)] = (_start_operator(veh), tyre_elements(veh))
-        op, tyres = ops[id(veh)]
+        idx = np.array(members, dtype=np.int64)
+        rb, drb = RB0[idx, :nc], DRB0[idx, :nc]
+        op, tyres = _start_operator(veh), tyre_elements(veh)
+        general = np.ones(idx.size, dtype=np.bool_)
         if op is not None:
             ub, U, P, A = op
-            u = ub - U @ rb
-            if not sc.unilateral or not _tensile(veh, tyres, u, rb):
-                v = -(P @ drb)
-                u0[s, :nv], v0[s, :nv], a0[s, :nv] = u, v, A @ v
-                continue
-        u0[s, :nv], v0[s, :nv], a0[s, :nv], act0[s, :nc] = _initial_state(
-            veh, rb, drb, sc.unilateral)
+            u = ub - np.matmul(U, rb[:, :, None])[:, :, 0]
+            uni = np.array([scenarios[s].unilateral for s in members], dtype=np.bool_)
+            general = uni & _tensile_rows(veh, tyres, u, rb)
+            fast = ~general
+            v = -np.matmul(P, drb[fast][:, :, None])[:, :, 0]
+            rows = idx[fast]
+            u0[rows, :nv], v0[rows, :nv] = u[fast], v
+            a0[rows, :nv] = np.matmul(A, v[:, :, None])[:, :, 0]
+        for k in np.flatnonzero(general):
+            s = int(idx[k])
+            u0[s, :nv], v0[s, :nv], a0[s, :nv], act0[s, :nc] = _initial_state(
+                veh, rb[k], drb[k], scenarios[s].unilateral)
     return u0, v0, a0, act0
 
 
-def _tensile(veh: Vehicle, tyres, u, rb) -> bool:
-    """Some but not all tyres in tension in the static state u (then the active set of
-    _initial_state decides which start off the road)."""
-    f = [k_ * (u[ja] - u[c.dof]) if ja >= 0 else c.stiffness * (u[c.dof] + rb[i])
-         if ja == -1 else 1.0 for i, (c, (ja, k_, _)) in enumerate(zip(veh.contacts, tyres))]
-    n = sum(fi < 0.0 for fi in f)
-    return 0 < n < len(f)
+def _tensile_rows(veh: Vehicle, tyres, u, rb) -> np.ndarray:
+    """(k,) per row of the static states u (k, nv) on roads rb (k, nc): some but not all
+    tyres in tension (then the active set of _initial_state decides which start off the
+    road)."""
+    f = np.empty(rb.shape)
+    for i, (c, (ja, k_, _)) in enumerate(zip(veh.contacts, tyres)):
+        f[:, i] = (k_ * (u[:, ja] - u[:, c.dof]) if ja >= 0 else
+                   c.stiffness * (u[:, c.dof] + rb[:, i]) if ja == -1 else 1.0)
+    n = (f < 0.0).sum(axis=1)
+    return (0 < n) & (n < rb.shape[1])
 
 
 def channel_layout(sc: Scenario, NO: int, NL: int, NC: int):
