@@ -40,10 +40,26 @@ from .schema import (
 
 
 def point_case(base_raw: dict, sets: dict, file: str) -> Case:
-    raw = copy.deepcopy(base_raw)
+    raw = copy_tree(base_raw)
     for path, val in sets.items():
         set_path(raw, path, val)
     return validate_dict(raw, file)
+
+
+_ATOMS = (str, int, float, bool, type(None))
+
+
+def copy_tree(raw):
+    """copy.deepcopy of a case's raw tables (dicts, lists and TOML's scalars), about five
+    times faster (one per grid point of a batch and of the plan); anything else inside
+    goes through copy.deepcopy."""
+    if type(raw) is dict:
+        return {k: copy_tree(v) for k, v in raw.items()}
+    if type(raw) is list:
+        return [copy_tree(v) for v in raw]
+    if type(raw) in _ATOMS:
+        return raw
+    return copy.deepcopy(raw)
 
 
 def resolved_base(loaded: LoadedCase) -> dict:
