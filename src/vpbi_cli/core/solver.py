@@ -9,7 +9,6 @@ vehicle starts in (quasi-)static equilibrium on the approach; the bridge at rest
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 import os
@@ -122,6 +121,10 @@ class Scenario:
 
     def x_range(self) -> tuple[float, float]:
         """Span of x that any patch touches during the run (for generating profiles)."""
+        return self._x_range
+
+    @functools.cached_property
+    def _x_range(self) -> tuple[float, float]:
         t_end = self.n_steps * self.dt
         lo, hi = math.inf, -math.inf
         for c, x0, v in zip(self.vehicle.contacts, self.x0s.tolist(), self.speeds.tolist()):
@@ -132,7 +135,8 @@ class Scenario:
     def on_road(self, profile) -> Scenario:
         """This scenario on another road: a copy whose kinematics, computed once, carry
         over (they do not depend on the road)."""
-        out = copy.copy(self)
+        out = object.__new__(type(self))  # copy.copy, without its protocol's cost
+        out.__dict__.update(self.__dict__)
         object.__setattr__(out, "profile", profile)
         return out
 

@@ -91,10 +91,12 @@ def locate(numbering, cid: int) -> tuple:
 def items_range(grid: Grid, numbering, start: int, stop: int):
     """Scenarios start..stop-1 as (case_id, realization, cols, sets), computed from the
     grid by index: a batch needs no list of the whole grid. ``numbering``: Plan.numbering."""
+    last = None
     for cid in range(start, stop):
         g, r = locate(numbering, cid)
-        cols, sets = grid.point(g)
-        yield cid, r, cols, sets
+        if last is None or last[0] != g:  # a grid point's realisations come in a row
+            last = (g, *grid.point(g))
+        yield cid, r, dict(last[1]), dict(last[2])
 
 
 def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:

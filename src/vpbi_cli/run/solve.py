@@ -88,6 +88,7 @@ def _interned(veh, cache: dict):
 
 def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
     cache: dict = {}
+    base_dir = Path(base_dir)
     points: dict = {}
     scen, meta, rows = [], [], []
     for cid, r, cols, sets in items:
@@ -97,13 +98,13 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
         try:
             if key not in points:
                 try:
-                    points[key] = _grid_point(sets, base_raw, Path(base_dir), file, cache)
+                    points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
                 except SCENARIO_ERRORS as exc:
                     points[key] = exc
             if isinstance(points[key], BaseException):
                 raise points[key]
             pc, base, kp, cp = points[key]
-            sc = with_road(pc, base, r, Path(base_dir), cache)
+            sc = with_road(pc, base, r, base_dir, cache)
         except SCENARIO_ERRORS as exc:  # one bad grid point must not stop the rest
             _fail(row, exc)
             rows.append(row)
