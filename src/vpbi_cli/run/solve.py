@@ -63,8 +63,11 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     pc = resolve_auto(point_case(base_raw, sets, file), base_dir, cache)
     sc = build_scenario(pc, 0, base_dir, cache, with_profile=False)
     veh = _interned(sc.vehicle, cache)
-    if veh is not sc.vehicle:
-        sc = dataclasses.replace(sc, vehicle=veh)
+    # equal [bridge] settings give equal bridges (study/build.bridge_cached keeps FE models
+    # under this key already; a closed-form beam is shared here, within the batch)
+    br = cache.setdefault(("bridge", str(base_dir), pc.bridge.model_dump_json()), sc.bridge)
+    if veh is not sc.vehicle or br is not sc.bridge:
+        sc = dataclasses.replace(sc, vehicle=veh, bridge=br)
     rigid = pc.pavement.model == "rigid"
     kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, base_dir)
     return pc, sc, kp, cp
