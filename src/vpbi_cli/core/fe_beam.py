@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.linalg import eigh
 
 from .contracts import register_bridge
 
@@ -184,6 +183,8 @@ def _lowest_modes_inverted(K, M, n: int):
     which the zone ends of a damaged beam make short (at a tenth of the others, f₁ is 5e-7
     off instead of 5e-2 with 400 elements per span). The healthy beam keeps the direct pencil."""
     N = K.shape[0]
+    from scipy.linalg import eigh
+
     mu, v = eigh(M, K, subset_by_index=[N - n, N - 1])
     mu, v = mu[::-1], v[:, ::-1]
     return 1.0 / mu, v / np.sqrt(mu)  # eigh gives vᵀ K v = 1, so vᵀ M v = μ
@@ -235,6 +236,8 @@ class ContinuousBeam:
         n_modes = int(n_modes)
         if not 1 <= n_modes <= len(self.free):
             raise ValueError(f"n_modes must be between 1 and {len(self.free)}")
+        from scipy.linalg import eigh
+
         w2, vec = (_lowest_modes_inverted(Kf, Mf, n_modes) if self.damage
                    else eigh(Kf, Mf, subset_by_index=[0, n_modes - 1]))
         self.n_modes = n_modes

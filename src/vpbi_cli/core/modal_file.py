@@ -27,7 +27,6 @@ usual mass-normalised export), moments sagging positive, M = −EI w''.
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PPoly
 
 from .contracts import register_bridge
 
@@ -40,12 +39,15 @@ def span_points(supports) -> tuple[np.ndarray, tuple]:
     return mids, ("midspan",) + tuple(f"span{i + 1}_mid" for i in range(1, mids.size))
 
 
-def influence_spline(x, y, x_point) -> PPoly:
+def influence_spline(x, y, x_point):
     """A cubic spline through an influence line's samples (x, y), as one column (its values
     are (len, 1) arrays). Where the output point x_point is a sample (within 1e-9 of the
     samples' extent), the spline is split there (one not-a-knot spline on each side): a
     moment influence line has a kink under the point, a deflection line is smooth across
     it either way."""
+    # (imported here: scipy.interpolate takes 0.4 s to import)
+    from scipy.interpolate import CubicSpline, PPoly
+
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float).reshape(-1, 1)
     k = int(np.argmin(np.abs(x - x_point)))
     if k < 1 or k > x.size - 2 or abs(x[k] - x_point) > 1e-9 * (x[-1] - x[0]):
@@ -130,6 +132,8 @@ class ModalFileBridge:
             moment_shapes = (mx, mv)
         self._moments = moment_shapes
         self.gives_moments = self.EI is not None or moment_shapes is not None
+        from scipy.interpolate import CubicSpline
+
         self._phi = CubicSpline(x, shapes[:, :N])
         self._dphi, self._d2phi = self._phi.derivative(1), self._phi.derivative(2)
         self._iphi = self._phi.antiderivative()

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import eig
 
 # Modes are kept up to this multiple of the deck-acceleration cut-off, and up to the
 # fastest forcing (mode_cap); the modes beyond answer quasi-statically and are added by the
@@ -85,6 +84,8 @@ def vehicle_roots(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) 
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-k, -c]])
     B = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), m]])
     with np.errstate(all="ignore"):
+        from scipy.linalg import eig
+
         ab = eig(A, B, right=False, homogeneous_eigvals=True)
     alpha, beta = ab[0], ab[1]
     finite = np.abs(beta) > 1e-9 * np.abs(alpha)  # massless damped DOFs: infinite roots

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from .solver import Scenario
 from .vehicles import Vehicle
@@ -73,6 +72,8 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
         groups.append((k + 1, tuple(range(c0, c0 + nc))))
         dof0 += nv
         c0 += nc
+    from scipy.linalg import block_diag
+
     mats = [block_diag(*m) if nv_tot else np.zeros((0, 0)) for m in (Ms, Cs, Ks)]
     veh = Vehicle("traffic", mats[0], mats[1], mats[2], np.concatenate(fs), tuple(contacts),
                   outputs, items[0].vehicle.pavement, tuple(groups))

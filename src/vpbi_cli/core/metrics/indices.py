@@ -36,8 +36,6 @@ def static_reference(scenario, x_obs, n=4001) -> float:
     influence line is smooth, so under several loads its maximum is in general not with a
     load at x_obs). For one vehicle at any speed this is the crawl-speed static maximum.
     """
-    from scipy.optimize import minimize_scalar
-
     contacts = scenario.vehicle.contacts
     x0s, vs = scenario.x0s, scenario.speeds
     T = scenario.exit_time
@@ -52,6 +50,9 @@ def static_reference(scenario, x_obs, n=4001) -> float:
     k = int(np.argmax(w))
     best = float(w[k])
     if len(contacts) > 1:
+        # (scipy.optimize is not imported for one contact: 0.3 s)
+        from scipy.optimize import minimize_scalar
+
         h = grid[1] - grid[0]
         res = minimize_scalar(lambda z: -total(z)[0], bounds=(max(ts[k] - h, 0), ts[k] + h),
                               method="bounded", options={"xatol": 1e-10 * max(T, 1.0)})
