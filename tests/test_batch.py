@@ -275,3 +275,66 @@ def test_a_bridge_model_registered_in_a_test_file_runs_end_to_end(tmp_path):
     for col in ("max_midspan_displacement", "max_midspan_moment", "max_tire_force", "daf"):
         assert out["test_tabled"][col].iloc[0] == pytest.approx(
             out["simply_supported"][col].iloc[0], rel=1e-9), col
+
+
+def test_batch_metrics_equal_each_scenario_alone(monkeypatch):
+    """core/metrics.compute_batch (what solve() uses: the scenarios of one layout together,
+    each metric's compute_many over all of them) gives every scenario the summary values
+    compute_metrics gives it alone (each metric's compute, one scenario at a time): the same
+    columns in the same order, bitwise, NaN where NaN; a failed scenario among them stays
+    all NaN. Layouts of several scenarios: a quarter car, a five-axle truck (DLC over
+    axles), a moving force and two trucks meeting (suffixed columns), each over speeds and
+    roads; a bridge without moments."""
+    from vpbi_cli.core import metrics
+    from vpbi_cli.core.planar import PRESETS, planar_vehicle
+    from vpbi_cli.core.traffic import TrafficVehicle, traffic_scenario
+
+    many = {}
+    for cls in (metrics.peaks.DeckPeaks, metrics.peaks.VehiclePeaks,
+                metrics.indices.StaticAndDaf, metrics.indices.DynamicLoad):
+        def counted(self, ctxs, _orig=cls.compute_many, _name=cls.name):
+            many[_name] = many.get(_name, 0) + len(ctxs)
+            return _orig(self, ctxs)
+        monkeypatch.setattr(cls, "compute_many", counted)
+    roads = [iso8608_profile("C", 3, -30.0, 80.0, realization=r) for r in range(2)]
+    b25 = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    b40 = SimplySupportedBeam(40.0, EI * 1.5, MBAR, n_modes=8)
+    q, truck, force = qcar(), planar_vehicle(*PRESETS["five_axle"]()), moving_force(MV + MT)
+    scen = [Scenario(b25, q, v, p, dt=1e-3, record_history=False, unilateral=True)
+            for v in (15.0, 25.0) for p in roads]
+    scen += [Scenario(b40, truck, v, p, dt=1e-3, record_history=False)
+             for v in (12.0, 28.0) for p in roads]
+    scen += [Scenario(b25, force, v, None, dt=1e-3, record_history=False) for v in (10.0, 30.0)]
+    meet = traffic_scenario(b40, [TrafficVehicle(q, 20.0, 1), TrafficVehicle(q, 25.0, -1)],
+                            dt=1e-3, record_history=False)
+    scen += [replace(meet, profile=p) for p in roads]
+    scen.insert(1, Scenario(b25, q, 25.0, roads[0], dt=5e-3, beta=0.0, record_history=False))
+
+    class NoMoments:  # the closed form, but its moment columns NaN (peaks.gives_moments)
+        def __init__(self, beam):
+            self._beam, self.gives_moments = beam, False
+
+        def __getattr__(self, name):
+            return getattr(self._beam, name)
+
+    results = solve(scen)
+    assert not results[1].ok and all(r.ok for k, r in enumerate(results) if k != 1)
+    assert many == {"deck_peaks": 12, "vehicle_peaks": 12, "daf": 12, "dlc": 12}  # 4+4+2+2
+    for sc, r in zip(scen, results):
+        batch = list(r.peaks.items())
+        metrics.compute_metrics(sc, r)
+        alone = list(r.peaks.items())
+        assert [k for k, _ in batch] == [k for k, _ in alone]
+        assert all(type(v) is float for _, v in batch)
+        assert np.array_equal(np.array([v for _, v in batch]),
+                              np.array([v for _, v in alone]), equal_nan=True)
+    assert "max_body_displacement_v2" in results[-1].peaks
+    # a bridge without moments among bridges with them, in one layout
+    nm_beam = NoMoments(b25)
+    two = [Scenario(nm_beam, q, v, roads[0], dt=1e-3, record_history=False) for v in (15, 25)]
+    for sc, r in zip(two, solve(two)):
+        assert np.isnan(r.peaks["max_midspan_moment"])
+        batch = dict(r.peaks)
+        metrics.compute_metrics(sc, r)
+        assert np.array_equal(np.array(list(batch.values())), np.array(list(r.peaks.values())),
+                              equal_nan=True)

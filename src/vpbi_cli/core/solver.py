@@ -379,7 +379,7 @@ def solve(scenarios, metrics=None):
     given list). Channels a metric needs as a history are kept in memory at every step for
     it (``result.signals``) and dropped once the metrics are computed; ``history`` holds
     every channel, every ``decimate``-th step, where the scenario asks for it."""
-    from .metrics import compute_metrics, history_needs
+    from .metrics import compute_batch, history_needs
 
     scenarios = list(scenarios)
     S = len(scenarios)
@@ -458,7 +458,9 @@ def solve(scenarios, metrics=None):
                 res.history = {"t": tt, "x": sc.x0s[0] + sc.speeds[0] * tt,
                                **{c: rows[::every, hcol[j]].copy()
                                   for c, j in zip(names, idx)}}
-        compute_metrics(sc, res, metrics, shared)
-        res.signals = None
         results.append(res)
+    # the metrics of the batch (core/metrics.compute_batch: a layout's scenarios together)
+    compute_batch(scenarios, results, metrics, shared)
+    for res in results:
+        res.signals = None
     return results

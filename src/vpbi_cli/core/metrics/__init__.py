@@ -37,6 +37,11 @@ class Metric(Protocol):
     def compute(self, ctx: "Context") -> dict:
         """{column name (suffixed, see Column.per): value in the column's unit}."""
 
+    # optional: ``compute_many(ctxs) -> {column name: [value per ctx]}``, the values
+    # compute() gives for each of several contexts at once (compute_batch hands it the
+    # solved scenarios of a batch that share one channel layout: one vehicle, output points
+    # and metrics; their bridges may differ). A metric without it is computed per scenario.
+
 
 def register(metric) -> None:
     """Add (or replace) a metric under its name."""
@@ -145,25 +150,87 @@ def history_needs(sc, names, metrics=None) -> tuple:
 def compute_metrics(sc, res, metrics=None, shared=None) -> None:
     """Fill ``res.peaks`` with every column of the metrics (NaN where not computed: a failed
     scenario, or a quantity that does not apply). ``shared``: a dict kept over one batch."""
-    ctx = Context(sc, res, shared=shared)
-    # the metrics and their column names depend on the metrics asked for, the vehicles and
-    # the output points only: a batch's scenarios mostly share them
-    key = ("columns", None if metrics is None else tuple(id(m) for m in metrics),
-           sc.metrics, tuple(s for _, s, _ in ctx.vehicles),
-           tuple(lab for lab, _ in ctx.points))
-    if key not in ctx.shared:
-        ms = _selected(metrics, sc)
-        ctx.shared[key] = (ms, [name for m in ms for c in m.columns
+    compute_batch([sc], [res], metrics, shared)
+
+
+def compute_batch(scenarios, results, metrics=None, shared=None) -> None:
+    """compute_metrics for every (scenario, result) of a batch, with the same values: the
+    results of one channel layout (the same ``channels`` list, as solve() makes them) are
+    computed together, each metric's compute_many over all of them where it has one."""
+    shared = {} if shared is None else shared
+    groups = {}
+    for sc, res in zip(scenarios, results):
+        ctx = Context(sc, res, shared=shared)
+        key = ("columns", None if metrics is None else tuple(id(m) for m in metrics),
+               sc.metrics, tuple(s for _, s, _ in ctx.vehicles),
+               tuple(lab for lab, _ in ctx.points))
+        if key not in shared:
+            ms = _selected(metrics, sc)
+            shared[key] = (ms, [name for m in ms for c in m.columns
                                 for name in column_names(c, ctx)], metrics)
-    ms, names, _ = ctx.shared[key]
-    res.peaks = dict.fromkeys(names, math.nan)
-    if not res.ok:
-        return
-    ctx.values = res.peaks
-    finite = res.signals is None or all(np.isfinite(v).all() for v in res.signals.values())
-    for m in ms:
-        if finite or not m.needs(ctx):  # a degenerate run is failed by its non-finite peaks
-            res.peaks.update(m.compute(ctx))
+        ms, names, _ = shared[key]
+        res.peaks = dict.fromkeys(names, math.nan)
+        if not res.ok:
+            continue
+        ctx.values = res.peaks
+        finite = res.signals is None or all(np.isfinite(v).all()
+                                            for v in res.signals.values())
+        groups.setdefault((key, id(res.channels)), (ms, res.channels, []))[2].append(
+            (ctx, finite))
+    for ms, _, members in groups.values():
+        if len(members) > 1:
+            # every member's stats in one array, for stacked_stats
+            stack = np.stack([ctx.res.stats for ctx, _ in members])
+            for k, (ctx, _) in enumerate(members):
+                ctx.stack = (stack, k)
+        for m in ms:
+            # a degenerate run is failed by its non-finite peaks
+            ctxs = [ctx for ctx, finite in members if finite or not m.needs(ctx)]
+            many = getattr(m, "compute_many", None)
+            if many is None or len(ctxs) < 2:
+                for ctx in ctxs:
+                    ctx.res.peaks.update(m.compute(ctx))
+                continue
+            for name, values in many(ctxs).items():
+                for ctx, v in zip(ctxs, values):
+                    ctx.res.peaks[name] = v
+
+
+def stacked_stats(ctxs, names) -> np.ndarray:
+    """(len(names), 4, len(ctxs)): the (max, min, t_max, t_min) of these channels of every
+    context (contexts of one channel layout: compute_many)."""
+    index = ctxs[0].res._index
+    rows = [index[n] for n in names]
+    stack = getattr(ctxs[0], "stack", (None,))[0]
+    if stack is not None and all(getattr(c, "stack", (None,))[0] is stack for c in ctxs):
+        return stack[[c.stack[1] for c in ctxs]][:, rows].transpose(1, 2, 0)
+    return np.stack([ctx.res.stats[rows] for ctx in ctxs], axis=-1)
+
+
+def first_max(columns) -> np.ndarray:
+    """Python's max over the columns in turn (a later one wins only if greater, so NaN is
+    kept or passed over as max() does), per row; none: max()'s own error."""
+    if not columns:
+        return max(columns)
+    out = columns[0]
+    for col in columns[1:]:
+        out = np.where(col > out, col, out)
+    return out
+
+
+def first_min(columns) -> np.ndarray:
+    """min() as first_max does max()."""
+    if not columns:
+        return min(columns)
+    out = columns[0]
+    for col in columns[1:]:
+        out = np.where(col < out, col, out)
+    return out
+
+
+def absmax_many(st) -> np.ndarray:
+    """absmax of each context's (4, k) stats."""
+    return first_max([np.abs(st[0]), np.abs(st[1])])
 
 
 def all_columns(metrics=None) -> list:

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ..contracts import Column
-from . import register
+from . import first_max, register, stacked_stats
 
 
 def quasi_static_deflection(scenario, x_obs, t) -> np.ndarray:
@@ -77,17 +77,30 @@ class StaticAndDaf:
         return ()
 
     def compute(self, ctx):
-        lab0, x0 = ctx.points[0]
+        lab0, _ = ctx.points[0]
+        stat = self._static(ctx)
+        peak = float(ctx.stat(f"{lab0}_displacement")[0])
+        daf = peak / stat if stat > 0 else math.nan
+        return {"static_midspan_displacement": stat, "daf": daf, "im": daf - 1.0}
+
+    def _static(self, ctx) -> float:
+        """The static reference of the context's scenario (shared over the batch)."""
+        _, x0 = ctx.points[0]
         sc = ctx.sc
         # the same loads on the same bridge along the same path: the same number
         key = ("static", id(sc.bridge), id(sc.vehicle), sc.x0s.tobytes(), sc.speeds.tobytes(),
                sc.exit_time, x0)
         if key not in ctx.shared:
             ctx.shared[key] = static_reference(sc, x0)
-        stat = ctx.shared[key]
-        peak = float(ctx.stat(f"{lab0}_displacement")[0])
-        daf = peak / stat if stat > 0 else math.nan
-        return {"static_midspan_displacement": stat, "daf": daf, "im": daf - 1.0}
+        return ctx.shared[key]
+
+    def compute_many(self, ctxs):
+        stat = np.array([self._static(ctx) for ctx in ctxs])
+        peak = stacked_stats(ctxs, [f"{ctxs[0].points[0][0]}_displacement"])[0][0]
+        with np.errstate(all="ignore"):
+            daf = np.where(stat > 0, peak / np.where(stat > 0, stat, 1.0), math.nan)
+        return {"static_midspan_displacement": stat.tolist(), "daf": daf.tolist(),
+                "im": (daf - 1.0).tolist()}
 
 
 class DynamicLoad:
@@ -116,6 +129,22 @@ class DynamicLoad:
             out[f"dlc{sfx}"] = max(dlc.values()) if dlc else math.nan
             heavy = max(dlc, key=lambda i: veh.contacts[i].static_tire_load, default=None)
             out[f"dlc_heaviest{sfx}"] = dlc[heavy] if heavy is not None else math.nan
+        return out
+
+    def compute_many(self, ctxs):
+        c0 = ctxs[0]
+        veh = c0.sc.vehicle  # one layout: one vehicle
+        out = {}
+        for _, sfx, idx in c0.vehicles:
+            use = [i for i in idx if veh.contacts[i].static_tire_load > 0
+                   and c0.has(f"tire_force_{i}")]
+            st = stacked_stats(ctxs, [f"tire_force_{i}" for i in use]) if use else None
+            dlc = {i: (st[k][0] - veh.contacts[i].static_tire_load)
+                   / veh.contacts[i].static_tire_load for k, i in enumerate(use)}
+            nan = [math.nan] * len(ctxs)
+            out[f"dlc{sfx}"] = first_max(list(dlc.values())).tolist() if dlc else nan
+            heavy = max(dlc, key=lambda i: veh.contacts[i].static_tire_load, default=None)
+            out[f"dlc_heaviest{sfx}"] = dlc[heavy].tolist() if heavy is not None else nan
         return out
 
 

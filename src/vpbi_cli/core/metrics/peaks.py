@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..contracts import KN, KNM, MM, Column, column
-from . import absmax, register
+from . import absmax, absmax_many, first_max, first_min, register, stacked_stats
 
 
 def gives_moments(bridge) -> bool:
@@ -51,6 +53,22 @@ class DeckPeaks:
             out[f"max_{lab}_moment"] = (float(ctx.stat(f"{lab}_moment")[0]) if moments
                                         else math.nan)
         out["t_max_midspan_displacement"] = float(ctx.stat("midspan_displacement")[2])
+        return out
+
+    def compute_many(self, ctxs):
+        labels = [lab for lab, _ in ctxs[0].points]
+        names = [f"{lab}_{q}" for lab in labels
+                 for q in ("displacement", "acceleration", "velocity", "moment")]
+        st = stacked_stats(ctxs, names + ["midspan_displacement"])
+        moments = np.array([gives_moments(ctx.sc.bridge) for ctx in ctxs])
+        out = {}
+        for p, lab in enumerate(labels):
+            d, a, v, m = st[4 * p:4 * p + 4]
+            out[f"max_{lab}_displacement"] = d[0].tolist()
+            out[f"max_{lab}_acceleration"] = absmax_many(a).tolist()
+            out[f"max_{lab}_velocity"] = absmax_many(v).tolist()
+            out[f"max_{lab}_moment"] = np.where(moments, m[0], math.nan).tolist()
+        out["t_max_midspan_displacement"] = st[-1][2].tolist()
         return out
 
 
@@ -96,6 +114,31 @@ class VehiclePeaks:
             air = ctx.res.airborne
             out[f"contact_loss_time{sfx}"] = (float(sum(air[i] for i in idx))
                                               if air is not None else math.nan)
+        return out
+
+    def compute_many(self, ctxs):
+        c0 = ctxs[0]
+        out = {}
+        for _, sfx, idx in c0.vehicles:
+            tf = [f"tire_force_{i}" for i in idx if c0.has(f"tire_force_{i}")]
+            pd = [f"pavement_deformation_{i}" for i in idx
+                  if c0.has(f"pavement_deformation_{i}")]
+            cf = [f"contact_force_{i}" for i in idx]
+            st = stacked_stats(ctxs, [f"body_displacement{sfx}", f"body_acceleration{sfx}"]
+                               + tf + cf + pd)
+            body_d, body_a = st[0], st[1]
+            tfs, cfs, pds = (st[2:2 + len(tf)], st[2 + len(tf):2 + len(tf) + len(cf)],
+                             st[2 + len(tf) + len(cf):])
+            out[f"max_body_displacement{sfx}"] = body_d[0].tolist()
+            out[f"max_body_acceleration{sfx}"] = absmax_many(body_a).tolist()
+            out[f"max_tire_force{sfx}"] = first_max([s_[0] for s_ in tfs]).tolist()
+            out[f"min_tire_force{sfx}"] = first_min([s_[1] for s_ in tfs]).tolist()
+            out[f"max_pavement_force{sfx}"] = first_max([s_[0] for s_ in cfs]).tolist()
+            out[f"max_pavement_deformation{sfx}"] = (
+                first_max([s_[0] for s_ in pds]).tolist() if pd else [math.nan] * len(ctxs))
+            out[f"contact_loss_time{sfx}"] = [
+                float(sum(ctx.res.airborne[i] for i in idx)) if ctx.res.airborne is not None
+                else math.nan for ctx in ctxs]
         return out
 
 
