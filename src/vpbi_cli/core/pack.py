@@ -93,7 +93,7 @@ _LAST_ROADS: dict = {}
 def _rows_key(sc, steps):
     """What a scenario's packed rows other than its road and start state depend on."""
     return (id(sc.vehicle), id(sc.bridge), steps, sc.dt, sc.gamma, sc.beta, sc.alpha_m,
-            sc.alpha_f, tuple(sc.x0s), tuple(sc.speeds), sc.output_points,
+            sc.alpha_f, sc.x0s.tobytes(), sc.speeds.tobytes(), sc.output_points,
             sc.static_correction, sc.profile is None)
 
 
@@ -126,7 +126,11 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     dt = np.array([sc.dt for sc in scenarios])
     gamma = np.array([sc.gamma for sc in scenarios])
     beta = np.array([sc.beta for sc in scenarios])
-    acoef = np.array([nm.alpha_coefficients(sc.alpha_m, sc.alpha_f) for sc in scenarios])
+    coefs = {}
+    for sc in scenarios:
+        if (sc.alpha_m, sc.alpha_f) not in coefs:
+            coefs[sc.alpha_m, sc.alpha_f] = nm.alpha_coefficients(sc.alpha_m, sc.alpha_f)
+    acoef = np.array([coefs[sc.alpha_m, sc.alpha_f] for sc in scenarios])
     Mv = np.zeros((S, NV, NV))
     Cv = np.zeros((S, NV, NV))
     Kv = np.zeros((S, NV, NV))
@@ -198,24 +202,28 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     # only), moment
     obs = np.zeros((S, 3, NO, NB))
     Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
-    # the road under each patch at t = 0, for the start states: one compiled call
+    # scenarios equal but for their road (realisations of one grid point) take the rows of
+    # the first of them: the loops below run once per grid point
+    owner = np.arange(S)
+    first = {}
     for s, sc in enumerate(scenarios):
+        owner[s] = first.setdefault(_rows_key(sc, steps[s]), s)
+    owners = list(first.values())
+    copies = np.flatnonzero(owner != np.arange(S))
+    # the road under each patch at t = 0, for the start states: one compiled call
+    for s in owners:
+        sc = scenarios[s]
         cx0[s, :nc[s]] = sc.x0s
         cvel[s, :nc[s]] = sc.speeds
+    cx0[copies], cvel[copies] = cx0[owner[copies]], cvel[owner[copies]]
+    for s, sc in enumerate(scenarios):
         if sc.profile is not None:
             rlen[s, :nc[s]] = [sc.profile.road_length(c.length) for c in sc.vehicle.contacts]
     RB0, DRB0 = _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, cx0, rlen, cvel, nc)
     u0[:], v0[:], a0[:], act0[:] = _start_states(scenarios, RB0, DRB0, NV, NC)
 
-    # scenarios equal but for their road (realisations of one grid point) take the rows of
-    # the first of them: the loop below runs once per grid point
-    owner = np.arange(S)
-    first = {}
-    for s, sc in enumerate(scenarios):
-        owner[s] = first.setdefault(_rows_key(sc, steps[s]), s)
-    for s, sc in enumerate(scenarios):
-        if owner[s] != s:
-            continue
+    for s in owners:
+        sc = scenarios[s]
         veh, br = sc.vehicle, sc.bridge
         v_, b_, c_ = nv[s], nb[s], nc[s]
         h, g, be = sc.dt, sc.gamma, sc.beta
@@ -268,24 +276,20 @@ def pack(scenarios, record, decim, hcol) -> Batch:
             for blk in range(3):
                 Lout[s, r, 3 * v_ + blk * c_:3 * v_ + (blk + 1) * c_] = \
                     row[base + blk * c_: base + (blk + 1) * c_]
-    copies = np.flatnonzero(owner != np.arange(S))
-    for arr in (Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, clen, ckind, cdof, ck, cc, cm, cw, obs_x,
-                obs, Lout):
-        arr[copies] = arr[owner[copies]]
     uni = np.array([sc.unilateral for sc in scenarios], dtype=np.bool_)
     tyre_a = np.full((S, NC), -2, dtype=np.int64)
     tyre_k = np.zeros((S, NC))
     tyre_c = np.zeros((S, NC))
     tout = np.full((S, NL), -1, dtype=np.int64)
-    for s, sc in enumerate(scenarios):
-        o = owner[s]
-        if o != s:
-            tyre_a[s], tyre_k[s], tyre_c[s], tout[s] = tyre_a[o], tyre_k[o], tyre_c[o], tout[o]
-            continue
+    for s in owners:
+        sc = scenarios[s]
         for i, (a_, k_, c_) in enumerate(tyre_elements(sc.vehicle)):
             tyre_a[s, i], tyre_k[s, i], tyre_c[s, i] = a_, k_, c_
         for r, name in enumerate(sc.vehicle.outputs):
             if name.startswith("tire_force_"):
                 tout[s, r] = int(name.rsplit("_", 1)[1])
+    for arr in (Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, clen, ckind, cdof, ck, cc, cm, cw, obs_x,
+                obs, Lout, tyre_a, tyre_k, tyre_c, tout):
+        arr[copies] = arr[owner[copies]]
     return Batch(**{name: np.ascontiguousarray(val) for name, val in locals().items()
                     if name in Batch._fields})
