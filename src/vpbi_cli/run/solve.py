@@ -68,6 +68,7 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     br = cache.setdefault(("bridge", str(base_dir), pc.bridge.model_dump_json()), sc.bridge)
     if veh is not sc.vehicle or br is not sc.bridge:
         sc = dataclasses.replace(sc, vehicle=veh, bridge=br)
+    sc.points()  # worked out once here: the realisations' copies (on_road) carry it
     rigid = pc.pavement.model == "rigid"
     kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, base_dir)
     return pc, sc, kp, cp
