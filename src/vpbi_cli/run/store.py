@@ -363,7 +363,7 @@ class ResultStore:
         try:
             if _stamp_of(s_path) != stamp:
                 raise ValueError("a part of another case")
-            t = pq.read_table(s_path, columns=["case_id", "status"])
+            t = read_parquet(s_path, columns=["case_id", "status"])
             ids = t.column("case_id").to_pylist()
             if ids != list(range(start, stop)):
                 raise ValueError("rows of another batch")
@@ -371,7 +371,7 @@ class ResultStore:
             if histories and ok:
                 if _stamp_of(h_path) != stamp:
                     raise ValueError("histories of another case")
-                h = pq.read_table(h_path, columns=["case_id"]).column("case_id")
+                h = read_parquet(h_path, columns=["case_id"]).column("case_id")
                 if set(pa.compute.unique(h).to_pylist()) != ok:
                     raise ValueError("histories of other scenarios")
             return True
@@ -414,7 +414,7 @@ class ResultStore:
             writer = pq.ParquetWriter(tmp, schema)
             next_id = 0
             for f in files:
-                t = pq.read_table(f)
+                t = read_parquet(f)
                 for fld in schema:
                     if fld.name not in t.column_names:
                         t = t.append_column(fld, pa.nulls(t.num_rows, fld.type))
@@ -441,13 +441,20 @@ class ResultStore:
     def summary_complete(self, n_scenarios: int) -> bool:
         """summary.parquet holds case_ids 0..n-1 once each, in order."""
         try:
-            ids = pq.read_table(self.root / SUMMARY, columns=["case_id"]).column("case_id")
+            ids = read_parquet(self.root / SUMMARY, columns=["case_id"]).column("case_id")
             return ids.to_pylist() == list(range(n_scenarios))
         except (OSError, ValueError, KeyError, pa.ArrowException):
             return False
 
 
 STAMP_KEY = b"vpbi.stamp"
+
+
+def read_parquet(path: Path, columns=None) -> pa.Table:
+    """pq.read_table of one Parquet file (a part, a summary), without the dataset layer
+    that read_table goes through (about 0.8 ms a call of a run's part checks and merge)."""
+    with pq.ParquetFile(path) as pf:
+        return pf.read(columns=columns)
 
 
 def run_stamp(resolved: dict, data_files: dict) -> str:
