@@ -191,9 +191,10 @@ def compute_batch(scenarios, results, metrics=None, shared=None) -> None:
                 for ctx in ctxs:
                     ctx.res.peaks.update(m.compute(ctx))
                 continue
-            for name, values in many(ctxs).items():
-                for ctx, v in zip(ctxs, values):
-                    ctx.res.peaks[name] = v
+            out = many(ctxs)
+            names = list(out)
+            for ctx, values in zip(ctxs, zip(*out.values())):
+                ctx.res.peaks.update(zip(names, values))
 
 
 def stacked_stats(ctxs, names) -> np.ndarray:
