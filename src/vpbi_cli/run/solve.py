@@ -13,7 +13,13 @@ import pandas as pd
 from ..core.metrics import default_names
 from ..core.metrics.peaks import gives_moments
 from ..core.solver import solve
-from ..study.build import build_scenario, point_case, resolve_auto, with_road
+from ..study.build import (
+    build_scenario,
+    point_case,
+    resolve_auto,
+    vehicle_key,
+    with_road,
+)
 from ..study.material import pavement_coefficients
 from ..study.schema import CaseError
 from . import columns
@@ -80,14 +86,8 @@ def _interned(veh, cache: dict):
     equal vehicles, and what solve() works out per vehicle (start operator, channel layout,
     static reference) is keyed by the vehicle object. Vehicles are read-only, so an equal
     one gives the same numbers."""
-    key = ("vehicle", veh.model, veh.pavement, veh.groups, repr(veh.contacts),
-           tuple((a.shape, a.tobytes()) for a in (veh.mass, veh.damping, veh.stiffness,
-                                                   veh.gravity_load)),
-           tuple((k, np.asarray(r).tobytes()) for k, r in veh.outputs.items()))
-    try:
-        return cache.setdefault(key, veh)
-    except TypeError:  # something unhashable in a vehicle of another kind: not shared
-        return veh
+    key = vehicle_key(veh)
+    return veh if key is None else cache.setdefault(("vehicle", key), veh)
 
 
 def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):

@@ -10,7 +10,13 @@ import numpy as np
 
 from ..core.roughness import road_period
 from ..core.solver import Scenario
-from .build import _unconditionally_stable, _vehicle_rates, bridge_cached, vehicle_from
+from .build import (
+    _unconditionally_stable,
+    _vehicle_rates,
+    bridge_cached,
+    vehicle_from,
+    vehicle_key,
+)
 from .material import dma_warnings
 from .readers import PLAUSIBLE_PROFILE_ELEVATION, _cached_profile
 from .schema import Case, CaseError
@@ -110,7 +116,7 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
         return errors, warns
     for veh in vehs:
         if not dt_auto:
-            _vehicle_frequency_check(veh, s, where, warns)
+            _vehicle_frequency_check(veh, s, where, warns, cache)
     for sec, v in sections:
         kmh = v.speed_ms() * 3.6 if (v.speed or v.speed_kmh) else 0.0
         if kmh > PLAUSIBLE_SPEED_KMH:
@@ -131,12 +137,21 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
 PLAUSIBLE_SPEED_KMH = 200.0
 
 
-def _vehicle_frequency_check(veh, s, where, warns):
+def _vehicle_frequency_check(veh, s, where, warns, cache: dict | None = None):
     """A warning when a given dt does not follow the vehicle's own roots. Under a
     dissipative scheme (generalized_alpha, rho_inf < 1) a root above the Nyquist frequency
     1/(2 dt), the stiff contact plate's, is damped away by design; only a partly resolved
-    one, between 1/(10 dt) and 1/(2 dt), carries a visible period error."""
-    rates = _vehicle_rates(veh)
+    one, between 1/(10 dt) and 1/(2 dt), carries a visible period error. ``cache``: the
+    last vehicle's rates are kept, for the next grid point's equal vehicle (a sweep of
+    speeds or spans has one; a vehicle sweep gains nothing, and keeps one entry)."""
+    key = vehicle_key(veh) if cache is not None else None
+    last = cache.get("vehicle-rates") if key is not None else None
+    if last is not None and last[0] == key:
+        rates = last[1]
+    else:
+        rates = _vehicle_rates(veh)
+        if key is not None:
+            cache["vehicle-rates"] = (key, rates)
     if s.scheme == "generalized_alpha" and s.rho_inf < 1.0:
         rates = rates[rates < 1 / (2 * s.dt)]
     f_max = float(rates.max(initial=0.0))
