@@ -1,7 +1,6 @@
-"""The lane kernels (core/lanes.py: one contact on the simple span; core/multilanes.py: other
-spring contacts on any bridge) give what the general kernel gives, scenario by scenario; a
-scenario that the families cannot finish (a tyre leaving the road) is handed back; the
-batched start states equal the active-set solution of each vehicle alone."""
+"""The lane kernel (core/lanes.py) gives what the general kernel gives, scenario by scenario;
+a lane that the family cannot finish (a tyre leaving the road) is handed back; the batched
+start states equal the active-set solution of each vehicle alone."""
 
 from dataclasses import replace
 
@@ -9,16 +8,14 @@ import numpy as np
 import pytest
 
 from conftest import EI, MBAR, MT, MV, qcar
-from vpbi_cli.core import lanes, multilanes
+from vpbi_cli.core import lanes
 from vpbi_cli.core import solver as solver_mod
-from vpbi_cli.core.fe_beam import ContinuousBeam
 from vpbi_cli.core.modes import SimplySupportedBeam
 from vpbi_cli.core.newmark import generalized_alpha
 from vpbi_cli.core.pack import pack
 from vpbi_cli.core.planar import PRESETS, planar_vehicle
 from vpbi_cli.core.roughness import iso8608_profile
 from vpbi_cli.core.solver import Scenario, _initial_state, _start_states, solve
-from vpbi_cli.core.traffic import TrafficVehicle, traffic_scenario
 from vpbi_cli.core.vehicles import moving_mass, quarter_car, sprung_mass
 
 AM, AF, GA, BE = generalized_alpha(0.8)
@@ -55,86 +52,6 @@ def family_batch():
 
 def general_only(monkeypatch):
     monkeypatch.setattr(lanes, "eligible", lambda B: np.zeros(B.nv.size, dtype=bool))
-    monkeypatch.setattr(multilanes, "eligible",
-                        lambda B, single: np.zeros(B.nv.size, dtype=bool))
-
-
-PAV = dict(pavement="spring_damper", pavement_stiffness=1.27e10, pavement_damping=5e7,
-           contact_length=0.2, contact_width=0.2, contact_mass=9.6)
-
-
-def multi_batch():
-    """The spring family beyond one contact on the simple span: two quarter trucks meeting
-    (opposite directions, unequal speeds) and side by side (generalized-α), HS20 planar
-    trucks on a pavement and on a rigid deck, on the simple span and on a two-span FE beam
-    (tabled shapes), a five-axle truck on the FE beam, quarter cars on the FE beam with a
-    patch and a point contact (one without the static correction); histories on some."""
-    prof = iso8608_profile("B", 3, -15.0, 95.0)
-    ss = SimplySupportedBeam(25.0, EI, MBAR, n_modes=10)
-    fe = ContinuousBeam([30.0, 30.0], EI, MBAR, 8, 0.02, 12)
-    q = qcar(**PAV)
-    hs = planar_vehicle(*PRESETS["hs20"](), **PAV)
-    hs_rigid = planar_vehicle(*PRESETS["hs20"](), pavement="rigid")
-    five = planar_vehicle(*PRESETS["five_axle"](), **PAV)
-    ga = dict(alpha_m=AM, alpha_f=AF, gamma=GA, beta=BE)
-    kw = dict(dt=1e-3, approach_length=5.0)
-    return [
-        traffic_scenario(ss, [TrafficVehicle(q, 20.0, 1), TrafficVehicle(q, 25.0, -1)],
-                         profile=prof, record_history=True, **kw),
-        traffic_scenario(ss, [TrafficVehicle(q, 20.0, 1), TrafficVehicle(q, 20.0, 1)],
-                         profile=prof, record_history=False, **kw, **ga),
-        Scenario(ss, hs, 22.0, prof, record_history=False, **kw),
-        Scenario(ss, hs_rigid, 22.0, prof, record_history=True, unilateral=True, **kw),
-        Scenario(fe, hs, 25.0, prof, record_history=False, **kw, **ga),
-        Scenario(fe, five, 30.0, prof, record_history=True, unilateral=True, **kw),
-        Scenario(fe, qcar(), 25.0, prof, dt=1e-3, record_history=False),
-        Scenario(fe, qcar(contact_length=0.0, contact_mass=0.0), 25.0, prof, dt=1e-3,
-                 record_history=False, static_correction=False),
-    ]
-
-
-def test_spring_contacts_beyond_one_on_the_simple_span_take_the_multi_kernel(monkeypatch):
-    """core/multilanes.py against the general kernel on multi_batch: every channel's peaks
-    and times, every summary column and every history channel to 1e-10 (measured 1e-13 to
-    3e-13: the same arithmetic, the small system solved through S_vv⁻¹ instead of one
-    elimination)."""
-    batch = multi_batch()
-    B = pack(batch, [False] * len(batch), [1] * len(batch), np.full(200, -1))
-    single = lanes.eligible(B)
-    assert not single.any() and multilanes.eligible(B, single).all()
-    calls = []
-    real = multilanes.multi_kernel
-    monkeypatch.setattr(multilanes, "multi_kernel",
-                        lambda *a: (calls.append(a[1].size), real(*a))[1])
-    fast = solve(batch)
-    assert calls == [len(batch)]
-    general_only(monkeypatch)
-    slow = solve(batch)
-    for a, b in zip(fast, slow):
-        assert a.ok
-        assert_same(a, b)
-        assert (a.history is None) == (b.history is None)
-        for k, v in (b.history or {}).items():
-            np.testing.assert_allclose(a.history[k], v, rtol=1e-10,
-                                       atol=1e-10 * (np.abs(v).max() + 1e-30), err_msg=k)
-
-
-def test_a_multi_axle_truck_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
-    # HS20 on a rigid deck, class E at 100 km/h: a tyre leaves the road; the multi kernel
-    # hands the scenario back and the general kernel's active set follows the flight
-    prof = iso8608_profile("E", 2, -15.0, 60.0)
-    hs = planar_vehicle(*PRESETS["hs20"](), pavement="rigid")
-    sc = Scenario(SimplySupportedBeam(25.0, EI, MBAR, n_modes=6), hs, 27.8, prof, dt=5e-4,
-                  approach_length=5.0, unilateral=True, record_history=False)
-    B = pack([sc], [False], [1], np.full(200, -1))
-    status = np.zeros(1, dtype=np.int64)
-    multilanes.multi_kernel(B, np.array([0]), lanes.lane_inverse(B, np.ones(1, bool))[0],
-                            np.full((1, 200, 4), np.nan), np.zeros((1, 1)), status)
-    assert status[0] == lanes.STATUS_FALLBACK
-    fast = solve([sc])[0]
-    assert fast.ok and fast.peaks["contact_loss_time"] > 0
-    general_only(monkeypatch)
-    assert_same(fast, solve([sc])[0])
 
 
 def assert_same(a, b, rtol=1e-10):

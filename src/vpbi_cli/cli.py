@@ -132,16 +132,15 @@ def _progress_bar(done: float, total: int):
 
 
 def kernels_compiled() -> bool:
-    """Whether numba's on-disk cache holds any of the Newmark kernels (general, one-contact,
-    multi-contact); False on a fresh install, whose first solve compiles (the user is told
-    before the run starts, worker processes included). A kernel first needed later is
-    announced by the solver in this process (core/solver.compile_notice)."""
+    """Whether numba's on-disk cache holds either Newmark kernel (general, lane); False on
+    a fresh install, whose first solve compiles (the user is told before the run starts,
+    worker processes included). A kernel first needed later is announced by the solver in
+    this process (core/solver.compile_notice)."""
     try:
-        from .core import lanes, multilanes, newmark
+        from .core import lanes, newmark
 
         return any(os.path.exists(k._cache._cache_file._index_path)
-                   for k in (newmark.newmark_kernel, lanes.lane_kernel,
-                             multilanes.multi_kernel))
+                   for k in (newmark.newmark_kernel, lanes.lane_kernel))
     except (AttributeError, OSError):  # a numba without this layout: say nothing
         return True
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import lanes, multilanes
+from . import lanes
 from . import newmark as nm
 from .pack import Outputs, pack
 from .roughness import Profile
@@ -412,25 +412,16 @@ def solve(scenarios, metrics=None):
     out = Outputs(airborne=np.zeros((S, NC)), stats=np.full((S, n_ch, 4), np.nan),
                   hist=np.zeros((max(int(hist_off[-1]), 1), max(len(kept), 1))),
                   status=np.zeros(S, dtype=np.int64))
-    # the spring families first: one contact on the simple span (core/lanes.py), other
-    # spring contacts on any bridge (core/multilanes.py); the rest, and what they hand
-    # back, in general
-    single = lanes.eligible(batch)
-    multi = multilanes.eligible(batch, single)
-    if (single | multi).any():
-        inverse, invertible = lanes.lane_inverse(batch, single | multi)
-        single &= invertible
-        multi &= invertible
-        if single.any():
-            _announce(lanes.lane_kernel, "one-contact kernel (about 30 s)")
-            lanes.lane_kernel(batch, lanes.lane_groups(batch, single), inverse, out.stats,
-                              out.hist, out.status)
-        if multi.any():
-            _announce(multilanes.multi_kernel, "multi-contact kernel (about a minute)")
-            multilanes.multi_kernel(batch, np.flatnonzero(multi), inverse, out.stats,
-                                    out.hist, out.status)
-    todo = np.flatnonzero(~(single | multi) | (out.status == lanes.STATUS_FALLBACK))
-    if todo.size:  # (a run of the spring families alone never compiles the general kernel)
+    # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
+    family = lanes.eligible(batch)
+    if family.any():
+        inverse, invertible = lanes.lane_inverse(batch, family)
+        family &= invertible
+        _announce(lanes.lane_kernel, "lane kernel (about 30 s)")
+        lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
+                          out.hist, out.status)
+    todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
+    if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         _announce(nm.newmark_kernel, "general kernel (about 2 minutes)")
         nm.newmark_kernel(batch, todo, *out)
     del batch
