@@ -280,7 +280,10 @@ def test_a_bridge_model_registered_in_a_test_file_runs_end_to_end(tmp_path):
 def test_batch_metrics_equal_each_scenario_alone(monkeypatch):
     """core/metrics.compute_batch (what solve() uses: the scenarios of one layout together,
     each metric's compute_many over all of them) gives every scenario the summary values
-    compute_metrics gives it alone (each metric's compute, one scenario at a time): the same
+    compute_metrics gives it alone (one scenario at a time, each metric's compute, which is
+    compute_many of that one: the batching, grouping and stacking are what is checked; the
+    values themselves against the recorded reference set in test_reference.py and the closed
+    forms elsewhere): the same
     columns in the same order, bitwise, NaN where NaN; a failed scenario among them stays
     all NaN. Layouts of several scenarios: a quarter car, a five-axle truck (DLC over
     axles), a moving force and two trucks meeting (suffixed columns), each over speeds and

@@ -229,8 +229,14 @@ def first_min(columns) -> np.ndarray:
     return out
 
 
+def one_of_many(metric, ctx) -> dict:
+    """compute() of a metric that has compute_many: its values for the one context (one
+    implementation per metric, batched or not)."""
+    return {name: values[0] for name, values in metric.compute_many([ctx]).items()}
+
+
 def absmax_many(st) -> np.ndarray:
-    """absmax of each context's (4, k) stats."""
+    """max(|max|, |min|) of each context's (4, k) stats, as Python's max() takes it."""
     return first_max([np.abs(st[0]), np.abs(st[1])])
 
 
@@ -246,10 +252,6 @@ def default_names(metrics=None) -> list:
     output point."""
     ms = [m for m in METRICS.values() if is_default(m)] if metrics is None else metrics
     return [c.name.format(point="midspan") for c in all_columns(ms)]
-
-
-def absmax(st) -> float:
-    return float(max(abs(st[0]), abs(st[1])))
 
 
 # isort: off

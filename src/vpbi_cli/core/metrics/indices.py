@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ..contracts import Column
-from . import first_max, register, stacked_stats
+from . import first_max, one_of_many, register, stacked_stats
 
 
 def quasi_static_deflection(scenario, x_obs, t) -> np.ndarray:
@@ -77,11 +77,7 @@ class StaticAndDaf:
         return ()
 
     def compute(self, ctx):
-        lab0, _ = ctx.points[0]
-        stat = self._static(ctx)
-        peak = float(ctx.stat(f"{lab0}_displacement")[0])
-        daf = peak / stat if stat > 0 else math.nan
-        return {"static_midspan_displacement": stat, "daf": daf, "im": daf - 1.0}
+        return one_of_many(self, ctx)
 
     def _static(self, ctx) -> float:
         """The static reference of the context's scenario (shared over the batch)."""
@@ -118,18 +114,7 @@ class DynamicLoad:
         return ()
 
     def compute(self, ctx):
-        out = {}
-        veh = ctx.sc.vehicle
-        for _, sfx, idx in ctx.vehicles:
-            dlc = {}
-            for i in idx:
-                ps = veh.contacts[i].static_tire_load
-                if ps > 0 and ctx.has(f"tire_force_{i}"):
-                    dlc[i] = (float(ctx.stat(f"tire_force_{i}")[0]) - ps) / ps
-            out[f"dlc{sfx}"] = max(dlc.values()) if dlc else math.nan
-            heavy = max(dlc, key=lambda i: veh.contacts[i].static_tire_load, default=None)
-            out[f"dlc_heaviest{sfx}"] = dlc[heavy] if heavy is not None else math.nan
-        return out
+        return one_of_many(self, ctx)
 
     def compute_many(self, ctxs):
         c0 = ctxs[0]

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from ..contracts import KN, KNM, MM, Column, column
-from . import absmax, absmax_many, first_max, first_min, register, stacked_stats
+from . import absmax_many, first_max, first_min, one_of_many, register, stacked_stats
 
 
 def gives_moments(bridge) -> bool:
@@ -43,17 +43,7 @@ class DeckPeaks:
         return ()
 
     def compute(self, ctx):
-        out = {}
-        moments = gives_moments(ctx.sc.bridge)
-        for lab, _ in ctx.points:
-            d = ctx.stat(f"{lab}_displacement")
-            out[f"max_{lab}_displacement"] = float(d[0])
-            out[f"max_{lab}_acceleration"] = absmax(ctx.stat(f"{lab}_acceleration"))
-            out[f"max_{lab}_velocity"] = absmax(ctx.stat(f"{lab}_velocity"))
-            out[f"max_{lab}_moment"] = (float(ctx.stat(f"{lab}_moment")[0]) if moments
-                                        else math.nan)
-        out["t_max_midspan_displacement"] = float(ctx.stat("midspan_displacement")[2])
-        return out
+        return one_of_many(self, ctx)
 
     def compute_many(self, ctxs):
         labels = [lab for lab, _ in ctxs[0].points]
@@ -98,23 +88,7 @@ class VehiclePeaks:
         return ()
 
     def compute(self, ctx):
-        out = {}
-        for _, sfx, idx in ctx.vehicles:
-            out[f"max_body_displacement{sfx}"] = float(ctx.stat(f"body_displacement{sfx}")[0])
-            out[f"max_body_acceleration{sfx}"] = absmax(ctx.stat(f"body_acceleration{sfx}"))
-            tf = [f"tire_force_{i}" for i in idx if ctx.has(f"tire_force_{i}")]
-            out[f"max_tire_force{sfx}"] = max(float(ctx.stat(n)[0]) for n in tf)
-            out[f"min_tire_force{sfx}"] = min(float(ctx.stat(n)[1]) for n in tf)
-            out[f"max_pavement_force{sfx}"] = max(float(ctx.stat(f"contact_force_{i}")[0])
-                                                  for i in idx)
-            pd = [f"pavement_deformation_{i}" for i in idx
-                  if ctx.has(f"pavement_deformation_{i}")]
-            out[f"max_pavement_deformation{sfx}"] = (max(float(ctx.stat(n)[0]) for n in pd)
-                                                     if pd else math.nan)
-            air = ctx.res.airborne
-            out[f"contact_loss_time{sfx}"] = (float(sum(air[i] for i in idx))
-                                              if air is not None else math.nan)
-        return out
+        return one_of_many(self, ctx)
 
     def compute_many(self, ctxs):
         c0 = ctxs[0]
