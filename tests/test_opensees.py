@@ -250,6 +250,12 @@ def test_shipped_arch_files_are_what_arch_py_gives(tmp_path):
     assert r.exit_code == 0, r.stdout + r.stderr
     np.testing.assert_allclose(json.loads(r.stdout)["bridge"]["frequencies"], f, rtol=1e-9)
     assert f[0] == pytest.approx(1.415, abs=1e-3)
+    assert_written_as_shipped(tmp_path, modes, line)
+
+
+def assert_written_as_shipped(tmp_path, modes, line):
+    """The modes and influence files `vpbi modes` wrote (m.csv, i.csv) equal the shipped
+    ones: the same columns, values within 1e-9 of each file's largest value."""
     for new, old in ((pd.read_csv(tmp_path / "m.csv"), modes),
                      (pd.read_csv(tmp_path / "i.csv"), line)):
         assert list(new.columns) == list(old.columns)
@@ -332,8 +338,4 @@ def test_shipped_pile_slab_files_are_what_the_scripts_give(tmp_path, height):
     np.testing.assert_allclose(json.loads(r.stdout)["bridge"]["frequencies"], f, rtol=1e-9)
     if height == 8.4:
         assert f[0] == pytest.approx(0.752, abs=1e-3)
-    for new, old in ((pd.read_csv(tmp_path / "m.csv"), modes),
-                     (pd.read_csv(tmp_path / "i.csv"), line)):
-        assert list(new.columns) == list(old.columns)
-        np.testing.assert_allclose(new.to_numpy(), old.to_numpy(), rtol=0,
-                                   atol=1e-9 * np.abs(old.to_numpy()[:, 1:]).max())
+    assert_written_as_shipped(tmp_path, modes, line)
