@@ -128,8 +128,7 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
             continue
         row["status"] = "ok" if res.ok else f"failed: {res.message}"
         row.update(res.peaks)
-        bad = ([k for k, v in res.peaks.items() if math.isinf(v)]
-               if res.ok and any(map(math.isinf, res.peaks.values())) else [])
+        bad = [k for k, v in res.peaks.items() if math.isinf(v)] if res.ok else []
         if bad or (res.ok and not _history_finite(res)):
             _fail(row, ArithmeticError(f"non-finite response ({', '.join(bad) or 'history'}); "
                                        f"the model is degenerate (check stiffness and "

@@ -339,9 +339,8 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
             if "dma_file" in layer:
                 layer["dma_file"] = _absolute(layer["dma_file"], loaded.base_dir)
     # the resolved case lives in the results folder: keep its files findable
-    for section, key in (("roughness", "profile_file"), ("bridge", "modes_file"),
-                         ("bridge", "static_influence_file"),
-                         ("bridge", "moment_shapes_file"), ("bridge", "script")):
+    for section, key in [("roughness", "profile_file")] + [tuple(name.split("."))
+                                                          for name in FILE_AXES]:
         if key in data[section]:
             data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # a planar vehicle takes the axle keys only where given (they override every axle)

@@ -35,8 +35,9 @@ SHORTHANDS = {
 # replaces the list; their entries' keys are swept by index as well ("bridge.damage[0]...")
 TABLE_LIST_AXES = ("bridge.damage",)
 
-# data-file keys swept by name (relative to the case file, as in the case): a modes file
-# with its frequencies and static lines (combine = "zip"), or an OpenSees script
+# the bridge's data-file keys (relative to the case file, as in the case), which can be
+# swept by name: a modes file with its frequencies and static lines (combine = "zip"), or an
+# OpenSees script; the one list of them (data_file_paths, the resolved case.toml)
 FILE_AXES = ("bridge.modes_file", "bridge.static_influence_file", "bridge.moment_shapes_file",
              "bridge.script")
 

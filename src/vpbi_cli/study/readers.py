@@ -85,8 +85,8 @@ def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
     paths = []
     if case.roughness.profile_file is not None:
         paths.append(case.roughness.profile_file)
-    paths += [f for f in (case.bridge.modes_file, case.bridge.static_influence_file,
-                          case.bridge.moment_shapes_file, case.bridge.script) if f]
+    paths += [f for f in (getattr(case.bridge, name.split(".")[1]) for name in FILE_AXES)
+              if f]
     paths += [f for name in FILE_AXES for f in (case.sweep.get(name) or [])
               if isinstance(f, str) and f]
     if case.pavement.material is not None:
