@@ -168,10 +168,11 @@ def test_solver_uses_the_lanes(monkeypatch):
     real = lanes.lane_kernel
     monkeypatch.setattr(solver_mod.lanes, "lane_kernel",
                         lambda *a: (calls.append(a[1].shape[0]), real(*a))[1])
-    batch = [replace(family_batch()[0], speed=v) for v in (10.0, 12.0, 15.0, 18.0, 20.0,
-                                                           25.0, 30.0)]
+    # LANES + 3 scenarios of one layout: two groups
+    batch = [replace(family_batch()[0], speed=v)
+             for v in np.linspace(10.0, 30.0, lanes.LANES + 3)]
     solve(batch)
-    assert calls == [2]  # seven scenarios of one layout, four lanes: two groups
+    assert calls == [2]
     calls.clear()
     solve([replace(sc, record_history=True) for sc in batch])
     assert calls == [2]  # with histories too

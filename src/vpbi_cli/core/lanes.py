@@ -1,5 +1,6 @@
 """The Newmark step of core/newmark.py specialised for the commonest scenario, with LANES
-scenarios side by side so that the compiler can keep them in one SIMD register.
+scenarios side by side and the lanes as the innermost loop, so that the compiler does four
+scenarios' arithmetic in one SIMD instruction.
 
 Family (``eligible``): one spring contact (a quarter car, sprung mass or moving mass on a
 pavement spring, or a tyre on a rigid deck) on the closed-form simply supported beam,
@@ -17,6 +18,15 @@ arithmetic in the same order. A lane whose tyre would leave the road (the one-wa
 active set changes), whose response breaks down or blows up is handed back
 (STATUS_FALLBACK) and integrated again by the general kernel, which reports what happened.
 Results agree with the general kernel to rounding (tests/test_lanes.py).
+
+Why 16 lanes, a run-time count: LLVM vectorises a loop over the lanes only behind a run-time
+check that the arrays it touches do not overlap (numba cannot tell it so), and only for a
+trip count it does not know at compile time and that reaches its vector width times its
+interleave (4 × 4 doubles here); with 4 lanes, or a constant count, the loops stay scalar.
+Measured against the 4-lane kernel with the lanes outermost (2026-12-17, benchmarks/README.md):
+1.15× faster per scenario-step, the same numbers bit for bit, about 8 s more to compile.
+The lanes, the mode and the output-point loops are swapped, not the sums: each lane adds
+its terms in the order the general kernel does.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ from numba import njit, prange
 from .modes import _ss_static_patch_at
 from .newmark import BLOWUP_LIMIT, _profile_at
 
-LANES = 4  # scenarios per group: one AVX2 register of doubles
+LANES = 16  # scenarios per group (module docstring: why 16)
 REANCHOR = 32  # steps between direct evaluations of the patch ends' sin and cos
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
 
@@ -82,20 +92,6 @@ def lane_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
     return inv, ok
 
 
-@njit(cache=True, inline="always")
-def _stat_lane(st, c, l, val, t, use):
-    """newmark._stat for lane l; st[c, 4, l] keeps the value for the history row (written
-    after the step's record: a store into the history inside it cost the loop a third)."""
-    st[c, 4, l] = val
-    if use:
-        if val > st[c, 0, l]:
-            st[c, 0, l] = val
-            st[c, 2, l] = t
-        if val < st[c, 1, l]:
-            st[c, 1, l] = val
-            st[c, 3, l] = t
-
-
 @njit(cache=True, parallel=True)
 def lane_kernel(B, groups, Sinv, stats, hist, status):
     """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
@@ -112,7 +108,7 @@ def lane_kernel(B, groups, Sinv, stats, hist, status):
 
 @njit(cache=True)
 def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
-    L = LANES
+    L = grp.shape[0]  # a run-time count (module docstring)
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)
     for l in range(L):
@@ -233,6 +229,7 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     rb = np.empty((nb, L))
     Bb = np.zeros((nb, L))
     PH = np.zeros((nb, L))
+    DPH = np.zeros((nb, L))
     RW = np.zeros((no, L))
     RM = np.zeros((no, L))
     RB = np.zeros(L)
@@ -299,10 +296,17 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         dec[l] = B.decim[s]
         recd[l] = B.record[s] and grp[l] >= 0
     hcol = B.hcol
+    act = np.ones(L, dtype=np.bool_)  # the lane has not ended
+    onl = on.copy()  # ... and its patch is on the deck
+    tk = np.zeros(L)  # the step's time per lane [s]
+    val = np.empty(L)
+    anyrec = recd.any()
+    # step 0: the start state (the deck at rest)
+    _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, zero, zero, zero, zero, RW, RM, Lo, toff,
+                  tcol, NO, NL, NC, st, tk, act, onl, val)
     for l in range(L):
-        _record_lane(l, 0.0, nv, no, nl, u, v, a, F, d, dd, zero, zero, zero, zero, RW, RM,
-                     Lo, toff, tcol, NO, NL, NC, st, on[l], hist, hcol,
-                     hbase[l] if recd[l] else -1)
+        if recd[l]:
+            _history_row(st, l, hist, hcol, hbase[l])
     patch = clen[0] > 0.0  # the same in every lane (lane_groups)
     xl = np.empty(L)
     live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
@@ -316,6 +320,8 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     bacc = np.empty((no, L))
     bmom = np.empty((no, L))
     bvel = np.empty((no, L))
+    z = np.empty(L)
+    acc = np.empty(L)
     for k in range(1, kmax + 1):
         # vehicle predictors and residual r̃_v
         for r in range(nv):
@@ -329,6 +335,7 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                 for l in range(L):
                     rv[r, l] -= Cv[r, m, l] * vt[m, l] + Kv[r, m, l] * ut[m, l]
         # the patch and the road under it; the exact static part of the static residual
+        # (branches and walks: lane by lane)
         for l in range(L):
             xi = x0[l] + vel[l] * (k * h[l])
             xl[l] = xi
@@ -341,49 +348,60 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                 for p in range(no):
                     RW[p, l], RM[p, l] = _ss_static_patch_at(xi, clen[l], span[l], flex[l],
                                                              obs_x[p, l])
-        # one pass over the modes per lane: predictors, shapes (modes._sine_patch_at by
-        # its Chebyshev recurrences), the contact's deck motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃,
-        # G = Vᵀ D⁻¹ φ̄ and h = Vᵀ D⁻¹ r̃_b with V = α φ̄ + βΔt² c φ̄′, the static residual R
+        # first pass over the modes, the lanes innermost (one SIMD loop each): predictors,
+        # shapes (modes._sine_patch_at by its Chebyshev recurrences), the contact's deck
+        # motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃, G = Vᵀ D⁻¹ φ̄ and h = Vᵀ D⁻¹ r̃_b with
+        # V = α φ̄ + βΔt² c φ̄′, the static residual R
         for l in range(L):
-            sl, cl, slp, clp, cl1 = rec[0, l], rec[1, l], rec[2, l], rec[3, l], rec[4, l]
-            sh, ch, shp, chp, ch1 = rec[5, l], rec[6, l], rec[7, l], rec[8, l], rec[9, l]
-            ww = 0.0
-            wwd = 0.0
-            hh = 0.0
-            gg = 0.0
-            for n in range(nb):
+            w[l] = 0.0
+            wd[l] = 0.0
+            hk[l] = 0.0
+            Gs[l] = 0.0
+        for n in range(nb):
+            for l in range(L):
                 qt_ = q[n, l] + h[l] * qd[n, l] + c1[l] * qdd[n, l]
                 qdt_ = qd[n, l] + c2[l] * qdd[n, l]
                 rb_ = -Cb[n, l] * qdt_ - Kb[n, l] * qt_ - Bb[n, l]
                 qt[n, l] = qt_
                 qdt[n, l] = qdt_
                 rb[n, l] = rb_
-                kn = k1s[l] * (n + 1)
-                if patch:
-                    ph = (cl - ch) * inv_a[l] / kn * live[l]
-                    dph = vel[l] * (sh - sl) * inv_a[l] * live[l]
-                    sh, shp = 2.0 * ch1 * sh - shp, sh
-                    ch, chp = 2.0 * ch1 * ch - chp, ch
-                else:
-                    ph = sl * live[l]
-                    dph = vel[l] * kn * cl * live[l]
-                sl, slp = 2.0 * cl1 * sl - slp, sl
-                cl, clp = 2.0 * cl1 * cl - clp, cl
-                PH[n, l] = ph
-                ww += ph * qt_
-                wwd += ph * qdt_ + dph * qt_
+            if patch:
+                for l in range(L):
+                    kn = k1s[l] * (n + 1)
+                    ph = (rec[1, l] - rec[6, l]) * inv_a[l] / kn * live[l]
+                    PH[n, l] = ph
+                    DPH[n, l] = vel[l] * (rec[5, l] - rec[0, l]) * inv_a[l] * live[l]
+                    sh = 2.0 * rec[9, l] * rec[5, l] - rec[7, l]
+                    rec[7, l] = rec[5, l]
+                    rec[5, l] = sh
+                    ch = 2.0 * rec[9, l] * rec[6, l] - rec[8, l]
+                    rec[8, l] = rec[6, l]
+                    rec[6, l] = ch
+            else:
+                for l in range(L):
+                    kn = k1s[l] * (n + 1)
+                    PH[n, l] = rec[0, l] * live[l]
+                    DPH[n, l] = vel[l] * kn * rec[1, l] * live[l]
+            for l in range(L):
+                sl = 2.0 * rec[4, l] * rec[0, l] - rec[2, l]
+                rec[2, l] = rec[0, l]
+                rec[0, l] = sl
+                cl = 2.0 * rec[4, l] * rec[1, l] - rec[3, l]
+                rec[3, l] = rec[1, l]
+                rec[1, l] = cl
+                ph = PH[n, l]
+                dph = DPH[n, l]
+                w[l] += ph * qt[n, l]
+                wd[l] += ph * qdt[n, l] + dph * qt[n, l]
                 vn = alpha[l] * ph + bhc[l] * dph
-                hh += vn * Dinv[n, l] * rb_
-                gg += vn * Dinv[n, l] * ph
-                if scorr:
-                    f = ph / Kb[n, l]
-                    for p in range(no):
+                hk[l] += vn * Dinv[n, l] * rb[n, l]
+                Gs[l] += vn * Dinv[n, l] * ph
+            if scorr:
+                for p in range(no):
+                    for l in range(L):
+                        f = PH[n, l] / Kb[n, l]
                         RW[p, l] -= obs[0, p, n, l] * f
                         RM[p, l] -= obs[2, p, n, l] * f
-            w[l] = ww
-            wd[l] = wwd
-            hk[l] = hh
-            Gs[l] = gg
         # the step's accelerations: the small system by the constant inverse
         for l in range(L):
             Ft[l] = kk[l] * (ut[j, l] - w[l] + RB[l]) + cd[l] * (vt[j, l] - wd[l] + DRB[l])
@@ -391,15 +409,20 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             for l in range(L):
                 y[r, l] = 0.0
             for m in range(nv):
-                for l in range(L):
-                    rhs = rv[m, l] - Ft[l] if m == j else rv[m, l]
-                    y[r, l] += Si[r, m, l] * rhs
+                if m == j:
+                    for l in range(L):
+                        y[r, l] += Si[r, m, l] * (rv[m, l] - Ft[l])
+                else:
+                    for l in range(L):
+                        y[r, l] += Si[r, m, l] * rv[m, l]
         for l in range(L):
-            z = ((hk[l] + Gs[l] * Ft[l] + Gs[l] * alpha[l] * y[j, l])
-                 / (1.0 + Gs[l] - Gs[l] * alpha[l] * Si[j, j, l]))
-            for r in range(nv):
-                a[r, l] = y[r, l] + Si[r, j, l] * z
-            F[l] = Ft[l] - z + alpha[l] * a[j, l]
+            z[l] = ((hk[l] + Gs[l] * Ft[l] + Gs[l] * alpha[l] * y[j, l])
+                    / (1.0 + Gs[l] - Gs[l] * alpha[l] * Si[j, j, l]))
+        for r in range(nv):
+            for l in range(L):
+                a[r, l] = y[r, l] + Si[r, j, l] * z[l]
+        for l in range(L):
+            F[l] = Ft[l] - z[l] + alpha[l] * a[j, l]
         if uni and ja != -2:  # (-2: nothing can leave the road, a mass on the pavement)
             # the tyre would leave the road: the general kernel takes the lane
             for l in range(L):
@@ -413,58 +436,64 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         # generalized-α carried load on the vehicle (Newmark: c_a = c_b = 0) and correctors
         for r in range(nv):
             for l in range(L):
-                acc = 0.0
-                for m in range(nv):
-                    acc += Mv[r, m, l] * a[m, l]
-                Bv[r, l] = ca[l] * acc + cb[l] * Bv[r, l]
+                acc[l] = 0.0
+            for m in range(nv):
+                for l in range(L):
+                    acc[l] += Mv[r, m, l] * a[m, l]
+            for l in range(L):
+                Bv[r, l] = ca[l] * acc[l] + cb[l] * Bv[r, l]
         for r in range(nv):
             for l in range(L):
                 u[r, l] = ut[r, l] + bh2[l] * a[r, l]
                 v[r, l] = vt[r, l] + gh[l] * a[r, l]
-        # second pass over the modes per lane: q̈ = D⁻¹ (r̃_b + φ̄ F), the carried load,
-        # correctors, Σ|q| and Σq̈ (breakdown checks), φ̄·q, the deck outputs' modal sums
+        # second pass over the modes, the lanes innermost: q̈ = D⁻¹ (r̃_b + φ̄ F), the carried
+        # load, correctors, Σ|q| and Σq̈ (breakdown checks), φ̄·q, the deck outputs' sums
         for l in range(L):
-            sb = 0.0
-            sf = 0.0
-            sw = 0.0
-            for p in range(no):
+            big[l] = 0.0
+            fin[l] = 0.0
+            wc[l] = 0.0
+        for p in range(no):
+            for l in range(L):
                 bw[p, l] = 0.0
                 bacc[p, l] = 0.0
                 bmom[p, l] = 0.0
                 bvel[p, l] = 0.0
-            for n in range(nb):
+        for n in range(nb):
+            for l in range(L):
                 qdd_ = Dinv[n, l] * (rb[n, l] + PH[n, l] * F[l])
                 Bb[n, l] = cb[l] * Bb[n, l] + ca[l] * MbA[n, l] * qdd_
                 q_ = qt[n, l] + bh2[l] * qdd_
-                qd_ = qdt[n, l] + gh[l] * qdd_
                 qdd[n, l] = qdd_
                 q[n, l] = q_
-                qd[n, l] = qd_
-                sb += abs(q_)
-                sf += qdd_
-                sw += PH[n, l] * q_
-                for p in range(no):
-                    bw[p, l] += obs[0, p, n, l] * q_
-                    bacc[p, l] += obs[1, p, n, l] * qdd_
-                    bmom[p, l] += obs[2, p, n, l] * q_
-                    bvel[p, l] += obs[0, p, n, l] * qd_
-            big[l] = sb
-            fin[l] = sf
-            wc[l] = sw
-        for l in range(L):
-            for r in range(nv):
+                qd[n, l] = qdt[n, l] + gh[l] * qdd_
+                big[l] += abs(q_)
+                fin[l] += qdd_
+                wc[l] += PH[n, l] * q_
+            for p in range(no):
+                for l in range(L):
+                    bw[p, l] += obs[0, p, n, l] * q[n, l]
+                    bacc[p, l] += obs[1, p, n, l] * qdd[n, l]
+                    bmom[p, l] += obs[2, p, n, l] * q[n, l]
+                    bvel[p, l] += obs[0, p, n, l] * qd[n, l]
+        for r in range(nv):
+            for l in range(L):
                 big[l] += abs(u[r, l])
                 fin[l] += a[r, l]
+        for l in range(L):
             fin[l] += F[l]
             d[l] = u[j, l] - wc[l] + RB[l]
             dd[l] = a[j, l]
-            if k > nst[l]:
-                continue  # this lane has ended: its peaks stay
-            if not (np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT):
-                bad[l] = True
-            hrow = hbase[l] + k // dec[l] if recd[l] and k % dec[l] == 0 else -1
-            _record_lane(l, k * h[l], nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW,
-                         RM, Lo, toff, tcol, NO, NL, NC, st, on[l], hist, hcol, hrow)
+            act[l] = k <= nst[l]  # an ended lane's peaks stay
+            onl[l] = act[l] and on[l]
+            tk[l] = k * h[l]
+            ok = np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT
+            bad[l] = bad[l] or (act[l] and not ok)
+        _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo,
+                      toff, tcol, NO, NL, NC, st, tk, act, onl, val)
+        if anyrec:
+            for l in range(L):
+                if recd[l] and act[l] and k % dec[l] == 0:
+                    _history_row(st, l, hist, hcol, hbase[l] + k // dec[l])
     for l in range(L):
         s = grp[l]
         if s < 0:
@@ -563,39 +592,72 @@ def _row_terms(Lo, nl, nlo):
 
 
 @njit(cache=True, inline="always")
-def _record_lane(l, t, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
-                 tcol, NO, NL, NC, st, on, hist, hcol, hrow):
-    """newmark's _record for lane l from the modal sums bw, bacc, bmom, bvel at the output
-    points: peaks of the bridge channels at every step, of the vehicle and contact channels
-    while the patch is on the deck; every kept channel into history row hrow (>= 0)."""
+def _stat_lanes(st, c, val, t, use, L):
+    """newmark._stat for every lane at once, branch-free (one SIMD loop): the peaks of
+    channel c (st[c, 0:4] = max, min, t_max, t_min) move where use[l] and the value passes
+    them; st[c, 4] keeps the value for the history row (written after the step's record:
+    a store into the history inside it cost the loop a third)."""
+    for l in range(L):
+        x = val[l]
+        st[c, 4, l] = x
+        up = use[l] and x > st[c, 0, l]
+        dn = use[l] and x < st[c, 1, l]
+        st[c, 0, l] = x if up else st[c, 0, l]
+        st[c, 2, l] = t[l] if up else st[c, 2, l]
+        st[c, 1, l] = x if dn else st[c, 1, l]
+        st[c, 3, l] = t[l] if dn else st[c, 3, l]
+
+
+@njit(cache=True, inline="always")
+def _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
+                  tcol, NO, NL, NC, st, t, act, onl, val):
+    """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
+    bacc, bmom, bvel at the output points: peaks of the bridge channels where the lane runs
+    (act), of the vehicle and contact channels where its patch is also on the deck (onl);
+    vehicle rows use only their nonzero terms (_row_terms). History rows are written after
+    (_history_row)."""
     for p in range(no):
-        _stat_lane(st, p, l, bw[p, l] + RW[p, l] * F[l], t, True)
-        _stat_lane(st, NO + p, l, bacc[p, l], t, True)
-        _stat_lane(st, 2 * NO + p, l, bmom[p, l] + RM[p, l] * F[l], t, True)
-        _stat_lane(st, 3 * NO + p, l, bvel[p, l], t, True)
+        for l in range(L):
+            val[l] = bw[p, l] + RW[p, l] * F[l]
+        _stat_lanes(st, p, val, t, act, L)
+        _stat_lanes(st, NO + p, bacc[p], t, act, L)
+        for l in range(L):
+            val[l] = bmom[p, l] + RM[p, l] * F[l]
+        _stat_lanes(st, 2 * NO + p, val, t, act, L)
+        _stat_lanes(st, 3 * NO + p, bvel[p], t, act, L)
     base = 4 * NO
     for r in range(nl):
-        val = 0.0
+        for l in range(L):
+            val[l] = 0.0
         for e in range(toff[r], toff[r + 1]):
             c = tcol[e]
             if c < nv:
-                x = u[c, l]
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * u[c, l]
             elif c < 2 * nv:
-                x = v[c - nv, l]
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * v[c - nv, l]
             elif c < 3 * nv:
-                x = a[c - 2 * nv, l]
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * a[c - 2 * nv, l]
             elif c == 3 * nv:
-                x = F[l]
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * F[l]
             elif c == 3 * nv + 1:
-                x = d[l]
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * d[l]
             else:
-                x = dd[l]
-            val += Lo[r, c, l] * x
-        _stat_lane(st, base + r, l, val, t, on)
+                for l in range(L):
+                    val[l] += Lo[r, c, l] * dd[l]
+        _stat_lanes(st, base + r, val, t, onl, L)
     base += NL
-    _stat_lane(st, base, l, F[l], t, on)
-    _stat_lane(st, base + NC, l, d[l], t, on)
-    if hrow >= 0:
-        for c in range(hcol.size):
-            if hcol[c] >= 0:
-                hist[hrow, hcol[c]] = st[c, 4, l]
+    _stat_lanes(st, base, F, t, onl, L)
+    _stat_lanes(st, base + NC, d, t, onl, L)
+
+
+@njit(cache=True, inline="always")
+def _history_row(st, l, hist, hcol, hrow):
+    """Lane l's kept channel values (st[:, 4]) into history row hrow."""
+    for c in range(hcol.size):
+        if hcol[c] >= 0:
+            hist[hrow, hcol[c]] = st[c, 4, l]
