@@ -417,7 +417,7 @@ def solve(scenarios, metrics=None):
     if family.any():
         inverse, invertible = lanes.lane_inverse(batch, family)
         family &= invertible
-        _announce(lanes.lane_kernel, "lane kernel (about 30 s)")
+        _announce(lanes.lane_kernel, "lane kernel (about a minute)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
                           out.hist, out.status)
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
