@@ -1,6 +1,6 @@
 """The Newmark step of core/newmark.py specialised for the commonest scenario, with LANES
-scenarios side by side and the lanes as the innermost loop, so that the compiler does four
-scenarios' arithmetic in one SIMD instruction.
+scenarios side by side and the lanes as the innermost loop, so that the compiler does a
+vector register's worth of scenarios (four doubles with AVX2) in one instruction.
 
 Family (``eligible``): one spring contact (a quarter car, sprung mass or moving mass on a
 pavement spring, or a tyre on a rigid deck) on the closed-form simply supported beam,
@@ -24,9 +24,11 @@ check that the arrays it touches do not overlap (numba cannot tell it so), and o
 trip count it does not know at compile time and that reaches its vector width times its
 interleave (4 × 4 doubles here); with 4 lanes, or a constant count, the loops stay scalar.
 Measured against the 4-lane kernel with the lanes outermost (2026-12-17, benchmarks/README.md):
-1.15× faster per scenario-step, the same numbers bit for bit, about 8 s more to compile.
-The lanes, the mode and the output-point loops are swapped, not the sums: each lane adds
-its terms in the order the general kernel does.
+1.18-1.24× faster per scenario-step, the same numbers bit for bit, about 8 s more to
+compile. The loops over the lanes, the modes and the output points are swapped, not the
+sums: each lane adds its terms in the order the 4-lane kernel did. (A vehicle output row
+skips the terms that are zero in every lane of its group, so a peak of exactly zero may
+take the other sign of zero with other group-mates; nothing else depends on them.)
 """
 
 from __future__ import annotations
@@ -308,7 +310,6 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         if recd[l]:
             _history_row(st, l, hist, hcol, hbase[l])
     patch = clen[0] > 0.0  # the same in every lane (lane_groups)
-    xl = np.empty(L)
     live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
     rec = np.empty((10, L))  # Chebyshev recurrence state of the patch ends (_sine_seed)
     w = np.empty(L)
@@ -321,7 +322,7 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     bmom = np.empty((no, L))
     bvel = np.empty((no, L))
     z = np.empty(L)
-    acc = np.empty(L)
+    mva = np.empty(L)  # (M ü) of a vehicle row, per lane
     for k in range(1, kmax + 1):
         # vehicle predictors and residual r̃_v
         for r in range(nv):
@@ -338,7 +339,6 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         # (branches and walks: lane by lane)
         for l in range(L):
             xi = x0[l] + vel[l] * (k * h[l])
-            xl[l] = xi
             on[l] = xi + 0.5 * clen[l] >= 0.0 and xi - 0.5 * clen[l] <= span[l]
             _ends_lane(k, xi, clen[l], k1s[l], dlt, tr, l)
             live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], rec, l)
@@ -436,12 +436,12 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         # generalized-α carried load on the vehicle (Newmark: c_a = c_b = 0) and correctors
         for r in range(nv):
             for l in range(L):
-                acc[l] = 0.0
+                mva[l] = 0.0
             for m in range(nv):
                 for l in range(L):
-                    acc[l] += Mv[r, m, l] * a[m, l]
+                    mva[l] += Mv[r, m, l] * a[m, l]
             for l in range(L):
-                Bv[r, l] = ca[l] * acc[l] + cb[l] * Bv[r, l]
+                Bv[r, l] = ca[l] * mva[l] + cb[l] * Bv[r, l]
         for r in range(nv):
             for l in range(L):
                 u[r, l] = ut[r, l] + bh2[l] * a[r, l]
