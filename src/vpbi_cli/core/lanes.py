@@ -371,24 +371,14 @@ def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                     ph = (rec[1, l] - rec[6, l]) * inv_a[l] / kn * live[l]
                     PH[n, l] = ph
                     DPH[n, l] = vel[l] * (rec[5, l] - rec[0, l]) * inv_a[l] * live[l]
-                    sh = 2.0 * rec[9, l] * rec[5, l] - rec[7, l]
-                    rec[7, l] = rec[5, l]
-                    rec[5, l] = sh
-                    ch = 2.0 * rec[9, l] * rec[6, l] - rec[8, l]
-                    rec[8, l] = rec[6, l]
-                    rec[6, l] = ch
+                    _next_mode(rec, 5, l)  # the upper end
             else:
                 for l in range(L):
                     kn = k1s[l] * (n + 1)
                     PH[n, l] = rec[0, l] * live[l]
                     DPH[n, l] = vel[l] * kn * rec[1, l] * live[l]
             for l in range(L):
-                sl = 2.0 * rec[4, l] * rec[0, l] - rec[2, l]
-                rec[2, l] = rec[0, l]
-                rec[0, l] = sl
-                cl = 2.0 * rec[4, l] * rec[1, l] - rec[3, l]
-                rec[3, l] = rec[1, l]
-                rec[1, l] = cl
+                _next_mode(rec, 0, l)  # the lower end (or the point)
                 ph = PH[n, l]
                 dph = DPH[n, l]
                 w[l] += ph * qt[n, l]
@@ -550,6 +540,18 @@ def _sine_seed(x, a, Lb, tr, sL, cL, rec, l):
     else:
         _seed_end(rec, l, 5, sL, cL)
     return 1.0 if max(x1, 0.0) < min(x2, Lb) else 0.0
+
+
+@njit(cache=True, inline="always")
+def _next_mode(rec, e, l):
+    """Advance the recurrences of end e (0 or 5, as _seed_end) of lane l by one mode:
+    sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t), and the same for cos."""
+    sn = 2.0 * rec[e + 4, l] * rec[e, l] - rec[e + 2, l]
+    rec[e + 2, l] = rec[e, l]
+    rec[e, l] = sn
+    cn = 2.0 * rec[e + 4, l] * rec[e + 1, l] - rec[e + 3, l]
+    rec[e + 3, l] = rec[e + 1, l]
+    rec[e + 1, l] = cn
 
 
 @njit(cache=True, inline="always")
