@@ -312,4 +312,4 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     assert r.exit_code == 0 and "compiling" not in r.stderr
     # a kernel this process has loaded is not announced again
     monkeypatch.undo()
-    assert not solver._uncompiled(solver.lanes.lane_kernel)
+    assert not solver._uncompiled(solver.lanes.integrate_group)

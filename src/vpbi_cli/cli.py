@@ -140,7 +140,7 @@ def kernels_compiled() -> bool:
         from .core import lanes, newmark
 
         return any(os.path.exists(k._cache._cache_file._index_path)
-                   for k in (newmark.newmark_kernel, lanes.lane_kernel))
+                   for k in (newmark.integrate_scenarios, lanes.integrate_group))
     except (AttributeError, OSError):  # a numba without this layout: say nothing
         return True
 

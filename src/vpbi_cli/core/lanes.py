@@ -34,8 +34,9 @@ take the other sign of zero with other group-mates; nothing else depends on them
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from .jit import kernel_jit, map_threads
 from .modes import _ss_static_patch_at
 from .newmark import BLOWUP_LIMIT, _profile_at
 
@@ -94,22 +95,22 @@ def lane_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
     return inv, ok
 
 
-@njit(cache=True, parallel=True)
 def lane_kernel(B, groups, Sinv, stats, hist, status):
     """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
     (the general kernel's output arrays, core/pack.Outputs); Sinv (S, NV, NV) holds each
     scenario's S_vv⁻¹. Lanes run to their group's longest scenario; a lane's peaks stop at
-    its own last step."""
+    its own last step. The groups run on numba's threads (core/jit.map_threads)."""
     NO = B.obs.shape[2]
     NL = B.Lout.shape[1]
     NC = B.ckind.shape[1]
     nch = stats.shape[1]
-    for gi in prange(groups.shape[0]):
-        _lane_group(B, groups[gi], Sinv, stats, hist, status, NO, NL, NC, nch)
+    map_threads(lambda grp: integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch),
+                list(groups))
 
 
-@njit(cache=True)
-def _lane_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
+@kernel_jit
+def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
+    """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side."""
     L = grp.shape[0]  # a run-time count (module docstring)
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)

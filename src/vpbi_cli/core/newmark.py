@@ -26,8 +26,9 @@ Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from .jit import chunks, kernel_jit, map_threads
 from .modes import _sine_patch_at, _ss_static_patch_at
 
 STATUS_OK = 0
@@ -313,7 +314,6 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
     return mu, (am - af * mu) / (1.0 - af), -af / (1.0 - af), (am - af) / (1.0 - af)
 
 
-@njit(cache=True, parallel=True)
 def newmark_kernel(B, todo, airborne, stats, hist, status):
     """Integrate the scenarios ``todo`` (indices) of the batch B (a core.pack.Batch: its
     fields are documented there) into the output arrays (core.pack.Outputs; separate arguments: numba dropped
@@ -335,6 +335,13 @@ def newmark_kernel(B, todo, airborne, stats, hist, status):
     channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
     ``decim``-th step from hist_off[s] (when record[s]; the channels hcol maps), status[s].
     """
+    map_threads(lambda part: integrate_scenarios(B, part, airborne, stats, hist, status),
+                chunks(todo, 4))
+
+
+@kernel_jit
+def integrate_scenarios(B, todo, airborne, stats, hist, status):
+    """The scenarios ``todo`` of newmark_kernel, one after the other on this thread."""
     (step_off, hist_off, dt, gamma, beta, acoef, decim, nv_arr, nb_arr, nc_arr, no_arr,
      nl_arr) = (B.step_off, B.hist_off, B.dt, B.gamma, B.beta, B.acoef, B.decim, B.nv, B.nb,
                 B.nc, B.no, B.nl)
@@ -353,7 +360,7 @@ def newmark_kernel(B, todo, airborne, stats, hist, status):
     NO = obs.shape[2]
     NL = Lout.shape[1]
     NC = ckind.shape[1]
-    for si in prange(todo.shape[0]):
+    for si in range(todo.shape[0]):
         s = todo[si]
         nv = nv_arr[s]
         nb = nb_arr[s]

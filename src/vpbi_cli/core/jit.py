@@ -1,0 +1,137 @@
+"""How the solver kernels are compiled and run: ``kernel_jit`` (numba's ``njit`` with one
+extra compiler pass, numpy's error model, the GIL released) and ``map_threads``.
+
+Why the pass. The kernels call many small helpers with ``inline="always"``; numba inlines
+them in its own IR and binds each array argument to a fresh variable at every inline site.
+Every such binding is a reference-count increment and decrement (an atomic instruction
+each), and where the helper holds a loop LLVM cannot pair them away: in the time-step loop
+of the general kernel that was some hundred atomic pairs per step, half of its run time.
+numba's parallel (``prange``) pass removes these bindings by copy propagation, which is why
+the general kernel used to keep its whole scenario body inside the ``prange`` loop; that
+pass also analyses every array of the body, and the kernel took about four minutes to
+compile. ``ForwardArrayCopies`` does only the part that matters: an assignment ``a = b``
+of an array, where ``a`` and ``b`` are each assigned once in the function and have the same
+type, is dropped and ``a`` read as ``b``. That is always the same program (both names hold
+the same array object for the whole function; after numba's SSA pass a name assigned in a
+loop or in two branches has several definitions, or is a phi node's, and is left alone). The body compiles in a
+plain function in about a sixth of the time and runs as fast.
+
+Why numpy's error model: it is the one numba uses inside a ``prange`` body, where the
+kernels' arithmetic ran so far, so every result stays bit for bit the same; a division by
+zero gives inf or NaN, which the kernels' finiteness check turns into a failed scenario,
+instead of raising inside a worker thread.
+
+Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
+is compiled as a function of its own into which LLVM inlines the callee and optimises the
+whole body once more (about 30 s for the general kernel's). The kernels release the GIL, so
+a pool of ``numba.get_num_threads()`` Python threads runs them in parallel as well; each task
+is a few milliseconds of compiled work against some 30 µs of call overhead.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
+import numpy as np
+from numba import njit
+from numba.core import ir, ir_utils, types
+from numba.core.compiler import CompilerBase, DefaultPassBuilder
+from numba.core.compiler_machinery import FunctionPass, register_pass
+from numba.core.typed_passes import NopythonTypeInference
+
+
+def single_array_copies(blocks, typemap) -> dict:
+    """{a: b} for every statement ``a = b`` in blocks (numba IR, SSA form with phi nodes)
+    where a and b are arrays of the same type, each assigned exactly once, b not by a phi
+    node and a not read by one; chains a = b, c = a map to the root.
+
+    The phi conditions matter: numba later turns each phi node into copies at the ends of
+    the predecessor blocks, one after the other, which is only right while no phi reads a
+    name that another phi of the same block assigns (two arrays swapped in a loop would
+    come out both equal)."""
+    n_defs = Counter()
+    copies = {}
+    phi_defined, phi_read = set(), set()
+    for block in blocks.values():
+        for stmt in block.body:
+            if not isinstance(stmt, ir.Assign):
+                continue
+            name = stmt.target.name
+            n_defs[name] += 1
+            src = stmt.value
+            if isinstance(src, ir.Expr) and src.op == "phi":
+                phi_defined.add(name)
+                phi_read.update(getattr(v, "name", None) for v in src.incoming_values)
+            elif (isinstance(src, ir.Var) and isinstance(typemap.get(name), types.Array)
+                    and typemap.get(src.name) == typemap[name]):
+                copies[name] = src
+    forward = {a: b for a, b in copies.items()
+               if n_defs[a] == 1 and n_defs[b.name] == 1 and a not in phi_read
+               and b.name not in phi_defined}
+    for a, b in forward.items():
+        while b.name in forward:
+            b = forward[b.name]
+        forward[a] = b
+    return forward
+
+
+@register_pass(mutates_CFG=False, analysis_only=False)
+class ForwardArrayCopies(FunctionPass):
+    """Drop single-definition array copies and read the original (module docstring)."""
+
+    _name = "vpbi_forward_array_copies"
+
+    def __init__(self):
+        FunctionPass.__init__(self)
+
+    def run_pass(self, state):
+        blocks = state.func_ir.blocks
+        forward = single_array_copies(blocks, state.typemap)
+        if not forward:
+            return False
+        for block in blocks.values():
+            block.body = [s for s in block.body
+                          if not (isinstance(s, ir.Assign) and s.target.name in forward)]
+        ir_utils.replace_vars(blocks, forward)
+        state.func_ir._definitions = ir_utils.build_definitions(blocks)
+        return True
+
+
+class _KernelCompiler(CompilerBase):
+    """numba's nopython pipeline with ForwardArrayCopies right after type inference."""
+
+    def define_pipelines(self):
+        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        pm.add_pass_after(ForwardArrayCopies, NopythonTypeInference)
+        pm.finalize()
+        return [pm]
+
+
+def kernel_jit(func, cache: bool = True):
+    """Compile a kernel: numpy error model, array copies forwarded, GIL released, cached
+    on disk unless cache is False (numba keys that cache on the kernel's own source file:
+    a change here, or in an inlined helper of another module, needs its __pycache__ gone)."""
+    return njit(cache=cache, nogil=True, error_model="numpy",
+                pipeline_class=_KernelCompiler)(func)
+
+
+def chunks(items: np.ndarray, per_thread: int) -> list:
+    """items split into consecutive parts, about per_thread parts for each of numba's
+    threads (several per thread, so a thread that draws short work takes more)."""
+    n = min(len(items), per_thread * numba.get_num_threads())
+    return [part for part in np.array_split(items, max(n, 1)) if len(part)]
+
+
+def map_threads(call, tasks) -> None:
+    """call(task) for every task, on up to numba.get_num_threads() threads in the order
+    given (each takes the next task when it is done); the first exception is raised."""
+    n = min(numba.get_num_threads(), len(tasks))
+    if n <= 1:
+        for task in tasks:
+            call(task)
+        return
+    with ThreadPoolExecutor(n) as pool:
+        for done in [pool.submit(call, task) for task in tasks]:
+            done.result()

@@ -1,0 +1,101 @@
+"""core/jit.py: the kernels' compiler pass (array copies forwarded) and their thread pool."""
+
+import numba
+import numpy as np
+import pytest
+from numba import njit
+
+from vpbi_cli.core.jit import chunks, kernel_jit, map_threads
+
+
+@njit(inline="always")
+def _peak(stats, c, val, use):
+    if use:
+        if val > stats[c, 0]:
+            stats[c, 0] = val
+
+
+@njit(inline="always")
+def _record(stats, u, v, n, use):
+    """The kernels' pattern: an inlined helper with a loop over an inlined helper, arrays
+    passed down; each inline site binds them to fresh names (module docstring of core/jit)."""
+    for i in range(n):
+        _peak(stats, i, u[i] + v[i], use)
+
+
+def _steps(stats, u, v, n_steps):
+    for k in range(n_steps):
+        _record(stats, u, v, 5, k % 2 == 0)
+
+
+def _ping_pong(a, b, n_steps):
+    """Two buffers swapped every step: names with several definitions, left alone."""
+    x = a
+    y = b
+    for k in range(n_steps):
+        for i in range(x.shape[0]):
+            y[i] = 0.5 * x[i] + k
+        x, y = y, x
+    return x.sum() + 2.0 * y.sum()
+
+
+def _inverse(x):
+    return 1.0 / x
+
+
+def _increfs(dispatcher) -> int:
+    return dispatcher.inspect_llvm(dispatcher.signatures[0]).count("call void @NRT_incref")
+
+
+def test_kernel_jit_forwards_the_array_copies_of_inlined_helpers():
+    """The same function under plain njit and kernel_jit: equal results bit for bit, and no
+    reference-count increment left in kernel_jit's machine code (plain njit keeps those of
+    the inline sites in the loop: 5 with numba 0.68)."""
+    plain, fast = njit(_steps), kernel_jit(_steps, cache=False)
+    results = []
+    for f in (plain, fast):
+        stats, u, v = np.zeros((6, 2)), np.linspace(0.0, 1.0, 6), np.cos(np.arange(6.0))
+        f(stats, u, v, 40)
+        results.append(np.concatenate([stats.ravel(), u]))
+    assert results[0].tobytes() == results[1].tobytes()
+    assert _increfs(fast) == 0
+
+
+def test_kernel_jit_leaves_reassigned_arrays_alone():
+    """Buffers swapped in a loop give Python's answer under kernel_jit (the pass forwards
+    only names assigned once)."""
+    expect = _ping_pong(np.arange(4.0), np.zeros(4), 7)
+    assert kernel_jit(_ping_pong, cache=False)(np.arange(4.0), np.zeros(4), 7) == expect
+
+
+def test_kernel_jit_divides_by_zero_like_numpy():
+    """numpy's error model (the one of a prange body, where the kernels ran before): 1/0 is
+    inf, not ZeroDivisionError."""
+    assert kernel_jit(_inverse, cache=False)(0.0) == np.inf
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_map_threads_runs_every_task_once_and_raises_the_first_error(threads):
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        seen = np.zeros(40, dtype=np.int64)
+
+        def mark(part):
+            seen[part] += 1
+
+        parts = chunks(np.arange(40), 4)
+        assert np.array_equal(np.concatenate(parts), np.arange(40))
+        assert len(parts) == min(40, 4 * numba.get_num_threads())
+        map_threads(mark, parts)
+        assert np.all(seen == 1)
+
+        def fail(task):
+            if task == 3:
+                raise ValueError("task 3")
+
+        with pytest.raises(ValueError, match="task 3"):
+            map_threads(fail, list(range(6)))
+        assert chunks(np.arange(0), 4) == []
+    finally:
+        numba.set_num_threads(old)
