@@ -611,7 +611,11 @@ def _stat_lanes(st, c, val, t, use, L):
         st[c, 3, l] = t[l] if dn else st[c, 3, l]
 
 
-@njit(cache=True, inline="always")
+# compiled on its own, not inlined: it is called at step 0 and in the step loop, and two
+# inlined copies took the lane kernel's compile from 19 to 31 s of CPU; one call per group
+# and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
+# _record inlined: called per scenario and step, the call cost it 8 %.
+@kernel_jit
 def _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
                   tcol, NO, NL, NC, st, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
