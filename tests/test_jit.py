@@ -29,7 +29,8 @@ def _steps(stats, u, v, n_steps):
 
 
 def _ping_pong(a, b, n_steps):
-    """Two buffers swapped every step: names with several definitions, left alone."""
+    """Two buffers swapped every step: the swap goes through phi nodes, whose operands and
+    results the pass leaves alone."""
     x = a
     y = b
     for k in range(n_steps):
@@ -37,6 +38,19 @@ def _ping_pong(a, b, n_steps):
             y[i] = 0.5 * x[i] + k
         x, y = y, x
     return x.sum() + 2.0 * y.sum()
+
+
+@njit(inline="always")
+def _twice_and_sum(a):
+    c = a * 2.0
+    return c.sum() + a.sum()
+
+
+def _fused(x, y):
+    """An inlined helper given a numba temporary (x + y) that it reads twice: its array
+    expression rewrite deletes a temporary's definition when it fuses it into the one
+    reader it expects."""
+    return _twice_and_sum(x + y)
 
 
 def _inverse(x):
@@ -58,6 +72,7 @@ def test_kernel_jit_forwards_the_array_copies_of_inlined_helpers():
         f(stats, u, v, 40)
         results.append(np.concatenate([stats.ravel(), u]))
     assert results[0].tobytes() == results[1].tobytes()
+    assert _increfs(plain) > 0  # what the pass is for (5 with numba 0.68)
     assert _increfs(fast) == 0
 
 
@@ -68,6 +83,14 @@ def test_kernel_jit_leaves_reassigned_arrays_alone():
     assert kernel_jit(_ping_pong, cache=False)(np.arange(4.0), np.zeros(4), 7) == expect
 
 
+def test_kernel_jit_leaves_numba_temporaries_alone():
+    """A temporary read twice after inlining (sum of 2(x + y) and x + y = 3 · 10 = 30): the
+    pass must not forward the helper's argument to it (it did, and gave 20)."""
+    x, y = np.arange(4.0), np.ones(4)
+    assert _fused(x, y) == 30.0
+    assert kernel_jit(_fused, cache=False)(x, y) == 30.0
+
+
 def test_kernel_jit_divides_by_zero_like_numpy():
     """numpy's error model (the one of a prange body, where the kernels ran before): 1/0 is
     inf, not ZeroDivisionError."""
@@ -76,8 +99,10 @@ def test_kernel_jit_divides_by_zero_like_numpy():
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_map_threads_runs_every_task_once_and_raises_the_first_error(threads):
+    if threads > numba.config.NUMBA_NUM_THREADS:
+        pytest.skip(f"numba has {numba.config.NUMBA_NUM_THREADS} thread(s) here")
     old = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(threads)
     try:
         seen = np.zeros(40, dtype=np.int64)
 

@@ -10,16 +10,25 @@ numba's parallel (``prange``) pass removes these bindings by copy propagation, w
 the general kernel used to keep its whole scenario body inside the ``prange`` loop; that
 pass also analyses every array of the body, and the kernel took about four minutes to
 compile. ``ForwardArrayCopies`` does only the part that matters: an assignment ``a = b``
-of an array, where ``a`` and ``b`` are each assigned once in the function and have the same
-type, is dropped and ``a`` read as ``b``. That is always the same program (both names hold
-the same array object for the whole function; after numba's SSA pass a name assigned in a
-loop or in two branches has several definitions, or is a phi node's, and is left alone). The body compiles in a
-plain function in about a sixth of the time and runs as fast.
+of arrays of the same type, where ``a`` and ``b`` are each assigned once, is dropped and
+``a`` read as ``b``. Why that is the same program: the pass runs on numba's SSA form, in
+which a name assigned once has its one definition dominating every read (a name assigned
+in a loop and read after it, or in two branches, gets versions joined by phi nodes), so at
+every read of ``a`` the last value of ``b`` is the one ``a`` was given. Three cases are
+left alone because later passes rely on them: a phi node's operands and results (numba
+turns each phi into copies placed one after the other, which is only right while no phi
+reads a name another phi assigns: two arrays swapped in a loop would come out equal) and
+numba's temporaries of operations (``$``-names of ``x + y``, ``-x``, calls: its
+array-expression rewrite assumes each is read once and deletes its definition when it
+fuses it; temporaries of an attribute or a view, ``B.Mv``, ``PH[i]``, are never fused). The body then compiles as a plain
+function in about a sixth of the time and runs as fast.
 
 Why numpy's error model: it is the one numba uses inside a ``prange`` body, where the
-kernels' arithmetic ran so far, so every result stays bit for bit the same; a division by
-zero gives inf or NaN, which the kernels' finiteness check turns into a failed scenario,
-instead of raising inside a worker thread.
+general kernel's arithmetic ran so far, so its results stay bit for bit the same; a
+division by zero gives inf or NaN, which the kernels' finiteness checks turn into a failed
+scenario (the lane kernel hands such a lane back to the general kernel), instead of
+raising inside a worker thread and taking the batch down. (The lane kernel's group body
+was compiled with Python's error model before; its results are the same bits as well.)
 
 Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
 is compiled as a function of its own into which LLVM inlines the callee and optimises the
@@ -44,16 +53,14 @@ from numba.core.typed_passes import NopythonTypeInference
 
 def single_array_copies(blocks, typemap) -> dict:
     """{a: b} for every statement ``a = b`` in blocks (numba IR, SSA form with phi nodes)
-    where a and b are arrays of the same type, each assigned exactly once, b not by a phi
-    node and a not read by one; chains a = b, c = a map to the root.
-
-    The phi conditions matter: numba later turns each phi node into copies at the ends of
-    the predecessor blocks, one after the other, which is only right while no phi reads a
-    name that another phi of the same block assigns (two arrays swapped in a loop would
-    come out both equal)."""
+    where a and b are arrays of the same type, each assigned exactly once, b neither a phi
+    node's result nor a numba temporary of an operation (temporaries of an attribute, an
+    element or a view are forwarded: B.Mv, PH[i]) and a not a phi node's operand; chains
+    a = b, c = a map to the root. (Module docstring: why each condition.)"""
     n_defs = Counter()
     copies = {}
     phi_defined, phi_read = set(), set()
+    leaf_temps = set()  # temporaries holding an attribute or an element/view: never fused
     for block in blocks.values():
         for stmt in block.body:
             if not isinstance(stmt, ir.Assign):
@@ -64,12 +71,14 @@ def single_array_copies(blocks, typemap) -> dict:
             if isinstance(src, ir.Expr) and src.op == "phi":
                 phi_defined.add(name)
                 phi_read.update(getattr(v, "name", None) for v in src.incoming_values)
+            elif isinstance(src, ir.Expr) and src.op in ("getattr", "getitem", "static_getitem"):
+                leaf_temps.add(name)
             elif (isinstance(src, ir.Var) and isinstance(typemap.get(name), types.Array)
                     and typemap.get(src.name) == typemap[name]):
                 copies[name] = src
     forward = {a: b for a, b in copies.items()
                if n_defs[a] == 1 and n_defs[b.name] == 1 and a not in phi_read
-               and b.name not in phi_defined}
+               and b.name not in phi_defined and (not b.is_temp or b.name in leaf_temps)}
     for a, b in forward.items():
         while b.name in forward:
             b = forward[b.name]
@@ -132,6 +141,9 @@ def map_threads(call, tasks) -> None:
         for task in tasks:
             call(task)
         return
-    with ThreadPoolExecutor(n) as pool:
+    pool = ThreadPoolExecutor(n)
+    try:
         for done in [pool.submit(call, task) for task in tasks]:
             done.result()
+    finally:  # on an error (or Ctrl-C) the tasks not started are dropped
+        pool.shutdown(wait=True, cancel_futures=True)

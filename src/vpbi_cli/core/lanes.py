@@ -67,10 +67,9 @@ def lane_groups(B, which) -> np.ndarray:
         for start in range(0, len(members), LANES):
             row = members[start:start + LANES]
             groups.append(row + [-1] * (LANES - len(row)))
-    # the threads take contiguous shares of the groups: deal them out by cost (the longest
-    # lane's steps) in turn
+    # longest first (the longest lane's steps): the thread pool hands the groups out in
+    # this order as threads come free, so the short ones fill in at the end
     groups.sort(key=lambda g: -max(steps[s] for s in g if s >= 0))
-    groups = groups[0::2] + groups[1::2]
     return np.array(groups, dtype=np.int64).reshape(-1, LANES)
 
 
