@@ -417,12 +417,12 @@ def solve(scenarios, metrics=None):
     if family.any():
         inverse, invertible = lanes.lane_inverse(batch, family)
         family &= invertible
-        _announce(lanes.integrate_group, "lane kernel (about a minute)")
+        _announce(lanes.integrate_group, "lane kernel (about half a minute)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
                           out.hist, out.status)
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
-        _announce(nm.integrate_scenarios, "general kernel (about a minute)")
+        _announce(nm.integrate_scenarios, "general kernel (about half a minute)")
         nm.newmark_kernel(batch, todo, *out)
     del batch
     results, shared = [], {}
