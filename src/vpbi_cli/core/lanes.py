@@ -98,7 +98,8 @@ def lane_kernel(B, groups, Sinv, stats, hist, status):
     """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
     (the general kernel's output arrays, core/pack.Outputs); Sinv (S, NV, NV) holds each
     scenario's S_vv⁻¹. Lanes run to their group's longest scenario; a lane's peaks stop at
-    its own last step. The groups run on numba's threads (core/jit.map_threads)."""
+    its own last step. The groups run on a pool of numba.get_num_threads() threads
+    (core/jit.map_threads)."""
     NO = B.obs.shape[2]
     NL = B.Lout.shape[1]
     NC = B.ckind.shape[1]
