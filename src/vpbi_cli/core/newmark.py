@@ -456,189 +456,189 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
                 on0 = True
         for r in range(nl):
             rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
-        _record(0.0, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs, RW, RM,
-                Lout, rowon, NO, NL, NC, stats, hist, hcol, hbase, record[s], on0)
+        on_deck = on0
         st = 0
-        for k in range(1, nsteps + 1):
-            c1 = (0.5 - b) * h * h
-            c2 = (1.0 - g) * h
-            for j in range(nv):
-                ut_v[j] = u_v[j] + h * v_v[j] + c1 * a_v[j]
-                vt_v[j] = v_v[j] + c2 * a_v[j]
-            for n in range(nb):
-                qt[n] = q[n] + h * qd[n] + c1 * qdd[n]
-                qdt[n] = qd[n] + c2 * qdd[n]
-                rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n] - Bb[n]
-            for j in range(nv):
-                acc = fv[s, j] - Bv[j]
-                for m in range(nv):
-                    acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
-                rv[j] = acc
-            # mode shapes and profile under each patch at t_k
-            tk = k * h
-            on_deck = False
-            for i in range(nc):
-                need2 = ckind[s, i] == 1
-                vel = cvel[s, i]
-                xi = cx0[s, i] + vel * tk
-                on_i[i] = xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]
-                if on_i[i]:
-                    on_deck = True
-                if shape_kind[s] == 0:
-                    _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
-                                   vel * vel, need2)
-                else:
-                    row = tab_off[s] + k
-                    for n in range(nb):
-                        PH[i, n] = PHI[row, i, n]
-                        DPH[i, n] = DPHI[row, i, n]
-                        D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
-                RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
-                                                        rlen[s, i], vel, jj, i)
-                if scorr[s]:
-                    _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
-                                     obs_x, tab_off, WS, MS, obs, Kb, PH, RW, RM)
-            # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b
-            for i in range(nc):
-                if ckind[s, i] == 0:
-                    w = 0.0
-                    wd = 0.0
-                    for n in range(nb):
-                        w += PH[i, n] * qt[n]
-                        wd += PH[i, n] * qdt[n] + DPH[i, n] * qt[n]
-                    j = cdof[s, i]
-                    kk = ck[s, i]
-                    cd = cc[s, i]
-                    Ft[i] = kk * (ut_v[j] - w + RBi[i]) + cd * (vt_v[j] - wd + DRBi[i])
-                    alpha[i] = g * h * cd + b * h * h * kk
-                    for n in range(nb):
-                        V[i, n] = alpha[i] * PH[i, n] + b * h * h * cd * DPH[i, n]
-                else:
-                    p1 = 0.0
-                    p2 = 0.0
-                    for n in range(nb):
-                        p1 += DPH[i, n] * qdt[n]
-                        p2 += D2PH[i, n] * qt[n]
-                    mm = cm[s, i]
-                    Ft[i] = cw[s, i] + mm * (D2RBi[i] - 2.0 * p1 - p2)
-                    alpha[i] = 0.0
-                    for n in range(nb):
-                        V[i, n] = mm * (mu * PH[i, n] + 2.0 * g * h * DPH[i, n]
-                                        + b * h * h * D2PH[i, n])
-                acc = 0.0
-                for n in range(nb):
-                    acc += V[i, n] * Dinv[n] * rb[n]
-                hk[i] = acc
-            # tyre elements' predicted forces (unilateral contact, internal tyres)
-            for i in range(nc):
-                ja = tyre_a[s, i]
-                if ja >= 0:
-                    jp = cdof[s, i]
-                    ft_pred[i] = (tyre_k[s, i] * (ut_v[ja] - ut_v[jp])
-                                  + tyre_c[s, i] * (vt_v[ja] - vt_v[jp]))
-                    at_[i] = g * h * tyre_c[s, i] + b * h * h * tyre_k[s, i]
-            # solve with the active set of the last step; a tyre whose force comes out
-            # negative leaves the road (force 0), one whose would-be force is compressive
-            # lands again; repeat until the set holds (docs/theory.md "One-way contact")
-            for sweep in range(nc + 2):
-                _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
-                          cdof, act, tyre_a, ft_pred, at_)
-                if n_small > 0:
-                    if not _solve_small(A, x, n_small):
-                        st = 2
-                        break
+        for k in range(nsteps + 1):
+            if k > 0:  # step k; at k = 0 the start state is recorded as it is
+                c1 = (0.5 - b) * h * h
+                c2 = (1.0 - g) * h
                 for j in range(nv):
-                    a_v[j] = x[j]
-                for i in range(nc):
-                    F[i] = Ft[i] - x[nv + i]
-                    if ckind[s, i] == 0:
-                        F[i] += alpha[i] * a_v[cdof[s, i]]
-                    if tyre_a[s, i] == -1 and not act[i]:
-                        F[i] = 0.0
+                    ut_v[j] = u_v[j] + h * v_v[j] + c1 * a_v[j]
+                    vt_v[j] = v_v[j] + c2 * a_v[j]
                 for n in range(nb):
-                    acc = rb[n]
-                    for i in range(nc):
-                        acc += PH[i, n] * F[i]
-                    qdd[n] = Dinv[n] * acc
-                if not uni[s]:
-                    break
-                changed = False
+                    qt[n] = q[n] + h * qd[n] + c1 * qdd[n]
+                    qdt[n] = qd[n] + c2 * qdd[n]
+                    rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n] - Bb[n]
+                for j in range(nv):
+                    acc = fv[s, j] - Bv[j]
+                    for m in range(nv):
+                        acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
+                    rv[j] = acc
+                # mode shapes and profile under each patch at t_k
+                tk = k * h
+                on_deck = False
+                for i in range(nc):
+                    need2 = ckind[s, i] == 1
+                    vel = cvel[s, i]
+                    xi = cx0[s, i] + vel * tk
+                    on_i[i] = xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]
+                    if on_i[i]:
+                        on_deck = True
+                    if shape_kind[s] == 0:
+                        _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
+                                       vel * vel, need2)
+                    else:
+                        row = tab_off[s] + k
+                        for n in range(nb):
+                            PH[i, n] = PHI[row, i, n]
+                            DPH[i, n] = DPHI[row, i, n]
+                            D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
+                    RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
+                                                            rlen[s, i], vel, jj, i)
+                    if scorr[s]:
+                        _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
+                                         obs_x, tab_off, WS, MS, obs, Kb, PH, RW, RM)
+                # per-contact predictor force, coupling vector V and h = Vᵀ D⁻¹ r̃_b
+                for i in range(nc):
+                    if ckind[s, i] == 0:
+                        w = 0.0
+                        wd = 0.0
+                        for n in range(nb):
+                            w += PH[i, n] * qt[n]
+                            wd += PH[i, n] * qdt[n] + DPH[i, n] * qt[n]
+                        j = cdof[s, i]
+                        kk = ck[s, i]
+                        cd = cc[s, i]
+                        Ft[i] = kk * (ut_v[j] - w + RBi[i]) + cd * (vt_v[j] - wd + DRBi[i])
+                        alpha[i] = g * h * cd + b * h * h * kk
+                        for n in range(nb):
+                            V[i, n] = alpha[i] * PH[i, n] + b * h * h * cd * DPH[i, n]
+                    else:
+                        p1 = 0.0
+                        p2 = 0.0
+                        for n in range(nb):
+                            p1 += DPH[i, n] * qdt[n]
+                            p2 += D2PH[i, n] * qt[n]
+                        mm = cm[s, i]
+                        Ft[i] = cw[s, i] + mm * (D2RBi[i] - 2.0 * p1 - p2)
+                        alpha[i] = 0.0
+                        for n in range(nb):
+                            V[i, n] = mm * (mu * PH[i, n] + 2.0 * g * h * DPH[i, n]
+                                            + b * h * h * D2PH[i, n])
+                    acc = 0.0
+                    for n in range(nb):
+                        acc += V[i, n] * Dinv[n] * rb[n]
+                    hk[i] = acc
+                # tyre elements' predicted forces (unilateral contact, internal tyres)
                 for i in range(nc):
                     ja = tyre_a[s, i]
-                    if ja == -2:
-                        continue
-                    if ja == -1:  # the contact spring is the tyre: its would-be force
-                        f = Ft[i] + alpha[i] * a_v[cdof[s, i]]
-                        for n in range(nb):
-                            f -= V[i, n] * qdd[n]
-                    else:
-                        f = ft_pred[i] + at_[i] * (a_v[ja] - a_v[cdof[s, i]])
-                    fcur[i] = f
-                    if act[i] and f < 0.0:
-                        act[i] = False
-                        changed = True
-                    elif not act[i] and f > 0.0:
-                        act[i] = True
-                        changed = True
-                if not changed:
-                    break
-            if st != 0:
-                break
-            if galpha:
-                _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb)
-            # Newmark correctors
-            bh2 = b * h * h
-            gh = g * h
-            for j in range(nv):
-                u_v[j] = ut_v[j] + bh2 * a_v[j]
-                v_v[j] = vt_v[j] + gh * a_v[j]
-            big = 0.0
-            fin = 0.0
-            for n in range(nb):
-                q[n] = qt[n] + bh2 * qdd[n]
-                qd[n] = qdt[n] + gh * qdd[n]
-                big += abs(q[n])
-                fin += qdd[n]
-            for j in range(nv):
-                big += abs(u_v[j])
-                fin += a_v[j]
-            # contact kinematics at the new step
-            for i in range(nc):
-                w = 0.0
-                for n in range(nb):
-                    w += PH[i, n] * q[n]
-                if ckind[s, i] == 0:
-                    j = cdof[s, i]
-                    d[i] = u_v[j] - w + RBi[i]
-                    dd[i] = a_v[j]
-                else:
-                    wdd = 0.0
+                    if ja >= 0:
+                        jp = cdof[s, i]
+                        ft_pred[i] = (tyre_k[s, i] * (ut_v[ja] - ut_v[jp])
+                                      + tyre_c[s, i] * (vt_v[ja] - vt_v[jp]))
+                        at_[i] = g * h * tyre_c[s, i] + b * h * h * tyre_k[s, i]
+                # solve with the active set of the last step; a tyre whose force comes out
+                # negative leaves the road (force 0), one whose would-be force is compressive
+                # lands again; repeat until the set holds (docs/theory.md "One-way contact")
+                for sweep in range(nc + 2):
+                    _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
+                              cdof, act, tyre_a, ft_pred, at_)
+                    if n_small > 0:
+                        if not _solve_small(A, x, n_small):
+                            st = 2
+                            break
+                    for j in range(nv):
+                        a_v[j] = x[j]
+                    for i in range(nc):
+                        F[i] = Ft[i] - x[nv + i]
+                        if ckind[s, i] == 0:
+                            F[i] += alpha[i] * a_v[cdof[s, i]]
+                        if tyre_a[s, i] == -1 and not act[i]:
+                            F[i] = 0.0
                     for n in range(nb):
-                        wdd += (PH[i, n] * qdd[n] + 2.0 * DPH[i, n] * qd[n]
-                                + D2PH[i, n] * q[n])
-                    d[i] = w - RBi[i]
-                    dd[i] = wdd - D2RBi[i]
-                fin += F[i]
-            if not (np.isfinite(big) and np.isfinite(fin)):
-                st = 1
-                break
-            if big > BLOWUP_LIMIT:
-                st = 3
-                break
-            for i in range(nc):
-                # time off the road, the switches placed inside the step where the tyre
-                # force (or the force it would carry) crosses zero, linearly
-                if on_i[i] and not act[i]:
-                    if was_on[i] and fprev[i] > fcur[i]:
-                        airborne[s, i] += h * fcur[i] / (fcur[i] - fprev[i])  # left
+                        acc = rb[n]
+                        for i in range(nc):
+                            acc += PH[i, n] * F[i]
+                        qdd[n] = Dinv[n] * acc
+                    if not uni[s]:
+                        break
+                    changed = False
+                    for i in range(nc):
+                        ja = tyre_a[s, i]
+                        if ja == -2:
+                            continue
+                        if ja == -1:  # the contact spring is the tyre: its would-be force
+                            f = Ft[i] + alpha[i] * a_v[cdof[s, i]]
+                            for n in range(nb):
+                                f -= V[i, n] * qdd[n]
+                        else:
+                            f = ft_pred[i] + at_[i] * (a_v[ja] - a_v[cdof[s, i]])
+                        fcur[i] = f
+                        if act[i] and f < 0.0:
+                            act[i] = False
+                            changed = True
+                        elif not act[i] and f > 0.0:
+                            act[i] = True
+                            changed = True
+                    if not changed:
+                        break
+                if st != 0:
+                    break
+                if galpha:
+                    _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb)
+                # Newmark correctors
+                bh2 = b * h * h
+                gh = g * h
+                for j in range(nv):
+                    u_v[j] = ut_v[j] + bh2 * a_v[j]
+                    v_v[j] = vt_v[j] + gh * a_v[j]
+                big = 0.0
+                fin = 0.0
+                for n in range(nb):
+                    q[n] = qt[n] + bh2 * qdd[n]
+                    qd[n] = qdt[n] + gh * qdd[n]
+                    big += abs(q[n])
+                    fin += qdd[n]
+                for j in range(nv):
+                    big += abs(u_v[j])
+                    fin += a_v[j]
+                # contact kinematics at the new step
+                for i in range(nc):
+                    w = 0.0
+                    for n in range(nb):
+                        w += PH[i, n] * q[n]
+                    if ckind[s, i] == 0:
+                        j = cdof[s, i]
+                        d[i] = u_v[j] - w + RBi[i]
+                        dd[i] = a_v[j]
                     else:
-                        airborne[s, i] += h
-                elif on_i[i] and not was_on[i] and fcur[i] > fprev[i]:
-                    airborne[s, i] += h * -fprev[i] / (fcur[i] - fprev[i])  # landed
-                was_on[i] = act[i]
-                fprev[i] = fcur[i]
-            for r in range(nl):
-                rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
+                        wdd = 0.0
+                        for n in range(nb):
+                            wdd += (PH[i, n] * qdd[n] + 2.0 * DPH[i, n] * qd[n]
+                                    + D2PH[i, n] * q[n])
+                        d[i] = w - RBi[i]
+                        dd[i] = wdd - D2RBi[i]
+                    fin += F[i]
+                if not (np.isfinite(big) and np.isfinite(fin)):
+                    st = 1
+                    break
+                if big > BLOWUP_LIMIT:
+                    st = 3
+                    break
+                for i in range(nc):
+                    # time off the road, the switches placed inside the step where the tyre
+                    # force (or the force it would carry) crosses zero, linearly
+                    if on_i[i] and not act[i]:
+                        if was_on[i] and fprev[i] > fcur[i]:
+                            airborne[s, i] += h * fcur[i] / (fcur[i] - fprev[i])  # left
+                        else:
+                            airborne[s, i] += h
+                    elif on_i[i] and not was_on[i] and fcur[i] > fprev[i]:
+                        airborne[s, i] += h * -fprev[i] / (fcur[i] - fprev[i])  # landed
+                    was_on[i] = act[i]
+                    fprev[i] = fcur[i]
+                for r in range(nl):
+                    rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
             write = record[s] and (k % decim[s] == 0)
             _record(k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs,
                     RW, RM, Lout, rowon, NO, NL, NC, stats, hist, hcol, hbase + k // decim[s],
