@@ -9,6 +9,9 @@ The project machine's speed swings by up to 2x over seconds (other tenants), whi
 best time per batch: what it costs when the machine is quick, in the same run for both.
 
     python benchmarks/bench_kernels.py [--rounds 6]
+
+A change that must keep every result: ``--save old.npz`` on the commit before (a worktree
+with its own NUMBA_CACHE_DIR), then ``--compare old.npz`` on the change.
 """
 
 from __future__ import annotations
@@ -48,19 +51,39 @@ def packed_batches(plan, out: Path) -> list:
     return seen
 
 
-def lane_call(B, groups, inverse, stats, hist, status):
-    lanes.lane_kernel(B, groups, inverse, stats.copy(), hist.copy(), status.copy())
+def lane_call(B, groups, inverse, stats, hist, status) -> list:
+    out = [stats.copy(), hist.copy(), status.copy()]
+    lanes.lane_kernel(B, groups, inverse, *out)
+    return out
 
 
-def general_call(B, groups, inverse, stats, hist, status):
-    todo = np.arange(B.nv.size)
-    newmark.newmark_kernel(B, todo, np.zeros((B.nv.size, B.ckind.shape[1])), stats.copy(),
-                           hist.copy(), status.copy())
+def general_call(B, groups, inverse, stats, hist, status) -> list:
+    out = [np.zeros((B.nv.size, B.ckind.shape[1])), stats.copy(), hist.copy(), status.copy()]
+    newmark.newmark_kernel(B, np.arange(B.nv.size), *out)
+    return out
+
+
+def outputs(batches, kernels) -> dict:
+    """Every output array of each kernel on each batch, by name (kernel, batch, position)."""
+    return {f"{k}-{i}-{j}": a for k, call in kernels.items()
+            for i, b in enumerate(batches) for j, a in enumerate(call(*b))}
+
+
+def compare(saved: dict, now: dict) -> int:
+    """Print and count the arrays of ``now`` not the same bit for bit as in ``saved``."""
+    differ = [key for key in now if key not in saved or saved[key].shape != now[key].shape
+              or saved[key].tobytes() != now[key].tobytes()]
+    print(f"{len(now)} output arrays ({sum(a.size for a in now.values()):,} numbers): "
+          f"{len(differ)} not the same bits as the saved ones {differ[:8]}")
+    return len(differ)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=6, help="timed rounds per kernel and thread count")
+    ap.add_argument("--save", type=Path, help="write both kernels' outputs to this .npz and stop")
+    ap.add_argument("--compare", type=Path, help="check both kernels' outputs bit for bit "
+                    "against a --save file (of another commit) and stop; exit 1 if any differ")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="vpbi-bench-"))
     case = tmp / "case.toml"
@@ -71,8 +94,15 @@ def main():
     steps = sum(int(B.step_off[-1] - B.step_off[0]) for B, *_ in batches)
     print(f"{len(batches)} batches, {n} scenarios, {steps:,} scenario-steps; "
           f"rounds {args.rounds}")
-    ref = dense_rate(plan)
     kernels = {"lane": lane_call, "general": general_call}
+    if args.save:
+        np.savez(args.save, **outputs(batches, kernels))
+        print(f"saved to {args.save}")
+        return 0
+    if args.compare:
+        with np.load(args.compare) as saved:
+            return 1 if compare(dict(saved), outputs(batches, kernels)) else 0
+    ref = dense_rate(plan)
     for call in kernels.values():  # load (or compile) both before timing
         call(*batches[0])
     for threads in (1, 2):
@@ -93,7 +123,8 @@ def main():
         print(f"{threads} thread(s): lane / general = "
               f"{best['general'].sum() / best['lane'].sum():.2f}")
     print(f"dense reference: {ref:.3f} scenarios/s (sample of 3, scaled by steps)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
