@@ -91,6 +91,32 @@ def test_kernel_jit_leaves_numba_temporaries_alone():
     assert kernel_jit(_fused, cache=False)(x, y) == 30.0
 
 
+def _axpy(y, a, x):
+    for i in range(y.shape[0]):
+        y[i] += a * x[i]
+
+
+def test_kernel_jit_noalias_reaches_llvm_and_keeps_the_numbers():
+    """kernel_jit(noalias=True): the arrays' data pointers carry LLVM's noalias attribute
+    (what lets the lane kernel's loops vectorise without overlap checks), plain kernel_jit
+    leaves it off, and both give y + 2x = [0+0, 1+2, 2+4, 3+6] = [0, 3, 6, 9]."""
+    fast, plain = kernel_jit(_axpy, cache=False, noalias=True), kernel_jit(_axpy, cache=False)
+    for f in (fast, plain):
+        y = np.arange(4.0)
+        f(y, 2.0, np.arange(4.0))
+        assert np.array_equal(y, [0.0, 3.0, 6.0, 9.0])
+
+    def noalias_args(dispatcher):
+        ir = dispatcher.inspect_llvm(dispatcher.signatures[0])
+        line = next(x for x in ir.splitlines() if x.startswith("define") and "_axpy" in x
+                    and "cpython" not in x and "cfunc" not in x)
+        return line.count("noalias")
+
+    # the return and exception pointers are noalias in every numba function; with the
+    # flag also the meminfo, parent and data pointers of the two arrays (3 each)
+    assert noalias_args(fast) == noalias_args(plain) + 6
+
+
 def test_kernel_jit_divides_by_zero_like_numpy():
     """numpy's error model (the one of a prange body, where the kernels ran before): 1/0 is
     inf, not ZeroDivisionError."""

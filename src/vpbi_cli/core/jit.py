@@ -30,6 +30,13 @@ scenario (the lane kernel hands such a lane back to the general kernel), instead
 raising inside a worker thread and taking the batch down. (The lane kernel's group body
 was compiled with Python's error model before; its results are the same bits as well.)
 
+Why ``noalias``: a loop over the lanes of core/lanes.py (16 scenarios side by side) is one
+vector loop only if LLVM knows that the arrays it reads and writes do not overlap. numba
+cannot say so of arrays it allocated (each comes from a call into its runtime), so LLVM
+guarded every such loop with run-time overlap checks and kept a scalar copy beside it.
+Arrays passed to a function compiled with numba's ``noalias`` flag carry LLVM's
+``noalias`` attribute, and the loops of that function compile to straight vector code.
+
 Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
 is compiled as a function of its own into which LLVM inlines the callee and optimises the
 whole body once more (about 30 s for the general kernel's). The kernels release the GIL, so
@@ -118,12 +125,25 @@ class _KernelCompiler(CompilerBase):
         return [pm]
 
 
-def kernel_jit(func, cache: bool = True):
+class _NoAliasKernelCompiler(_KernelCompiler):
+    """_KernelCompiler that also tells LLVM no two array arguments share memory."""
+
+    def define_pipelines(self):
+        self.state.flags.noalias = True
+        return super().define_pipelines()
+
+
+def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False):
     """Compile a kernel: numpy error model, array copies forwarded, GIL released, cached
     on disk unless cache is False (numba keys that cache on the kernel's own source file:
-    a change here, or in an inlined helper of another module, needs its __pycache__ gone)."""
+    a change here, or in an inlined helper of another module, needs its __pycache__ gone).
+
+    noalias=True promises that no two array arguments of a call overlap where either is
+    written (module docstring: what it buys); a caller that breaks it gets wrong numbers."""
+    if func is None:
+        return lambda f: kernel_jit(f, cache=cache, noalias=noalias)
     return njit(cache=cache, nogil=True, error_model="numpy",
-                pipeline_class=_KernelCompiler)(func)
+                pipeline_class=_NoAliasKernelCompiler if noalias else _KernelCompiler)(func)
 
 
 def chunks(items: np.ndarray, per_thread: int) -> list:

@@ -19,16 +19,18 @@ active set changes), whose response breaks down or blows up is handed back
 (STATUS_FALLBACK) and integrated again by the general kernel, which reports what happened.
 Results agree with the general kernel to rounding (tests/test_lanes.py).
 
-Why 16 lanes, a run-time count: LLVM vectorises a loop over the lanes only behind a run-time
-check that the arrays it touches do not overlap (numba cannot tell it so), and only for a
-trip count it does not know at compile time and that reaches its vector width times its
-interleave (4 × 4 doubles here); with 4 lanes, or a constant count, the loops stay scalar.
-Measured against the 4-lane kernel with the lanes outermost (2026-12-17, benchmarks/README.md):
-1.18-1.24× faster per scenario-step, the same numbers bit for bit, about 8 s more to
-compile. The loops over the lanes, the modes and the output points are swapped, not the
-sums: each lane adds its terms in the order the 4-lane kernel did. (A vehicle output row
-skips the terms that are zero in every lane of its group, so a peak of exactly zero may
-take the other sign of zero with other group-mates; nothing else depends on them.)
+How the lanes become vector code: every loop over the lanes runs over range(LANES), a count
+LLVM knows, in ``_steps`` and ``_record_lanes``, which get every array they touch as an
+argument and are compiled with ``noalias`` (core/jit.py): LLVM may then take it that no two of
+them overlap and turns each loop into plain vector instructions. Before (arrays allocated in
+the loop's own function, a run-time lane count), each loop was guarded by run-time overlap
+checks beside a scalar copy: 342 against 201 ns of CPU per scenario-step on the benchmark
+grid (benchmarks/README.md), the same numbers bit for bit. The loops over the lanes, the
+modes and the output points are swapped against the general kernel, not the sums: each
+lane adds its terms in the order the general kernel does. (A vehicle output row skips the
+terms that are zero in every lane of its group, so a peak of exactly zero may take the other
+sign of zero with other group-mates; nothing else depends on them.) Why 16: four vectors of
+four doubles per loop.
 """
 
 from __future__ import annotations
@@ -111,7 +113,7 @@ def lane_kernel(B, groups, Sinv, stats, hist, status):
 @kernel_jit
 def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side."""
-    L = grp.shape[0]  # a run-time count (module docstring)
+    L = LANES
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)
     for l in range(L):
@@ -219,48 +221,13 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     u = np.empty((nv, L))
     v = np.empty((nv, L))
     a = np.empty((nv, L))
-    ut = np.empty((nv, L))
-    vt = np.empty((nv, L))
-    rv = np.empty((nv, L))
-    y = np.empty((nv, L))
     Bv = np.zeros((nv, L))
-    q = np.zeros((nb, L))
-    qd = np.zeros((nb, L))
-    qdd = np.zeros((nb, L))
-    qt = np.empty((nb, L))
-    qdt = np.empty((nb, L))
-    rb = np.empty((nb, L))
-    Bb = np.zeros((nb, L))
-    PH = np.zeros((nb, L))
-    DPH = np.zeros((nb, L))
-    RW = np.zeros((no, L))
-    RM = np.zeros((no, L))
-    RB = np.zeros(L)
-    DRB = np.zeros(L)
-    F = np.empty(L)
+    jj = np.full((L, 2), -1, dtype=np.int64)
+    st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
     d = np.empty(L)
     dd = np.empty(L)
-    Ft = np.empty(L)
-    hk = np.empty(L)
-    Gs = np.empty(L)
+    F = np.empty(L)
     on = np.empty(L, dtype=np.bool_)
-    bad = np.zeros(L, dtype=np.bool_)
-    st = np.empty((nch, 5, L))  # max, min, t_max, t_min, value now
-    jj = np.full((L, 2), -1, dtype=np.int64)
-    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (_ends_lane)
-    k1s = np.empty(L)  # π/L [1/m]
-    inv_a = np.empty(L)
-    dlt = np.empty((2, L))  # cos, sin of the angle k₁ v Δt a step moves them by
-    sL = np.empty(L)
-    cL = np.empty(L)
-    for l in range(L):
-        k1 = np.pi / span[l]
-        k1s[l] = k1
-        inv_a[l] = 1.0 / clen[l] if clen[l] > 0.0 else 0.0
-        dlt[0, l] = np.cos(k1 * vel[l] * h[l])
-        dlt[1, l] = np.sin(k1 * vel[l] * h[l])
-        sL[l] = np.sin(k1 * span[l])
-        cL[l] = np.cos(k1 * span[l])
     for l in range(L):
         s = lane_s[l]
         b0 = B.acoef[s, 3]
@@ -279,15 +246,14 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         dd[l] = a[j, l]
         F[l] = kk[l] * d[l] + cd[l] * (v[j, l] + dr)
         for c in range(nch):
-            st[c, 0, l] = -np.inf
-            st[c, 1, l] = np.inf
-            st[c, 2, l] = np.nan
-            st[c, 3, l] = np.nan
-            st[c, 4, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
+            st[0, c, l] = -np.inf
+            st[1, c, l] = np.inf
+            st[2, c, l] = np.nan
+            st[3, c, l] = np.nan
+            st[4, c, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
         on[l] = x0[l] + 0.5 * clen[l] >= 0.0 and x0[l] - 0.5 * clen[l] <= span[l]
     # vehicle output rows: only their nonzero terms (in the general kernel's order)
     toff, tcol = _row_terms(Lo, nl, nlo)
-    zero = np.zeros((no, L))
     # history rows: from hist_off[s], every decim[s]-th step, where the scenario records
     # them (a padded lane never does)
     hbase = np.empty(L, dtype=np.int64)
@@ -298,21 +264,57 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         hbase[l] = B.hist_off[s]
         dec[l] = B.decim[s]
         recd[l] = B.record[s] and grp[l] >= 0
-    hcol = B.hcol
     act = np.ones(L, dtype=np.bool_)  # the lane has not ended
     onl = on.copy()  # ... and its patch is on the deck
     tk = np.zeros(L)  # the step's time per lane [s]
     val = np.empty(L)
-    anyrec = recd.any()
     # step 0: the start state (the deck at rest)
-    _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, zero, zero, zero, zero, RW, RM, Lo, toff,
-                  tcol, NO, NL, NC, st, tk, act, onl, val)
+    _record_lanes(nv, no, nl, u, v, a, F, d, dd, np.zeros((no, L)), np.zeros((no, L)),
+                  np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)),
+                  Lo, toff, tcol, NO, NL, NC, st[0], st[1], st[2], st[3], st[4], tk, act, onl,
+                  val)
     for l in range(L):
         if recd[l]:
-            _history_row(st, l, hist, hcol, hbase[l])
-    patch = clen[0] > 0.0  # the same in every lane (lane_groups)
-    live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
+            _history_row(st[4], l, hist, B.hcol, hbase[l])
     rec = np.empty((10, L))  # Chebyshev recurrence state of the patch ends (_sine_seed)
+    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (_ends_lane)
+    k1s = np.empty(L)  # π/L [1/m]
+    inv_a = np.empty(L)
+    dlt = np.empty((2, L))  # cos, sin of the angle k₁ v Δt a step moves them by
+    sL = np.empty(L)
+    cL = np.empty(L)
+    for l in range(L):
+        k1 = np.pi / span[l]
+        k1s[l] = k1
+        inv_a[l] = 1.0 / clen[l] if clen[l] > 0.0 else 0.0
+        dlt[0, l] = np.cos(k1 * vel[l] * h[l])
+        dlt[1, l] = np.sin(k1 * vel[l] * h[l])
+        sL[l] = np.sin(k1 * span[l])
+        cL[l] = np.cos(k1 * span[l])
+    bad = np.zeros(L, dtype=np.bool_)
+    patch = clen[0] > 0.0  # the same in every lane (lane_groups)
+    # the step's work arrays, allocated here: _steps is told no two of them overlap
+    ut = np.empty((nv, L))
+    vt = np.empty((nv, L))
+    rv = np.empty((nv, L))
+    y = np.empty((nv, L))
+    q = np.zeros((nb, L))
+    qd = np.zeros((nb, L))
+    qdd = np.zeros((nb, L))
+    qt = np.empty((nb, L))
+    qdt = np.empty((nb, L))
+    rb = np.empty((nb, L))
+    Bb = np.zeros((nb, L))
+    PH = np.zeros((nb, L))
+    DPH = np.zeros((nb, L))
+    RW = np.zeros((no, L))
+    RM = np.zeros((no, L))
+    RB = np.zeros(L)
+    DRB = np.zeros(L)
+    Ft = np.empty(L)
+    hk = np.empty(L)
+    Gs = np.empty(L)
+    live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
     w = np.empty(L)
     wd = np.empty(L)
     wc = np.empty(L)
@@ -324,6 +326,48 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     bvel = np.empty((no, L))
     z = np.empty(L)
     mva = np.empty(L)  # (M ü) of a vehicle row, per lane
+    _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
+           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
+           flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
+           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, toff, tcol,
+           B.pxs, B.pr, B.pslope, B.pcum, jj, tr,
+           u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
+           rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8], rec[9],
+           st[0], st[1], st[2], st[3], st[4],
+           ut, vt, rv, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk, Gs,
+           live, w, wd, wc, big, fin, bw, bacc, bmom, bvel, z, mva,
+           val, recd, dec, hbase, B.hcol, hist)
+    for l in range(L):
+        s = grp[l]
+        if s < 0:
+            continue
+        if bad[l]:
+            status[s] = STATUS_FALLBACK
+            continue
+        status[s] = 0
+        for c in range(nch):
+            for e in range(4):
+                stats[s, c, e] = st[e, c, l]
+
+
+# The time loop apart from the set-up, compiled with noalias (core/jit.py: every array it
+# gets is its own memory, so its loops over the lanes are plain vector loops); the loops
+# run over range(LANES), a count LLVM knows.
+@kernel_jit(noalias=True)
+def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
+           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
+           flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
+           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, toff, tcol,
+           pxs, pr, pslope, pcum, jj, tr,
+           u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
+           sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B,
+           smax, smin, stmax, stmin, snow,
+           ut, vt, rv, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk, Gs,
+           live, w, wd, wc, big, fin, bw, bacc, bmom, bvel, z, mva,
+           val, recd, dec, hbase, hcol, hist):
+    """integrate_group's steps 1..kmax: the scenarios of one group side by side."""
+    L = LANES
+    anyrec = recd.any()
     for k in range(1, kmax + 1):
         # vehicle predictors and residual r̃_v
         for r in range(nv):
@@ -342,8 +386,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             xi = x0[l] + vel[l] * (k * h[l])
             on[l] = xi + 0.5 * clen[l] >= 0.0 and xi - 0.5 * clen[l] <= span[l]
             _ends_lane(k, xi, clen[l], k1s[l], dlt, tr, l)
-            live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], rec, l)
-            RB[l], DRB[l], _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], xi,
+            live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], sA, cA, spA, cpA,
+                                 c1A, sB, cB, spB, cpB, c1B, l)
+            RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
                                            rlen[l], vel[l], jj, l)
             if scorr:
                 for p in range(no):
@@ -369,17 +414,17 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             if patch:
                 for l in range(L):
                     kn = k1s[l] * (n + 1)
-                    ph = (rec[1, l] - rec[6, l]) * inv_a[l] / kn * live[l]
+                    ph = (cA[l] - cB[l]) * inv_a[l] / kn * live[l]
                     PH[n, l] = ph
-                    DPH[n, l] = vel[l] * (rec[5, l] - rec[0, l]) * inv_a[l] * live[l]
-                    _next_mode(rec, 5, l)  # the upper end
+                    DPH[n, l] = vel[l] * (sB[l] - sA[l]) * inv_a[l] * live[l]
+                    _next_mode(sB, cB, spB, cpB, c1B, l)  # the upper end
             else:
                 for l in range(L):
                     kn = k1s[l] * (n + 1)
-                    PH[n, l] = rec[0, l] * live[l]
-                    DPH[n, l] = vel[l] * kn * rec[1, l] * live[l]
+                    PH[n, l] = sA[l] * live[l]
+                    DPH[n, l] = vel[l] * kn * cA[l] * live[l]
             for l in range(L):
-                _next_mode(rec, 0, l)  # the lower end (or the point)
+                _next_mode(sA, cA, spA, cpA, c1A, l)  # the lower end (or the point)
                 ph = PH[n, l]
                 dph = DPH[n, l]
                 w[l] += ph * qt[n, l]
@@ -479,23 +524,12 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             tk[l] = k * h[l]
             ok = np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT
             bad[l] = bad[l] or (act[l] and not ok)
-        _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo,
-                      toff, tcol, NO, NL, NC, st, tk, act, onl, val)
+        _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
+                      tcol, NO, NL, NC, smax, smin, stmax, stmin, snow, tk, act, onl, val)
         if anyrec:
             for l in range(L):
                 if recd[l] and act[l] and k % dec[l] == 0:
-                    _history_row(st, l, hist, hcol, hbase[l] + k // dec[l])
-    for l in range(L):
-        s = grp[l]
-        if s < 0:
-            continue
-        if bad[l]:
-            status[s] = STATUS_FALLBACK
-            continue
-        status[s] = 0
-        for c in range(nch):
-            for e in range(4):
-                stats[s, c, e] = st[c, e, l]
+                    _history_row(snow, l, hist, hcol, hbase[l] + k // dec[l])
 
 
 @njit(cache=True, inline="always")
@@ -521,47 +555,47 @@ def _ends_lane(k, xi, a, k1, dlt, tr, l):
 
 
 @njit(cache=True, inline="always")
-def _sine_seed(x, a, Lb, tr, sL, cL, rec, l):
-    """Start the Chebyshev recurrences of modes._sine_patch_at for lane l: rec[0:5] hold
-    (sin, cos at the current mode, sin, cos at the one before, cos of the first) of k₁x at
-    the lower patch end (of x for a point, a = 0), rec[5:10] at the upper end; an end
+def _sine_seed(x, a, Lb, tr, sL, cL, sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B, l):
+    """Start the Chebyshev recurrences of modes._sine_patch_at for lane l: sin, cos of k₁x
+    at the current mode (s, c), at the one before (sp, cp) and cos at the first (c1), at
+    the lower patch end (A; x itself for a point, a = 0) and at the upper end (B); an end
     clipped by the deck takes the support's (0 or L). Returns 1.0 where the patch touches
     the deck, else 0.0 (its shapes are then 0, as there)."""
     if a <= 0.0:
-        _seed_end(rec, l, 0, tr[0, l], tr[1, l])
+        _seed_end(sA, cA, spA, cpA, c1A, l, tr[0, l], tr[1, l])
         return 1.0 if 0.0 <= x <= Lb else 0.0
     x1 = x - 0.5 * a
     x2 = x + 0.5 * a
     if x1 > 0.0:
-        _seed_end(rec, l, 0, tr[0, l], tr[1, l])
+        _seed_end(sA, cA, spA, cpA, c1A, l, tr[0, l], tr[1, l])
     else:
-        _seed_end(rec, l, 0, 0.0, 1.0)
+        _seed_end(sA, cA, spA, cpA, c1A, l, 0.0, 1.0)
     if x2 < Lb:
-        _seed_end(rec, l, 5, tr[2, l], tr[3, l])
+        _seed_end(sB, cB, spB, cpB, c1B, l, tr[2, l], tr[3, l])
     else:
-        _seed_end(rec, l, 5, sL, cL)
+        _seed_end(sB, cB, spB, cpB, c1B, l, sL, cL)
     return 1.0 if max(x1, 0.0) < min(x2, Lb) else 0.0
 
 
 @njit(cache=True, inline="always")
-def _next_mode(rec, e, l):
-    """Advance the recurrences of end e (0 or 5, as _seed_end) of lane l by one mode:
+def _next_mode(s, c, sp, cp, c1, l):
+    """Advance one end's recurrences (_sine_seed) of lane l by one mode:
     sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t), and the same for cos."""
-    sn = 2.0 * rec[e + 4, l] * rec[e, l] - rec[e + 2, l]
-    rec[e + 2, l] = rec[e, l]
-    rec[e, l] = sn
-    cn = 2.0 * rec[e + 4, l] * rec[e + 1, l] - rec[e + 3, l]
-    rec[e + 3, l] = rec[e + 1, l]
-    rec[e + 1, l] = cn
+    sn = 2.0 * c1[l] * s[l] - sp[l]
+    sp[l] = s[l]
+    s[l] = sn
+    cn = 2.0 * c1[l] * c[l] - cp[l]
+    cp[l] = c[l]
+    c[l] = cn
 
 
 @njit(cache=True, inline="always")
-def _seed_end(rec, l, e, s1, c1):
-    rec[e, l] = s1
-    rec[e + 1, l] = c1
-    rec[e + 2, l] = 0.0
-    rec[e + 3, l] = 1.0
-    rec[e + 4, l] = c1
+def _seed_end(s, c, sp, cp, c1, l, s1, co1):
+    s[l] = s1
+    c[l] = co1
+    sp[l] = 0.0
+    cp[l] = 1.0
+    c1[l] = co1
 
 
 @njit(cache=True)
@@ -595,43 +629,44 @@ def _row_terms(Lo, nl, nlo):
 
 
 @njit(cache=True, inline="always")
-def _stat_lanes(st, c, val, t, use, L):
+def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
     """newmark._stat for every lane at once, branch-free (one SIMD loop): the peaks of
-    channel c (st[c, 0:4] = max, min, t_max, t_min) move where use[l] and the value passes
-    them; st[c, 4] keeps the value for the history row (written after the step's record:
-    a store into the history inside it cost the loop a third)."""
-    for l in range(L):
+    channel c (smax, smin and their times stmax, stmin) move where use[l] and the value
+    passes them; snow[c] keeps the value for the history row (written after the step's
+    record: a store into the history inside it cost the loop a third)."""
+    for l in range(LANES):
         x = val[l]
-        st[c, 4, l] = x
-        up = use[l] and x > st[c, 0, l]
-        dn = use[l] and x < st[c, 1, l]
-        st[c, 0, l] = x if up else st[c, 0, l]
-        st[c, 2, l] = t[l] if up else st[c, 2, l]
-        st[c, 1, l] = x if dn else st[c, 1, l]
-        st[c, 3, l] = t[l] if dn else st[c, 3, l]
+        snow[c, l] = x
+        up = use[l] and x > smax[c, l]
+        dn = use[l] and x < smin[c, l]
+        smax[c, l] = x if up else smax[c, l]
+        stmax[c, l] = t[l] if up else stmax[c, l]
+        smin[c, l] = x if dn else smin[c, l]
+        stmin[c, l] = t[l] if dn else stmin[c, l]
 
 
 # compiled on its own, not inlined: it is called at step 0 and in the step loop, and two
 # inlined copies took the lane kernel's compile from 19 to 31 s of CPU; one call per group
 # and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
-@kernel_jit
-def _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
-                  tcol, NO, NL, NC, st, t, act, onl, val):
+@kernel_jit(noalias=True)
+def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
+                  tcol, NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
     bacc, bmom, bvel at the output points: peaks of the bridge channels where the lane runs
     (act), of the vehicle and contact channels where its patch is also on the deck (onl);
     vehicle rows use only their nonzero terms (_row_terms). History rows are written after
-    (_history_row)."""
+    (_history_row). Every array argument is its own memory (noalias, core/jit.py)."""
+    L = LANES
     for p in range(no):
         for l in range(L):
             val[l] = bw[p, l] + RW[p, l] * F[l]
-        _stat_lanes(st, p, val, t, act, L)
-        _stat_lanes(st, NO + p, bacc[p], t, act, L)
+        _stat_lanes(smax, smin, stmax, stmin, snow, p, val, t, act)
+        _stat_lanes(smax, smin, stmax, stmin, snow, NO + p, bacc[p], t, act)
         for l in range(L):
             val[l] = bmom[p, l] + RM[p, l] * F[l]
-        _stat_lanes(st, 2 * NO + p, val, t, act, L)
-        _stat_lanes(st, 3 * NO + p, bvel[p], t, act, L)
+        _stat_lanes(smax, smin, stmax, stmin, snow, 2 * NO + p, val, t, act)
+        _stat_lanes(smax, smin, stmax, stmin, snow, 3 * NO + p, bvel[p], t, act)
     base = 4 * NO
     for r in range(nl):
         for l in range(L):
@@ -656,15 +691,15 @@ def _record_lanes(L, nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM
             else:
                 for l in range(L):
                     val[l] += Lo[r, c, l] * dd[l]
-        _stat_lanes(st, base + r, val, t, onl, L)
+        _stat_lanes(smax, smin, stmax, stmin, snow, base + r, val, t, onl)
     base += NL
-    _stat_lanes(st, base, F, t, onl, L)
-    _stat_lanes(st, base + NC, d, t, onl, L)
+    _stat_lanes(smax, smin, stmax, stmin, snow, base, F, t, onl)
+    _stat_lanes(smax, smin, stmax, stmin, snow, base + NC, d, t, onl)
 
 
 @njit(cache=True, inline="always")
-def _history_row(st, l, hist, hcol, hrow):
-    """Lane l's kept channel values (st[:, 4]) into history row hrow."""
+def _history_row(snow, l, hist, hcol, hrow):
+    """Lane l's kept channel values (snow[:, l]) into history row hrow."""
     for c in range(hcol.size):
         if hcol[c] >= 0:
-            hist[hrow, hcol[c]] = st[c, 4, l]
+            hist[hrow, hcol[c]] = snow[c, l]
