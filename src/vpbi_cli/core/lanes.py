@@ -166,7 +166,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     obs_x = np.empty((no, L))
     nlo = 3 * nv + 3
     Lo = np.empty((nl, nlo, L))
-    kmax = 0
     for l in range(L):
         s = lane_s[l]
         h[l] = B.dt[s]
@@ -193,7 +192,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         span[l] = B.span[s]
         flex[l] = B.flex[s]
         nst[l] = B.step_off[s + 1] - B.step_off[s] - 1
-        kmax = max(kmax, nst[l])
         pa[l] = B.prof_start[s]
         pb[l] = B.prof_end[s]
         for r in range(nv):
@@ -326,6 +324,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     bvel = np.empty((no, L))
     z = np.empty(L)
     mva = np.empty(L)  # (M ü) of a vehicle row, per lane
+    # (the longest lane's steps, from the array: a kmax started at the constant 0 would be
+    # typed as a literal first and _steps compiled twice)
+    kmax = nst.max()
     _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
