@@ -171,9 +171,11 @@ def test_resume_after_interruption_has_no_lost_or_duplicate_rows(tmp_path):
     assert not (out / "summary.parquet").exists()
     man = json.loads((out / "manifest.json").read_text())
     assert man["batches_done"] == [0, 1] and man["status"] == "running"
+    # batches 0, 1 and one in flight that finished (run/executor: two at once) are kept
+    kept = len(list((out / "parts" / "summary").glob("part-*.parquet")))
     r = invoke("run", p, "--out", out, "--resume", "--json", "-q", "--batch-size", "2")
     assert r.exit_code == 0, r.stderr
-    assert json.loads(r.stdout)["skipped_batches"] == 2
+    assert kept >= 2 and json.loads(r.stdout)["skipped_batches"] == kept
     a = pd.read_parquet(ref / "summary.parquet")
     b = pd.read_parquet(out / "summary.parquet")
     pd.testing.assert_frame_equal(a, b)

@@ -277,3 +277,44 @@ def test_progress_moves_within_a_batch(tmp_path):
     run_plan(make_plan(load_case(p)), tmp_path / "quiet")
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "o" / "summary.parquet"),
                                   pd.read_parquet(tmp_path / "quiet" / "summary.parquet"))
+
+
+def test_batches_in_flight_together_give_what_one_at_a_time_gives(tmp_path, monkeypatch):
+    # issue 14: one process works on IN_FLIGHT = 2 batches at once (the Python of one while
+    # the other's kernels run); batches are independent, so the summary and histories are
+    # those of one batch at a time, and the progress callback never goes back
+    from vpbi_cli.run import executor
+
+    p = write(tmp_path, CASE.format(histories="true"))
+    seen = []
+    run_plan(make_plan(load_case(p)), tmp_path / "two", batch_size=2,
+             progress=lambda done, total: seen.append(done))
+    assert seen == sorted(seen) and seen[-1] == 9
+    monkeypatch.setattr(executor, "IN_FLIGHT", 1)
+    run_plan(make_plan(load_case(p)), tmp_path / "one", batch_size=2)
+    for name in ("summary", "histories"):
+        pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "one" / f"{name}.parquet"),
+                                      pd.read_parquet(tmp_path / "two" / f"{name}.parquet"))
+
+
+def test_stop_cancels_the_kernel_tasks_not_started():
+    # what the executor sets on an error or Ctrl-C with batches in flight on its threads:
+    # map_threads starts no task, on one thread or several, and raises Cancelled (a
+    # BaseException, so no scenario is recorded as failed for it)
+    import numba
+
+    from vpbi_cli.core import jit
+
+    ran, old = [], numba.get_num_threads()
+    jit.STOP.set()
+    try:
+        for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(threads)
+            with pytest.raises(jit.Cancelled):
+                jit.map_threads(ran.append, list(range(8)))
+    finally:
+        jit.STOP.clear()
+        numba.set_num_threads(old)
+    assert ran == [] and not issubclass(jit.Cancelled, Exception)
+    jit.map_threads(ran.append, list(range(8)))
+    assert sorted(ran) == list(range(8))

@@ -260,10 +260,13 @@ def test_resume_takes_the_batch_size_from_the_manifest(tmp_path):
     p = write(tmp_path, case_text("false", SWEEP))
     out = tmp_path / "o"
     _run_interrupted(p, out, 1, batch_size=3)
+    # batch 0 and any other batch that was in flight and finished (run/executor: two at
+    # once) are kept and skipped
+    kept = len(list((out / "parts" / "summary").glob("part-*.parquet")))
     r = invoke("run", p, "--out", out, "--resume", "--json", "-q")
     assert r.exit_code == 0, r.stderr
     assert json.loads((out / "manifest.json").read_text())["batch_size"] == 3
-    assert json.loads(r.stdout)["skipped_batches"] == 1
+    assert kept >= 1 and json.loads(r.stdout)["skipped_batches"] == kept
 
 
 # ------------------------------------------------------------------ the folder lock

@@ -46,6 +46,7 @@ is a few milliseconds of compiled work against some 30 µs of call overhead.
 
 from __future__ import annotations
 
+import threading
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
@@ -153,17 +154,34 @@ def chunks(items: np.ndarray, per_thread: int) -> list:
     return [part for part in np.array_split(items, max(n, 1)) if len(part)]
 
 
+class Cancelled(BaseException):
+    """Raised by map_threads once STOP is set (not an Exception: no scenario is blamed)."""
+
+
+# Set by the caller that runs solves on threads of its own (run/executor: two batches in
+# flight) when it must stop, as on Ctrl-C, which only the main thread hears: the kernels
+# then start no further task, so the threads come back within one task's time.
+STOP = threading.Event()
+
+
 def map_threads(call, tasks) -> None:
     """call(task) for every task, on up to numba.get_num_threads() threads in the order
-    given (each takes the next task when it is done); the first exception is raised."""
+    given (each takes the next task when it is done); the first exception is raised, and
+    Cancelled once STOP is set (the tasks not started are dropped)."""
     n = min(numba.get_num_threads(), len(tasks))
     if n <= 1:
         for task in tasks:
-            call(task)
+            _unless_stopped(call, task)
         return
     pool = ThreadPoolExecutor(n)
     try:
-        for done in [pool.submit(call, task) for task in tasks]:
+        for done in [pool.submit(_unless_stopped, call, task) for task in tasks]:
             done.result()
     finally:  # on an error (or Ctrl-C) the tasks not started are dropped
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _unless_stopped(call, task):
+    if STOP.is_set():
+        raise Cancelled
+    call(task)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,19 +167,23 @@ def road_seed(seed: int, realization: int) -> np.random.SeedSequence:
 
 ROAD_CACHE_BYTES = 256 * 2**20  # periods kept per process (a 2^18-sample period is 2 MiB)
 _ROADS: "collections.OrderedDict" = collections.OrderedDict()
+_ROADS_LOCK = threading.Lock()  # two batches may be built at once (run/executor)
 
 
 def _periodic_road(*key):
     """One period of a road (see _road_period), cached by size rather than count: a batch
     of 20 realisations asks for 20 periods in turn, which a 16-entry cache would drop and
     recompute at every grid point."""
-    if key in _ROADS:
-        _ROADS.move_to_end(key)
-        return _ROADS[key]
-    out = _road_period(*key)
-    _ROADS[key] = out
-    while sum(r.nbytes for r, _ in _ROADS.values()) > ROAD_CACHE_BYTES and len(_ROADS) > 1:
-        _ROADS.popitem(last=False)
+    with _ROADS_LOCK:
+        if key in _ROADS:
+            _ROADS.move_to_end(key)
+            return _ROADS[key]
+    out = _road_period(*key)  # (outside the lock: a period is the same whoever makes it)
+    with _ROADS_LOCK:
+        _ROADS[key] = out
+        while (sum(r.nbytes for r, _ in _ROADS.values()) > ROAD_CACHE_BYTES
+               and len(_ROADS) > 1):
+            _ROADS.popitem(last=False)
     return out
 
 

@@ -19,6 +19,7 @@ import contextlib
 import copy
 import math
 import os
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -101,7 +102,7 @@ def _run_batch_in_process(task: BatchTask) -> dict:
 
 def _local(tasks, workers, record, partial=None):
     """The batches in this process, or in ``workers`` spawned ones; ``partial(fraction)``
-    hears how far the batch solved in this process has got."""
+    hears how far a batch solved in this process has got."""
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -111,9 +112,46 @@ def _local(tasks, workers, record, partial=None):
             futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
             for fut in as_completed(futs):
                 record(fut.result())
+    elif len(tasks) > 1:
+        _overlapped(tasks, record, partial)
     else:
         for t in tasks:
             record(run_batch(t, partial))
+
+
+IN_FLIGHT = 2  # batches one process works on at once (_overlapped)
+
+
+def _overlapped(tasks, record, partial):
+    """The batches in this process, IN_FLIGHT at a time on threads, recorded in order.
+    Why: a batch is Python work (building the scenarios, packing, the metrics, writing) on
+    one core around the compiled kernels, which release the GIL and run on every core; with
+    a second batch in flight, the Python of one runs while the other's kernels do, and the
+    cores do not wait for each other at each batch's start and end (issue 14's grid:
+    1.15 -> 0.82 s). Batches are independent (their own scenarios, parts and rows), so the
+    results are the same. On an error or Ctrl-C (which only this thread hears) core/jit.STOP
+    is set: the batches in flight stop at their next kernel task, before writing anything,
+    and the error is raised once they have. A first run's first batch runs alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..core import jit, lanes, newmark, solver
+
+    if any(solver._uncompiled(k) for k in (newmark.integrate_scenarios, lanes.integrate_group)):
+        # a first run compiles the kernels in its first batch: on this thread, where Ctrl-C
+        # stops it (a compile on another thread cannot be stopped)
+        record(run_batch(tasks[0], partial))
+        tasks = tasks[1:]
+    pool = ThreadPoolExecutor(IN_FLIGHT)
+    try:
+        futs = [pool.submit(run_batch, t, partial) for t in tasks]
+        for fut in futs:
+            record(fut.result())
+    except BaseException:
+        jit.STOP.set()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        jit.STOP.clear()
 
 
 @contextlib.contextmanager
@@ -270,17 +308,27 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
                          single_thread=(workers > 1 or executor == "dask"), stamp=stamp,
                          data_files=tuple(plan.data_files.items()))
 
+    shown = [0.0]  # the furthest the progress callback was told (it never goes back)
+    told = threading.Lock()  # partial is called from the threads of batches in flight
+
     def record(meta):
         done.add(meta["batch"])
         manifest["batches_done"] = sorted(done)
         store.write_manifest(manifest)
         if progress:
-            progress(len(done), n_batches)
+            with told:
+                shown[0] = max(shown[0], len(done))
+                progress(len(done), n_batches)
 
     def partial(fraction):
-        # the batch being solved in this process, part way: a bar that moves within a batch
-        # (progress gets a count of batches that is not whole)
-        progress(len(done) + min(fraction, 0.999), n_batches)
+        # a batch being solved in this process, part way: a bar that moves within a batch
+        # (progress gets a count of batches that is not whole); with two batches in flight
+        # the later one may report less than the earlier did, which is not shown
+        with told:
+            now = len(done) + min(fraction, 0.999)
+            if now > shown[0]:
+                shown[0] = now
+                progress(now, n_batches)
 
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in done]
