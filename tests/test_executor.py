@@ -318,3 +318,49 @@ def test_stop_cancels_the_kernel_tasks_not_started():
     assert ran == [] and not issubclass(jit.Cancelled, Exception)
     jit.map_threads(ran.append, list(range(8)))
     assert sorted(ran) == list(range(8))
+
+
+def test_no_batch_starts_after_one_in_flight_fails(tmp_path, monkeypatch):
+    # batch 1 fails while batch 0 is still being solved: batch 0 is recorded, the error is
+    # raised, and no later batch is started (two in flight: 0 and 1 only)
+    import time
+
+    from vpbi_cli.run import executor
+
+    started = []
+
+    def fake(task, report=None):
+        started.append(task.batch)
+        if task.batch == 1:
+            raise RuntimeError("batch 1 broke")
+        time.sleep(0.5 if task.batch == 0 else 0.0)
+        return {"batch": task.batch, "rows": 2, "failed": 0}
+
+    monkeypatch.setattr(executor, "run_batch", fake)
+    # (kernels as if compiled: a first run would solve batch 0 alone)
+    monkeypatch.setattr("vpbi_cli.core.solver._uncompiled", lambda kernel: False)
+    p = write(tmp_path, CASE.format(histories="false"))
+    with pytest.raises(RuntimeError, match="batch 1 broke"):
+        run_plan(make_plan(load_case(p)), tmp_path / "o", batch_size=2)
+    assert sorted(started) == [0, 1]
+    man = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    assert man["batches_done"] == [0]
+
+
+def test_one_batch_at_a_time_where_two_would_pass_the_memory_limit(tmp_path, monkeypatch):
+    # the batch size is chosen so that one batch fits LIMITS["batch_memory_bytes"]; where two
+    # would not, the process keeps one in flight
+    from vpbi_cli.run import executor
+    from vpbi_cli.run.plan import batch_memory
+    from vpbi_cli.study.checks import LIMITS
+
+    plan = make_plan(load_case(write(tmp_path, CASE.format(histories="true"))))
+    one = batch_memory(plan, 2)
+    monkeypatch.setitem(LIMITS, "batch_memory_bytes", (1.5 * one,) + LIMITS["batch_memory_bytes"][1:])
+
+    def refuse(*args):
+        raise AssertionError("two batches in flight over the memory limit")
+
+    monkeypatch.setattr(executor, "_overlapped", refuse)
+    run_plan(plan, tmp_path / "o", batch_size=2)
+    assert len(pd.read_parquet(tmp_path / "o" / "summary.parquet")) == 18

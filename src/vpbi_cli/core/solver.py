@@ -38,12 +38,8 @@ def _uncompiled(kernel) -> bool:
         return False
 
 
-_ANNOUNCED: set = set()  # kernels announced in this process (two batches may ask at once)
-
-
 def _announce(kernel, what: str) -> None:
-    if compile_notice is not None and what not in _ANNOUNCED and _uncompiled(kernel):
-        _ANNOUNCED.add(what)
+    if compile_notice is not None and _uncompiled(kernel):
         compile_notice(what)
 
 

@@ -32,8 +32,10 @@ from .. import __version__
 from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
 from ..study.readers import file_sha256
+from ..study.checks import LIMITS
 from ..study.schema import CaseError
-from .plan import Plan, check_batch_memory, fitting_batch_size, items_range
+from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
+                   items_range)
 from .columns import summary_units
 from .solve import solve_items
 from .store import IntegrityError, ResultStore, run_stamp, stamped, with_units
@@ -100,9 +102,10 @@ def _run_batch_in_process(task: BatchTask) -> dict:
 
 # ------------------------------------------------------------------------- executors
 
-def _local(tasks, workers, record, partial=None):
-    """The batches in this process, or in ``workers`` spawned ones; ``partial(fraction)``
-    hears how far a batch solved in this process has got."""
+def _local(tasks, workers, record, partial=None, in_flight=1):
+    """The batches in this process (in_flight at a time: _overlapped), or in ``workers``
+    spawned ones; ``partial(fraction)`` hears how far a batch solved in this process has
+    got."""
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -112,18 +115,18 @@ def _local(tasks, workers, record, partial=None):
             futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
             for fut in as_completed(futs):
                 record(fut.result())
-    elif len(tasks) > 1:
-        _overlapped(tasks, record, partial)
+    elif in_flight > 1 and len(tasks) > 1:
+        _overlapped(tasks, record, partial, in_flight)
     else:
         for t in tasks:
             record(run_batch(t, partial))
 
 
-IN_FLIGHT = 2  # batches one process works on at once (_overlapped)
+IN_FLIGHT = 2  # batches one process works on at once where memory allows (_overlapped)
 
 
-def _overlapped(tasks, record, partial):
-    """The batches in this process, IN_FLIGHT at a time on threads, recorded in order.
+def _overlapped(tasks, record, partial, in_flight):
+    """The batches in this process, in_flight at a time on threads, recorded in order.
     Why: a batch is Python work (building the scenarios, packing, the metrics, writing) on
     one core around the compiled kernels, which release the GIL and run on every core; with
     a second batch in flight, the Python of one runs while the other's kernels do, and the
@@ -131,26 +134,55 @@ def _overlapped(tasks, record, partial):
     1.15 -> 0.82 s). Batches are independent (their own scenarios, parts and rows), so the
     results are the same. On an error or Ctrl-C (which only this thread hears) core/jit.STOP
     is set: the batches in flight stop at their next kernel task, before writing anything,
-    and the error is raised once they have. A first run's first batch runs alone."""
+    and the error is raised once they have; no batch is started after a failed one. A first
+    run's first batch runs alone on this thread, where Ctrl-C stops its compile. The
+    progress callback hears the oldest batch in flight (the one recorded next)."""
+    from collections import deque
     from concurrent.futures import ThreadPoolExecutor
+
+    import numba
 
     from ..core import jit, lanes, newmark, solver
 
     if any(solver._uncompiled(k) for k in (newmark.integrate_scenarios, lanes.integrate_group)):
-        # a first run compiles the kernels in its first batch: on this thread, where Ctrl-C
-        # stops it (a compile on another thread cannot be stopped)
         record(run_batch(tasks[0], partial))
         tasks = tasks[1:]
-    pool = ThreadPoolExecutor(IN_FLIGHT)
+    threads = numba.get_num_threads()  # this thread's setting; each thread has its own
+    oldest = [None]
+
+    def solve(task):
+        numba.set_num_threads(threads)
+        report = None
+        if partial is not None:
+            def report(fraction):
+                if task.batch == oldest[0]:
+                    partial(fraction)
+        return run_batch(task, report)
+
+    pool = ThreadPoolExecutor(in_flight)
+    todo, flying = iter(tasks), deque()
     try:
-        futs = [pool.submit(run_batch, t, partial) for t in tasks]
-        for fut in futs:
-            record(fut.result())
+        for task in todo:
+            flying.append((task.batch, pool.submit(solve, task)))
+            if len(flying) < in_flight:
+                continue
+            oldest[0] = flying[0][0]
+            record(flying.popleft()[1].result())
+            if any(f.done() and f.exception() is not None for _, f in flying):
+                break  # raised below, before another batch starts
+        while flying:
+            oldest[0] = flying[0][0]
+            record(flying.popleft()[1].result())
     except BaseException:
         jit.STOP.set()
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        while True:  # a second Ctrl-C: still wait, the batches stop within a kernel task
+            try:
+                pool.shutdown(wait=True, cancel_futures=True)
+                break
+            except KeyboardInterrupt:
+                continue
         jit.STOP.clear()
 
 
@@ -330,6 +362,10 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
                 shown[0] = now
                 progress(now, n_batches)
 
+    # two batches in flight in one process (_overlapped) where two fit the memory limit
+    # that the batch size was chosen under
+    in_flight = (IN_FLIGHT if IN_FLIGHT * batch_memory(plan, min(batch_size, n))
+                 <= LIMITS["batch_memory_bytes"][0] else 1)
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in done]
     skipped = n_batches - len(todo)
@@ -338,7 +374,8 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if client is not None:
             _dask(client, tasks, record)
         else:
-            _local(tasks, min(workers, len(tasks)), record, partial if progress else None)
+            _local(tasks, min(workers, len(tasks)), record, partial if progress else None,
+                   in_flight)
         # every part read back against the plan; a missing or wrong one is solved again
         todo = [b for b in range(n_batches)
                 if not store.batch_complete(b, *bounds(b), histories, stamp)]

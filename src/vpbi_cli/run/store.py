@@ -43,16 +43,21 @@ LOCK = ".vpbi.lock"
 LOCK_TRIES = 25  # x 20 ms
 
 
-def _umask() -> int:
+def _read_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
 
 
+# read once, at import: setting and restoring it from two threads (two batches in flight,
+# run/executor) could leave a file, or the process, with a mask of 0
+_UMASK = _read_umask()
+
+
 def _tmp_beside(path: Path) -> tuple[int, str]:
     """A temporary file next to ``path`` with the usual permissions (mkstemp makes 0600)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, 0o666 & ~_umask())
+    os.chmod(tmp, 0o666 & ~_UMASK)
     return fd, tmp
 
 
@@ -178,7 +183,7 @@ def _open_lock_file(path: Path, flags: int) -> int:
     """Open the lock file itself, never through a symlink, and only a regular file (vpbi
     truncates and writes it: it must be vpbi's own)."""
     try:
-        fd = os.open(path, flags | os.O_NOFOLLOW, 0o666 & ~_umask())
+        fd = os.open(path, flags | os.O_NOFOLLOW, 0o666 & ~_UMASK)
     except OSError:
         if os.path.islink(path):
             raise CaseError(f"{path}: is a symbolic link, not vpbi's lock file; remove it or "
