@@ -2,13 +2,14 @@
 Parquet part by the process that solved it; the client keeps the manifest.
 
 Executors:
-- ``local`` (default): in this process (workers = 1; the compiled kernel threads over the
-  batch's scenarios) or in N spawned processes with one thread each;
+- ``local`` (default): in this process (workers = 1; the compiled kernels thread over a
+  batch's scenarios, and two batches are in flight where two fit the memory limit:
+  _overlapped) or in N spawned processes with one thread each;
 - ``dask``: a Dask distributed cluster (an existing scheduler, or a LocalCluster of N
   worker processes). Optional: ``pip install 'vpbi[dask]'``. Workers must see the results
   folder (a shared file system for a remote cluster).
 
-Memory is bounded by the batch size, not the grid: a batch is described by its index range
+Memory is bounded by the batch size (times the batches in flight), not the grid: a batch is described by its index range
 and rebuilt from the grid where it is solved, results go straight to disk, and the final
 merge streams the parts row group by row group.
 """
