@@ -19,13 +19,15 @@ active set changes), whose response breaks down or blows up is handed back
 (STATUS_FALLBACK) and integrated again by the general kernel, which reports what happened.
 Results agree with the general kernel to rounding (tests/test_lanes.py).
 
-How the lanes become vector code: every loop over the lanes runs over range(LANES), a count
-LLVM knows, in ``_steps`` and ``_record_lanes``, which get every array they touch as an
-argument and are compiled with ``noalias`` (core/jit.py): LLVM may then take it that no two of
-them overlap and turns each loop into plain vector instructions. Before (arrays allocated in
-the loop's own function, a run-time lane count), each loop was guarded by run-time overlap
-checks beside a scalar copy: 342 against 201 ns of CPU per scenario-step on the benchmark
-grid (benchmarks/README.md), the same numbers bit for bit. The loops over the lanes, the
+How the lanes become vector code: ``_steps`` (the time loop) and ``_record_lanes`` get every
+array they touch as an argument and are compiled with ``noalias`` (core/jit.py), so LLVM may
+take it that no two of them overlap. Before (arrays allocated in the loop's own function, a
+run-time lane count), LLVM guarded each loop over the lanes with run-time overlap checks
+beside a scalar copy: 342 against 201 ns of CPU per scenario-step on the benchmark grid
+(benchmarks/README.md), the same numbers bit for bit. The loops run over range(LANES), a
+constant: LLVM unrolls some of them completely, and those stay scalar (numba runs LLVM
+without its SLP vectoriser), the others become vector loops; a run-time lane count, with
+which every loop stays a vector loop, measured the same. The loops over the lanes, the
 modes and the output points are swapped against the general kernel, not the sums: each
 lane adds its terms in the order the general kernel does. (A vehicle output row skips the
 terms that are zero in every lane of its group, so a peak of exactly zero may take the other
@@ -352,8 +354,10 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
 
 
 # The time loop apart from the set-up, compiled with noalias (core/jit.py: every array it
-# gets is its own memory, so its loops over the lanes are plain vector loops); the loops
-# run over range(LANES), a count LLVM knows.
+# gets is its own memory, so LLVM needs no overlap checks around its loops over the lanes).
+# LLVM inlines it into integrate_group, where the arrays' shapes are constants of their
+# allocation: the set-up done in numpy instead, with only this compiled, compiled in 16
+# against 22 s but ran 10 % slower (246 against 222 ns per scenario-step), not kept.
 @kernel_jit(noalias=True)
 def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
