@@ -170,9 +170,10 @@ def test_resume_after_interruption_has_no_lost_or_duplicate_rows(tmp_path):
         run_plan(make_plan(load_case(p)), out, batch_size=2, progress=interrupt_after(2))
     assert not (out / "summary.parquet").exists()
     man = json.loads((out / "manifest.json").read_text())
-    assert man["batches_done"] == [0, 1] and man["status"] == "running"
-    # batches 0, 1 and one in flight that finished (run/executor: two at once) are kept
+    # batches 0, 1 and one in flight that finished (run/executor: two at once), which is
+    # recorded too: the manifest counts every batch on disk
     kept = len(list((out / "parts" / "summary").glob("part-*.parquet")))
+    assert man["batches_done"] == list(range(kept)) and man["status"] == "running"
     r = invoke("run", p, "--out", out, "--resume", "--json", "-q", "--batch-size", "2")
     assert r.exit_code == 0, r.stderr
     assert kept >= 2 and json.loads(r.stdout)["skipped_batches"] == kept

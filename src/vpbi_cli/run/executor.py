@@ -176,15 +176,28 @@ def _overlapped(tasks, record, partial, in_flight):
             record(flying.popleft()[1].result())
     except BaseException:
         jit.STOP.set()
+        _join(pool)
+        # batches that finished as the error came are on disk: recorded, so the manifest
+        # (and an interrupted run's "N of M batches are saved") counts them
+        for _, fut in flying:
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                with contextlib.suppress(BaseException):
+                    record(fut.result())
         raise
     finally:
-        while True:  # a second Ctrl-C: still wait, the batches stop within a kernel task
-            try:
-                pool.shutdown(wait=True, cancel_futures=True)
-                break
-            except KeyboardInterrupt:
-                continue
+        _join(pool)
         jit.STOP.clear()
+
+
+def _join(pool) -> None:
+    """Wait for the pool's threads, dropping the tasks not started; a second Ctrl-C still
+    waits (the batches in flight stop within one kernel task once STOP is set)."""
+    while True:
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+            return
+        except KeyboardInterrupt:
+            continue
 
 
 @contextlib.contextmanager
