@@ -164,16 +164,13 @@ def _overlapped(tasks, record, partial, in_flight):
     todo, flying = iter(tasks), deque()
     try:
         for task in todo:
-            flying.append((task.batch, pool.submit(solve, task)))
-            if len(flying) < in_flight:
-                continue
-            oldest[0] = flying[0][0]
-            record(flying.popleft()[1].result())
             if any(f.done() and f.exception() is not None for _, f in flying):
                 break  # raised below, before another batch starts
+            flying.append((task.batch, pool.submit(solve, task)))
+            if len(flying) == in_flight:
+                _record_oldest(flying, oldest, record)
         while flying:
-            oldest[0] = flying[0][0]
-            record(flying.popleft()[1].result())
+            _record_oldest(flying, oldest, record)
     except BaseException:
         jit.STOP.set()
         _join(pool)
@@ -187,6 +184,15 @@ def _overlapped(tasks, record, partial, in_flight):
     finally:
         _join(pool)
         jit.STOP.clear()
+
+
+def _record_oldest(flying, oldest, record) -> None:
+    """Wait for the oldest batch in flight and record it; it leaves ``flying`` only once
+    solved, so a Ctrl-C during the wait finds it there (and records it if it finished)."""
+    oldest[0] = flying[0][0]
+    meta = flying[0][1].result()
+    flying.popleft()
+    record(meta)
 
 
 def _join(pool) -> None:
@@ -396,6 +402,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if not todo:
             break
         done -= set(todo)
+        shown[0] = len(done)  # those batches are solved again: the bar goes back to them
     if todo:
         raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
                              f"being solved twice")
