@@ -134,8 +134,9 @@ def _overlapped(tasks, record, partial, in_flight):
     cores do not wait for each other at each batch's start and end (issue 14's grid:
     1.15 -> 0.82 s). Batches are independent (their own scenarios, parts and rows), so the
     results are the same. On an error or Ctrl-C (which only this thread hears) core/jit.STOP
-    is set: the batches in flight stop at their next kernel task, before writing anything,
-    and the error is raised once they have; no batch is started after a failed one. A first
+    is set: the batches in flight stop at their next kernel task, before writing anything
+    (one already past its kernels finishes, writes and is recorded), and the error is raised
+    once they have; no batch is started after a failed one. A first
     run's first batch runs alone on this thread, where Ctrl-C stops its compile. The
     progress callback hears the oldest batch in flight (the one recorded next)."""
     from collections import deque
