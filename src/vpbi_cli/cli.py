@@ -136,13 +136,10 @@ def kernels_compiled() -> bool:
     a fresh install, whose first solve compiles (the user is told before the run starts,
     worker processes included). A kernel first needed later is announced by the solver in
     this process (core/solver.compile_notice)."""
-    try:
-        from .core import lanes, newmark
+    from .core import solver
 
-        return any(os.path.exists(k._cache._cache_file._index_path)
-                   for k in (newmark.integrate_scenarios, lanes.integrate_group))
-    except (AttributeError, OSError):  # a numba without this layout: say nothing
-        return True
+    # (_uncompiled is False where unsure, a numba without this cache layout: say nothing)
+    return any(not solver._uncompiled(k) for k in solver.KERNELS)
 
 
 def _compile_notice(what: str) -> None:

@@ -20,8 +20,8 @@ turns each phi into copies placed one after the other, which is only right while
 reads a name another phi assigns: two arrays swapped in a loop would come out equal) and
 numba's temporaries of operations (``$``-names of ``x + y``, ``-x``, calls: its
 array-expression rewrite assumes each is read once and deletes its definition when it
-fuses it; temporaries of an attribute or a view, ``B.Mv``, ``PH[i]``, are never fused). The body then compiles as a plain
-function in about a sixth of the time and runs as fast.
+fuses it; temporaries of an attribute or a view, ``B.Mv``, ``PH[i]``, are never fused).
+The body then compiles as a plain function in about a sixth of the time and runs as fast.
 
 Why numpy's error model: it is the one numba uses inside a ``prange`` body, where the
 general kernel's arithmetic ran so far, so its results stay bit for bit the same; a
@@ -35,7 +35,8 @@ vector loop only if LLVM knows that the arrays it reads and writes do not overla
 cannot say so of arrays it allocated (each comes from a call into its runtime), so LLVM
 guarded every such loop with run-time overlap checks and kept a scalar copy beside it.
 Arrays passed to a function compiled with numba's ``noalias`` flag carry LLVM's
-``noalias`` attribute, and the loops of that function compile to straight vector code.
+``noalias`` attribute, and the checks go (342 -> 201 ns per scenario-step of the lane
+kernel; which loops then become vector code: core/lanes.py).
 
 Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
 is compiled as a function of its own into which LLVM inlines the callee and optimises the

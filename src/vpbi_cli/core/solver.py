@@ -27,6 +27,10 @@ from .vehicles import SPRING, Vehicle
 compile_notice = None
 
 
+# the compiled kernels a solve may call (lane, general): what "compiled yet?" asks about
+KERNELS = (lanes.integrate_group, nm.integrate_scenarios)
+
+
 def _uncompiled(kernel) -> bool:
     """True where this process has not loaded the numba kernel and its on-disk cache has
     no index for it (the first call compiles); False where unsure."""

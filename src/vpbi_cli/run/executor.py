@@ -9,9 +9,9 @@ Executors:
   worker processes). Optional: ``pip install 'vpbi[dask]'``. Workers must see the results
   folder (a shared file system for a remote cluster).
 
-Memory is bounded by the batch size (times the batches in flight), not the grid: a batch is described by its index range
-and rebuilt from the grid where it is solved, results go straight to disk, and the final
-merge streams the parts row group by row group.
+Memory is bounded by the batch size (times the batches in flight), not the grid: a batch
+is described by its index range and rebuilt from the grid where it is solved, results go
+straight to disk, and the final merge streams the parts row group by row group.
 """
 
 from __future__ import annotations
@@ -136,17 +136,17 @@ def _overlapped(tasks, record, partial, in_flight):
     results are the same. On an error or Ctrl-C (which only this thread hears) core/jit.STOP
     is set: the batches in flight stop at their next kernel task, before writing anything
     (one already past its kernels finishes, writes and is recorded), and the error is raised
-    once they have; no batch is started after a failed one. A first
-    run's first batch runs alone on this thread, where Ctrl-C stops its compile. The
-    progress callback hears the oldest batch in flight (the one recorded next)."""
+    once they have; no batch is started after a failed one. A first run's first batch runs
+    alone on this thread, where Ctrl-C stops its compile. The progress callback hears the
+    oldest batch in flight (the one recorded next)."""
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
 
     import numba
 
-    from ..core import jit, lanes, newmark, solver
+    from ..core import jit, solver
 
-    if any(solver._uncompiled(k) for k in (newmark.integrate_scenarios, lanes.integrate_group)):
+    if any(solver._uncompiled(k) for k in solver.KERNELS):
         record(run_batch(tasks[0], partial))
         tasks = tasks[1:]
     threads = numba.get_num_threads()  # this thread's setting; each thread has its own
