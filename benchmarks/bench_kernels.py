@@ -48,6 +48,9 @@ def packed_batches(plan, out: Path) -> list:
         run_plan(plan, out, batch_size=256)
     finally:
         solver.lanes.lane_kernel = real
+    # two batches are in flight at once (run/executor._overlapped), so they reach the kernel
+    # in either order: put them back in the grid's order for --save / --compare
+    seen.sort(key=lambda b: (b[0].span.tobytes(), b[0].cvel.tobytes(), b[0].prof_start.tobytes()))
     return seen
 
 

@@ -24,6 +24,37 @@ def test_single_span_reproduces_closed_form_modes():
     np.testing.assert_allclose(p_fe, p_ss, atol=1e-4)
 
 
+def test_shape_tables_of_one_span_follow_the_closed_form_in_every_phase():
+    """The per-step tables the kernel reads for an FE beam (patch_average_into: φ̄, v dφ̄/dx,
+    v² d²φ̄/dx; static_patch_into: static deflection and moment per unit patch load) on one
+    span of 24 elements, patches entering, on and leaving the deck and off it, both
+    directions of travel, against the closed-form simple span (modes.py). Mode n of the
+    Hermite cubics is off by ~(n h / L)^k: 1e-4 on φ̄ and 1e-3 on its rate for mode 4; the
+    curvature under a point (linear in an element) 2 %. The static tables are exact for
+    Euler-Bernoulli elements at nodal output points (L/2, L/4): w = lo (L − hi)(2 L hi −
+    hi² − lo²) / (6 EI L) and m = lo (L − hi) / L for a point load, averaged over the patch."""
+    L = 25.0
+    fe = ContinuousBeam([L], EI, MBAR, n_modes=4, elements_per_span=24)
+    ss = SimplySupportedBeam(L, EI, MBAR, n_modes=4)
+    xc = np.concatenate([np.linspace(-0.3, L + 0.3, 2001), [0.0, 0.15, L - 0.15, L]])
+    norm = np.sqrt(MBAR * L / 2)  # φ_FE = sin(nπx/L) / √(m̄ L / 2)
+    for a, tol in ((0.0, (2e-4, 2e-3, 3e-2)), (0.3, (2e-4, 2e-3, 4e-3))):
+        for v in (22.0, -13.0):
+            got = [np.empty((xc.size, 4)) for _ in range(3)]
+            want = [np.empty((xc.size, 4)) for _ in range(3)]
+            fe.patch_average_into(xc, a, *got, v, v * v)
+            ss.patch_average_into(xc, a, *want, v, v * v)
+            for g, w, t in zip(got, want, tol):
+                assert (np.abs(g * norm - w).max(0) <= t * np.abs(w).max(0)).all()
+        xo = np.array([L / 2, L / 4])  # nodes of the mesh
+        got = [np.empty((xc.size, 2)) for _ in range(2)]
+        want = [np.empty((xc.size, 2)) for _ in range(2)]
+        fe.static_patch_into(xc, a, xo, *got)
+        ss.static_patch_into(xc, a, xo, *want)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-11 * np.abs(w).max())
+
+
 def test_two_equal_spans_frequencies():
     L = 30.0
     fe = ContinuousBeam([L, L], EI, MBAR, n_modes=2, elements_per_span=30)

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from .contracts import register_bridge
+from .jit import kernel_jit
 
 GAUSS3 = np.polynomial.legendre.leggauss(3)  # points and weights on [-1, 1]
 
@@ -70,47 +71,150 @@ def _basis(xi, h, deriv, j):
     return h * (-2 + 6 * xi) / h**2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _field_at(nodes, L, vectors, x, deriv, out):
+    """out (N,): the fields (deriv 0) or their x-derivative (1, 2) at x, 0 off the deck."""
+    for k in range(vectors.shape[1]):
+        out[k] = 0.0
+    if x < 0.0 or x > L:
+        return
+    e, xi, h = _element_at(nodes, L, x)
+    for j in range(4):
+        nj = _basis(xi, h, deriv, j)
+        for k in range(vectors.shape[1]):
+            out[k] += nj * vectors[2 * e + j, k]
+
+
+@kernel_jit
 def _eval_fields(nodes, L, vectors, x, deriv, out):
     """out (P, N): the fields with nodal DOFs ``vectors`` (or their first/second
     x-derivative) at x (P,), 0 off the deck: ContinuousBeam._eval in compiled code (numpy
     cost more than the kernel for a truck over three spans)."""
     for p in range(x.size):
-        for k in range(vectors.shape[1]):
-            out[p, k] = 0.0
-        if x[p] < 0.0 or x[p] > L:
-            continue
-        e, xi, h = _element_at(nodes, L, x[p])
+        _field_at(nodes, L, vectors, x[p], deriv, out[p])
+
+
+@njit(cache=True, inline="always")
+def _integral_at(nodes, L, vectors, cum, x, g, w, row, out):
+    """out (N,): ∫_0^x of the fields (x clipped to the deck) from the per-node running
+    integrals cum and 3-point Gauss-Legendre on the last element part (exact for cubics);
+    row (N,) is scratch."""
+    nf = vectors.shape[1]
+    xp = min(max(x, 0.0), L)
+    e, _, h = _element_at(nodes, L, xp)
+    a = nodes[e]
+    for k in range(nf):
+        out[k] = cum[e, k]
+    for q in range(g.size):
+        # the Gauss points lie in x's element, between its start a and x
+        xi = (0.5 * (a + xp) + 0.5 * (xp - a) * g[q] - a) / h
+        for k in range(nf):
+            row[k] = 0.0
         for j in range(4):
-            nj = _basis(xi, h, deriv, j)
-            for k in range(vectors.shape[1]):
-                out[p, k] += nj * vectors[2 * e + j, k]
+            nj = _basis(xi, h, 0, j)
+            for k in range(nf):
+                row[k] += nj * vectors[2 * e + j, k]
+        f = 0.5 * (xp - a) * w[q]
+        for k in range(nf):
+            out[k] += f * row[k]
 
 
-@njit(cache=True)
-def _integral_fields(nodes, L, vectors, cum, x, g, w, out):
-    """out (P, N): ∫_0^x of the fields (x clipped to the deck) from the per-node running
-    integrals cum and 3-point Gauss-Legendre on the last element part (exact for cubics)."""
+@kernel_jit
+def _static_patch_fields(nodes, L, U, cum, xc, a, g, w, out):
+    """out (T, 2P): the fields U (ContinuousBeam._static_vectors) averaged over a patch a
+    > 0 centred at each xc[t] (its part on the deck; 0 off the deck), from their running
+    integrals cum."""
+    nf = U.shape[1]
+    row = np.empty(nf)
+    f_hi = np.empty(nf)
+    f_lo = np.empty(nf)
+    for t in range(xc.size):
+        lo = min(max(xc[t] - 0.5 * a, 0.0), L)
+        hi = min(max(xc[t] + 0.5 * a, 0.0), L)
+        _integral_at(nodes, L, U, cum, hi, g, w, row, f_hi)
+        _integral_at(nodes, L, U, cum, lo, g, w, row, f_lo)
+        for k in range(nf):
+            out[t, k] = (f_hi[k] - f_lo[k]) / a if hi > lo else 0.0
+
+
+@kernel_jit
+def _patch_average_fields(nodes, L, vectors, cum, xc, a, g, w, s1, s2, phi, dphi, d2phi):
+    """ContinuousBeam.patch_average_into for a patch a > 0, in compiled code (in numpy its
+    temporaries cost as much as the integrals): per centre xc[t], the fields averaged over
+    the part of [xc − a/2, xc + a/2] on the deck, and s1, s2 times the rates at which the
+    average changes as the patch moves (the fields at the ends, their slopes; an end
+    clipped by a support does not move)."""
     nf = vectors.shape[1]
     row = np.empty(nf)
-    for p in range(x.size):
-        xp = min(max(x[p], 0.0), L)
-        e, _, h = _element_at(nodes, L, xp)
-        a = nodes[e]
+    f_hi = np.empty(nf)
+    f_lo = np.empty(nf)
+    for t in range(xc.size):
+        x1 = xc[t] - 0.5 * a
+        x2 = xc[t] + 0.5 * a
+        lo = min(max(x1, 0.0), L)
+        hi = min(max(x2, 0.0), L)
+        on = hi > lo
+        _integral_at(nodes, L, vectors, cum, hi, g, w, row, f_hi)
+        _integral_at(nodes, L, vectors, cum, lo, g, w, row, f_lo)
         for k in range(nf):
-            out[p, k] = cum[e, k]
-        for q in range(g.size):
-            # the Gauss points lie in x's element, between its start a and x
-            xi = (0.5 * (a + xp) + 0.5 * (xp - a) * g[q] - a) / h
-            for k in range(nf):
-                row[k] = 0.0
-            for j in range(4):
-                nj = _basis(xi, h, 0, j)
-                for k in range(nf):
-                    row[k] += nj * vectors[2 * e + j, k]
-            f = 0.5 * (xp - a) * w[q]
-            for k in range(nf):
-                out[p, k] += f * row[k]
+            phi[t, k] = (f_hi[k] - f_lo[k]) / a if on else 0.0
+        in_lo = 1.0 if 0.0 < x1 < L else 0.0
+        in_hi = 1.0 if 0.0 < x2 < L else 0.0
+        _end_rate(nodes, L, vectors, x1, x2, in_lo, in_hi, on, a, 0, s1, f_lo, f_hi, dphi[t])
+        _end_rate(nodes, L, vectors, x1, x2, in_lo, in_hi, on, a, 1, s2, f_lo, f_hi, d2phi[t])
+
+
+@njit(cache=True, inline="always")
+def _end_rate(nodes, L, vectors, x1, x2, in_lo, in_hi, on, a, deriv, scale, f_lo, f_hi, out):
+    """out (N,): scale × (in_hi f(x2) − in_lo f(x1)) / a, f the fields (deriv 0) or their
+    slopes (1); 0 where the patch is off the deck (on False)."""
+    _field_at(nodes, L, vectors, x2, deriv, f_hi)
+    _field_at(nodes, L, vectors, x1, deriv, f_lo)
+    for k in range(vectors.shape[1]):
+        out[k] = scale * ((in_hi * f_hi[k] - in_lo * f_lo[k]) / a if on else 0.0)
+
+
+@njit(cache=True, inline="always")
+def _fixed_fixed_moment(xl, al, h, h2, h3):
+    """Sagging moment [N m/N] at xl of a fixed-fixed beam of length h (h2 = h², h3 = h³)
+    under a unit load at al from its left end (ContinuousBeam._local_moment)."""
+    bl = h - al
+    d = xl - al
+    return (-al * (bl * bl) / h2 + (bl * bl) * (3.0 * al + bl) / h3 * xl
+            - (d if d >= 0.0 else 0.0))
+
+
+@kernel_jit
+def _local_moment_fields(nodes, L, xc, a, x_obs, g, gw, out):
+    """out (T, P): ContinuousBeam._local_moment in compiled code."""
+    for t in range(xc.size):
+        for p in range(x_obs.size):
+            out[t, p] = 0.0
+    for p in range(x_obs.size):
+        xp = x_obs[p]
+        if not 0.0 <= xp <= L:
+            continue
+        e, _, h = _element_at(nodes, L, xp)
+        xa = nodes[e]
+        xl = xp - xa
+        h2 = h ** 2.0
+        h3 = h ** 3.0
+        for t in range(xc.size):
+            if a <= 0.0:
+                if xc[t] >= xa and xc[t] <= xa + h:
+                    out[t, p] = _fixed_fixed_moment(xl, min(max(xc[t] - xa, 0.0), h), h, h2, h3)
+                continue
+            lo = min(max(xc[t] - 0.5 * a, xa), xa + h)
+            hi = min(max(xc[t] + 0.5 * a, xa), xa + h)
+            acc = 0.0
+            for piece in range(2):
+                p0 = lo if piece == 0 else max(lo, xp)
+                p1 = min(hi, xp) if piece == 0 else hi
+                span_ = max(p1 - p0, 0.0)
+                for q in range(g.size):
+                    xi = 0.5 * (p0 + p1) + 0.5 * span_ * g[q]
+                    acc += 0.5 * span_ * gw[q] * _fixed_fixed_moment(xl, xi - xa, h, h2, h3)
+            out[t, p] = acc / a
 
 
 # zone ends closer than this fraction of the deck to a support or to each other are one node
@@ -327,14 +431,12 @@ class ContinuousBeam:
         x = np.atleast_1d(np.asarray(x, dtype=float))
         return -self.flexural_rigidity_at(x)[:, None] * self._eval(x, 2)
 
-    def _integral(self, x, vectors=None, key="modes"):
-        """∫_0^x of the fields (P, N), exact (Gauss-Legendre, 3 points per element part);
-        the per-node running integrals are cached under ``key``."""
+    def _running_integrals(self, vectors=None, key="modes") -> np.ndarray:
+        """(nodes, N) ∫_0^x_i of the fields at each node x_i (cached under ``key``)."""
         vectors = self.modes if vectors is None else vectors
-        x = np.atleast_1d(np.clip(np.asarray(x, dtype=float), 0.0, self.length))
-        g, w = GAUSS3
         cache = self.__dict__.setdefault("_cum", {})
         if key not in cache:
+            g, w = GAUSS3
             cum = np.zeros((self.nodes.size, vectors.shape[1]))
             for e in range(self.nodes.size - 1):
                 a, b = self.nodes[e], self.nodes[e + 1]
@@ -342,10 +444,7 @@ class ContinuousBeam:
                 cum[e + 1] = cum[e] + 0.5 * (b - a) * (
                     w[:, None] * self._eval(xs, 0, vectors)).sum(0)
             cache[key] = cum
-        out = np.empty((x.size, vectors.shape[1]))
-        _integral_fields(self.nodes, self.length, np.ascontiguousarray(vectors), cache[key],
-                         np.ascontiguousarray(x.ravel()), g, w, out)
-        return out
+        return cache[key]
 
     def _static_vectors(self, x_obs):
         """(ndof, 2P) nodal fields whose value at ξ is the static deflection, then moment, at
@@ -377,19 +476,19 @@ class ContinuousBeam:
     def static_patch_into(self, xc, a, x_obs, w, m):
         """Exact (FE) static deflection and moment at x_obs per unit patch load, written into
         w, m (T, P); the same patch average as the modes (modes.py contract)."""
-        xc = np.asarray(xc, dtype=float)
+        xc = np.ascontiguousarray(xc, dtype=float)
+        x_obs = np.ascontiguousarray(np.atleast_1d(x_obs), dtype=float)
         U = self._static_vectors(x_obs)
         P = U.shape[1] // 2
         if a <= 0:
             out = self._eval(xc, 0, U)
         else:
-            key = ("static",) + tuple(np.atleast_1d(x_obs).tolist())
-            lo = np.clip(xc - 0.5 * a, 0, self.length)
-            hi = np.clip(xc + 0.5 * a, 0, self.length)
-            out = np.where((hi > lo)[:, None], (self._integral(hi, U, key)
-                                                - self._integral(lo, U, key)) / a, 0.0)
+            key = ("static",) + tuple(x_obs.tolist())
+            out = np.empty((xc.size, 2 * P))
+            _static_patch_fields(self.nodes, self.length, U, self._running_integrals(U, key),
+                                 xc, float(a), *GAUSS3, out)
         w[:] = out[:, :P]
-        m[:] = out[:, P:] + self._local_moment(xc, a, np.atleast_1d(x_obs))
+        m[:] = out[:, P:] + self._local_moment(xc, a, x_obs)
 
     def _local_moment(self, xc, a, x_obs):
         """(T, P) what the element curvature misses of the static moment at x_obs when the
@@ -401,55 +500,25 @@ class ContinuousBeam:
         interpolant is linear and misses the kink under the load (0.6 % of the peak moment
         at 24 elements per span). The fixed-fixed part, unit load at ξ = a_ from the left
         end, b_ = h − a_: M(x) = −a_ b_²/h² + R x − max(x − a_, 0), R = b_²(3a_ + b_)/h³
-        (sagging +). Averaged over the patch by Gauss-Legendre on the pieces either side of
-        x_obs (exact: a cubic in ξ on each)."""
-        xc = np.atleast_1d(np.asarray(xc, dtype=float))
-        out = np.zeros((xc.size, x_obs.size))
-        g, gw = np.polynomial.legendre.leggauss(3)
-
-        def m_ff(xl, al, h):
-            bl = h - al
-            return -al * bl**2 / h**2 + bl**2 * (3 * al + bl) / h**3 * xl - np.maximum(xl - al, 0)
-
-        for p, xp in enumerate(x_obs):
-            if not 0 <= xp <= self.length:
-                continue
-            e, _, h = self._element(np.array([xp]))
-            xa, h = self.nodes[e[0]], float(h[0])
-            xl = xp - xa
-            if a <= 0:
-                inside = (xc >= xa) & (xc <= xa + h)
-                out[:, p] = np.where(inside, m_ff(xl, np.clip(xc - xa, 0, h), h), 0.0)
-                continue
-            lo = np.clip(xc - 0.5 * a, xa, xa + h)
-            hi = np.clip(xc + 0.5 * a, xa, xa + h)
-            for p0, p1 in ((lo, np.minimum(hi, xp)), (np.maximum(lo, xp), hi)):
-                span_ = np.maximum(p1 - p0, 0.0)
-                for gq, wq in zip(g, gw):
-                    xi = 0.5 * (p0 + p1) + 0.5 * span_ * gq
-                    out[:, p] += 0.5 * span_ * wq * m_ff(xl, xi - xa, h)
-            out[:, p] /= a
+        (sagging +; _fixed_fixed_moment). Averaged over the patch by Gauss-Legendre on the
+        pieces either side of x_obs (exact: a cubic in ξ on each); _local_moment_fields."""
+        xc = np.ascontiguousarray(np.atleast_1d(xc), dtype=float)
+        x_obs = np.ascontiguousarray(np.atleast_1d(x_obs), dtype=float)
+        out = np.empty((xc.size, x_obs.size))
+        _local_moment_fields(self.nodes, self.length, xc, float(a), x_obs, *GAUSS3, out)
         return out
 
     def patch_average_into(self, xc, a, phi, dphi, d2phi, scale1=1.0, scale2=1.0):
-        xc = np.asarray(xc, dtype=float)
-        L = self.length
+        xc = np.ascontiguousarray(xc, dtype=float)
         if a <= 0:
             phi[:] = self._eval(xc, 0)
             dphi[:] = scale1 * self._eval(xc, 1)
             d2phi[:] = scale2 * self._eval(xc, 2)
             return
-        x1, x2 = xc - 0.5 * a, xc + 0.5 * a
-        lo, hi = np.clip(x1, 0, L), np.clip(x2, 0, L)
-        on = (hi > lo)[:, None]
-        phi[:] = np.where(on, (self._integral(hi) - self._integral(lo)) / a, 0.0)
-        # clipped ends do not move with xc; φ = 0 at the pinned deck ends anyway
-        in_lo = ((x1 > 0) & (x1 < L))[:, None]
-        in_hi = ((x2 > 0) & (x2 < L))[:, None]
-        dphi[:] = scale1 * np.where(on, (in_hi * self._eval(x2, 0) - in_lo * self._eval(x1, 0))
-                                    / a, 0.0)
-        d2phi[:] = scale2 * np.where(on, (in_hi * self._eval(x2, 1) - in_lo * self._eval(x1, 1))
-                                     / a, 0.0)
+        out = [np.empty((xc.size, self.n_modes)) for _ in range(3)]
+        _patch_average_fields(self.nodes, self.length, self.modes, self._running_integrals(),
+                              xc, float(a), *GAUSS3, float(scale1), float(scale2), *out)
+        phi[:], dphi[:], d2phi[:] = out
 
     def patch_average(self, xc, a):
         xc = np.atleast_1d(np.asarray(xc, dtype=float))
