@@ -72,12 +72,22 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
         groups.append((k + 1, tuple(range(c0, c0 + nc))))
         dof0 += nv
         c0 += nc
-    from scipy.linalg import block_diag
-
-    mats = [block_diag(*m) if nv_tot else np.zeros((0, 0)) for m in (Ms, Cs, Ks)]
+    mats = [_block_diag(m, nv_tot) for m in (Ms, Cs, Ks)]
     veh = Vehicle("traffic", mats[0], mats[1], mats[2], np.concatenate(fs), tuple(contacts),
                   outputs, items[0].vehicle.pavement, tuple(groups))
     return veh, tuple(x0s), tuple(vs)
+
+
+def _block_diag(blocks, n: int) -> np.ndarray:
+    """(n, n) matrix with the square blocks on its diagonal (scipy.linalg.block_diag cost
+    a quarter of a traffic scenario's set-up)."""
+    out = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        m = b.shape[0]
+        out[i:i + m, i:i + m] = b
+        i += m
+    return out
 
 
 def _rename(name: str, k: int, c0: int) -> str:

@@ -83,9 +83,11 @@ class StaticAndDaf:
         """The static reference of the context's scenario (shared over the batch)."""
         _, x0 = ctx.points[0]
         sc = ctx.sc
-        # the same loads on the same bridge along the same path: the same number
-        key = ("static", id(sc.bridge), id(sc.vehicle), sc.x0s.tobytes(), sc.speeds.tobytes(),
-               sc.exit_time, x0)
+        # the same loads on the same bridge along the same path: the same number (by the
+        # loads, not the vehicle: each traffic scenario combines its vehicles anew)
+        loads = np.array([c.static_load for c in sc.vehicle.contacts])
+        key = ("static", id(sc.bridge), loads.tobytes(), sc.x0s.tobytes(),
+               sc.speeds.tobytes(), sc.exit_time, x0)
         if key not in ctx.shared:
             ctx.shared[key] = static_reference(sc, x0)
         return ctx.shared[key]
