@@ -128,13 +128,15 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
 
 @njit(cache=True, inline="always")
 def _record(t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs, RW, RM, Lout,
-            rowon, NO, NL, NC, stats, hist, hcol, hrow, write, on_deck):
+            rowon, NO, NL, NC, stats, hist, hcol, hrow, on_deck, terms):
     """Update peaks (bridge channels always; vehicle and contact channels only while a patch
     is on the deck, so the run-up on the approach does not enter them) and the history.
     Deflection and moment carry the static correction Σ_i R_ip F_i of the modes left out.
     obs[s, 0/1/2] are the deflection, acceleration (modes to the cut-off) and moment rows;
     the deck velocity is the modal sum of the deflection row. hcol[c] is channel c's
-    column in hist (-1: not recorded)."""
+    column in hist (-1: not recorded); hrow the history row (-1: none this step). Vehicle
+    rows sum their nonzero terms only (_row_terms). (At most 30 arguments: CPython passes
+    more as one tuple, which numba cannot inline.)"""
     # bridge: deflection, acceleration, moment, velocity at the output points
     for p in range(no):
         w = 0.0
@@ -149,29 +151,60 @@ def _record(t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs, 
         for i in range(nc):
             w += RW[i, p] * F[i]
             mom += RM[i, p] * F[i]
-        _stat(stats, s, p, w, t, hist, hcol, hrow, write, True)
-        _stat(stats, s, NO + p, acc, t, hist, hcol, hrow, write, True)
-        _stat(stats, s, 2 * NO + p, mom, t, hist, hcol, hrow, write, True)
-        _stat(stats, s, 3 * NO + p, vel, t, hist, hcol, hrow, write, True)
+        _stat(stats, s, p, w, t, hist, hcol, hrow, True)
+        _stat(stats, s, NO + p, acc, t, hist, hcol, hrow, True)
+        _stat(stats, s, 2 * NO + p, mom, t, hist, hcol, hrow, True)
+        _stat(stats, s, 3 * NO + p, vel, t, hist, hcol, hrow, True)
     # vehicle outputs: rows over [u, u̇, ü, F, d, d̈]
     base = 4 * NO
     for r in range(nl):
         val = 0.0
-        for j in range(nv):
-            val += Lout[s, r, j] * u_v[j]
-            val += Lout[s, r, nv + j] * v_v[j]
-            val += Lout[s, r, 2 * nv + j] * a_v[j]
-        for i in range(nc):
-            val += Lout[s, r, 3 * nv + i] * F[i]
-            val += Lout[s, r, 3 * nv + nc + i] * d[i]
-            val += Lout[s, r, 3 * nv + 2 * nc + i] * dd[i]
+        for e in range(terms[r], terms[r + 1]):
+            c = terms[e]
+            if c < nv:
+                val += Lout[s, r, c] * u_v[c]
+            elif c < 2 * nv:
+                val += Lout[s, r, c] * v_v[c - nv]
+            elif c < 3 * nv:
+                val += Lout[s, r, c] * a_v[c - 2 * nv]
+            elif c < 3 * nv + nc:
+                val += Lout[s, r, c] * F[c - 3 * nv]
+            elif c < 3 * nv + 2 * nc:
+                val += Lout[s, r, c] * d[c - 3 * nv - nc]
+            else:
+                val += Lout[s, r, c] * dd[c - 3 * nv - 2 * nc]
         if not rowon[r]:
             val = 0.0  # a tyre off the road carries nothing
-        _stat(stats, s, base + r, val, t, hist, hcol, hrow, write, on_deck)
+        _stat(stats, s, base + r, val, t, hist, hcol, hrow, on_deck)
     base += NL
     for i in range(nc):
-        _stat(stats, s, base + i, F[i], t, hist, hcol, hrow, write, on_deck)
-        _stat(stats, s, base + NC + i, d[i], t, hist, hcol, hrow, write, on_deck)
+        _stat(stats, s, base + i, F[i], t, hist, hcol, hrow, on_deck)
+        _stat(stats, s, base + NC + i, d[i], t, hist, hcol, hrow, on_deck)
+
+
+@njit(cache=True, inline="always")
+def _row_terms(Lout, s, nv, nc, nl):
+    """The columns of scenario s's vehicle output rows with a nonzero coefficient, in the
+    order _record sums them (u, u̇, ü of each DOF in turn, then F, d, d̈ of each contact):
+    row r's are terms[terms[r]:terms[r + 1]], after the nl + 1 offsets. A zero term adds
+    ±0 to the sum and changes no bit of it (the states are finite where _record runs), and
+    most are zero: a row reads one or two of the 3 nv + 3 nc columns."""
+    terms = np.empty(nl + 1 + nl * (3 * nv + 3 * nc), dtype=np.int64)
+    ne = nl + 1
+    terms[0] = ne
+    for r in range(nl):
+        for j in range(nv):
+            for blk in range(3):
+                if Lout[s, r, blk * nv + j] != 0.0:
+                    terms[ne] = blk * nv + j
+                    ne += 1
+        for i in range(nc):
+            for blk in range(3):
+                if Lout[s, r, 3 * nv + blk * nc + i] != 0.0:
+                    terms[ne] = 3 * nv + blk * nc + i
+                    ne += 1
+        terms[r + 1] = ne
+    return terms
 
 
 @njit(cache=True, inline="always")
@@ -270,7 +303,7 @@ def _static_residual(s, i, nb, no, k, xi, a, shape_kind, span, flex, obs_x, tab_
 
 
 @njit(cache=True, inline="always")
-def _stat(stats, s, c, val, t, hist, hcol, hrow, write, use):
+def _stat(stats, s, c, val, t, hist, hcol, hrow, use):
     if use:
         if val > stats[s, c, 0]:
             stats[s, c, 0] = val
@@ -278,7 +311,7 @@ def _stat(stats, s, c, val, t, hist, hcol, hrow, write, use):
         if val < stats[s, c, 1]:
             stats[s, c, 1] = val
             stats[s, c, 3] = t
-    if write and hcol[c] >= 0:
+    if hrow >= 0 and hcol[c] >= 0:
         hist[hrow, hcol[c]] = val
 
 
@@ -458,6 +491,7 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
             rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
         on_deck = on0
         st = 0
+        terms = _row_terms(Lout, s, nv, nc, nl)
         for k in range(nsteps + 1):
             if k > 0:  # step k; at k = 0 the start state is recorded as it is
                 c1 = (0.5 - b) * h * h
@@ -641,6 +675,6 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
                     rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
             write = record[s] and (k % decim[s] == 0)
             _record(k * h, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs,
-                    RW, RM, Lout, rowon, NO, NL, NC, stats, hist, hcol, hbase + k // decim[s],
-                    write, on_deck)
+                    RW, RM, Lout, rowon, NO, NL, NC, stats, hist, hcol,
+                    hbase + k // decim[s] if write else -1, on_deck, terms)
         status[s] = st
