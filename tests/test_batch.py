@@ -341,3 +341,55 @@ def test_batch_metrics_equal_each_scenario_alone(monkeypatch):
         metrics.compute_metrics(sc, r)
         assert np.array_equal(np.array(list(batch.values())), np.array(list(r.peaks.values())),
                               equal_nan=True)
+
+
+def test_fixed_set_solve_equals_the_full_elimination():
+    """newmark._solve_fixed_set (the small system by the vehicle block's constant inverse,
+    used on the steps with every tyre on the road) against _assemble + _solve_small (the
+    whole (nv + nc) system by Gaussian elimination) on random systems of a truck's shape:
+    9 vehicle DOFs, three spring contacts on three of them and one rigid contact (no vehicle
+    DOF), 9 modes; internal tyres (tyre_a >= 0) and a contact that cannot leave the road."""
+    from numba import njit
+
+    from vpbi_cli.core import newmark as nm
+
+    @njit
+    def both(Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, tyre_a, ft_pred, at_):
+        nv, nc, nb = Svv.shape[1], V.shape[0], V.shape[1]
+        n = nv + nc
+        A = np.zeros((n, n))
+        x = np.zeros(n)
+        act = np.ones(nc, dtype=np.bool_)
+        nm._assemble(0, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof,
+                     act, tyre_a, ft_pred, at_)
+        ok1 = nm._solve_small(A, x, n)
+        Sinv = np.zeros((nv, nv))
+        W = np.zeros((nc, nc))
+        ok0 = nm._fixed_set_factors(0, nv, nc, Svv, ckind, cdof, Sinv, W, np.zeros((n, n)),
+                                    np.zeros(n))
+        x2 = np.zeros(n)
+        ok2 = nm._solve_fixed_set(0, nv, nb, nc, x2, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
+                                  cdof, Sinv, W, np.zeros((nc, nc)), np.zeros((nc, nc)),
+                                  np.zeros(n))
+        return ok0 and ok1 and ok2 and nm._all_on(0, nc, act, tyre_a), x, x2
+
+    rng = np.random.default_rng(5)
+    nv, nc, nb = 9, 4, 9
+    ckind = np.array([[0, 0, 0, 1]])
+    cdof = np.array([[6, 7, 8, 0]])
+    tyre_a = np.array([[3, 4, 5, -2]])
+    for _ in range(20):
+        R = rng.normal(size=(nv, nv))
+        Svv = (R @ R.T + nv * np.eye(nv))[None] * rng.uniform(1, 1e4)
+        alpha = np.array([3e3, 2e3, 4e3, 0.0]) * rng.uniform(0.5, 2)
+        for i in range(3):  # the contact springs' α sit on their DOFs (as core/pack puts it)
+            Svv[0, cdof[0, i], cdof[0, i]] += alpha[i]
+        V = rng.normal(size=(nc, nb)) * 1e3
+        PH = rng.normal(size=(nc, nb)) * 1e-2
+        Dinv = rng.uniform(1e-4, 1e-2, nb)
+        args = (Svv, rng.normal(size=nv) * 1e4, rng.normal(size=nc), V, Dinv, PH,
+                rng.normal(size=nc) * 1e4, alpha, ckind, cdof, tyre_a, np.zeros(nc),
+                np.zeros(nc))
+        ok, full, fixed = both(*args)
+        assert ok
+        np.testing.assert_allclose(fixed, full, rtol=1e-11, atol=1e-11 * np.abs(full).max())

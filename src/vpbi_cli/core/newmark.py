@@ -14,7 +14,10 @@ vehicle/contact unknowns):
     (I + G) z - G A Eᵀ ü_v      = h + G F̃,   G_ki = V_kᵀ D⁻¹ Φ_i,  h_k = V_kᵀ D⁻¹ r̃_b
     q̈ = D⁻¹ (r̃_b + Σ_i Φ_i F_i)
 
-so a step costs O(nc·nb + (nv+nc)³) instead of a dense (nv+nb)³ factorisation.
+so a step costs O(nc·nb + (nv+nc)³) instead of a dense (nv+nb)³ factorisation. While every
+tyre is on the road S_vv is constant: its inverse is formed once per scenario and the step
+eliminates ü_v too, leaving an nc × nc system (_solve_fixed_set: O(nc·nb + nv² + nc³));
+a step whose active set differs assembles and eliminates the whole small system.
 
 Spring contact (pavement k_p, c_p on DOF j):  F̃ = k(ũ_j - Φ·q̃ + r̄) + c(u̇̃_j - Φ·q̇̃ - Φ'·q̃ + v r̄'),
    α = γΔt c + βΔt² k,  V = α Φ + βΔt² c Φ'.
@@ -283,6 +286,90 @@ def _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, c
 
 
 @njit(cache=True, inline="always")
+def _all_on(s, nc, act, tyre_a):
+    """True where every tyre that can leave the road is on it: the small system's vehicle
+    block is then B.Svv[s] as packed (every contact spring and tyre in it)."""
+    for i in range(nc):
+        if not act[i] and tyre_a[s, i] != -2:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def _fixed_set_factors(s, nv, nc, Svv, ckind, cdof, Sinv, W, A, x):
+    """Sinv = S_vv⁻¹ (nv × nv) of scenario s with every tyre on the road, and W[i, m] =
+    (S_vv⁻¹)[j_i, j_m] for spring contacts i, m on DOFs j (0 for rigid contacts, which
+    couple to no vehicle DOF). False where S_vv is singular (then every step eliminates the
+    whole small system). A, x: (nv + nc)² and (nv + nc,) scratch."""
+    for c in range(nv):
+        for r in range(nv):
+            for q in range(nv):
+                A[r, q] = Svv[s, r, q]
+            x[r] = 1.0 if r == c else 0.0
+        if not _solve_small(A, x, nv):
+            return False
+        for r in range(nv):
+            Sinv[r, c] = x[r]
+    for i in range(nc):
+        for m in range(nc):
+            W[i, m] = (Sinv[cdof[s, i], cdof[s, m]]
+                       if ckind[s, i] == 0 and ckind[s, m] == 0 else 0.0)
+    return True
+
+
+@njit(cache=True, inline="always")
+def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, Sinv, W,
+                     Gm, Mz, y):
+    """The small system of _assemble with every tyre on the road, by its vehicle block's
+    constant inverse (_fixed_set_factors): ü_v = y + S_vv⁻¹ E z with y = S_vv⁻¹ (r̃_v − E F̃)
+    (E: the spring contacts' DOF columns), and the nc × nc system
+    (I + G − G α W) z = h + G F̃ + G α Eᵀ y for z = Vᵀ q̈. Solution into x as _solve_small
+    leaves it; False where that system is singular. A 12-unknown elimination a step
+    (a truck with contact plates) cost half of the step; this costs a fifth of it."""
+    for i in range(nv):
+        x[i] = rv[i]
+    for i in range(nc):
+        if ckind[s, i] == 0:
+            x[cdof[s, i]] -= Ft[i]
+    for r in range(nv):
+        acc = 0.0
+        for c in range(nv):
+            acc += Sinv[r, c] * x[c]
+        y[r] = acc
+    for k in range(nc):
+        rhs = hk[k]
+        for i in range(nc):
+            gki = 0.0
+            for n in range(nb):
+                gki += V[k, n] * Dinv[n] * PH[i, n]
+            Gm[k, i] = gki
+            rhs += gki * Ft[i]
+            if ckind[s, i] == 0:
+                rhs += gki * alpha[i] * y[cdof[s, i]]
+        x[nv + k] = rhs
+    for k in range(nc):
+        for m in range(nc):
+            acc = Gm[k, m] + (1.0 if k == m else 0.0)
+            for i in range(nc):
+                acc -= Gm[k, i] * alpha[i] * W[i, m]
+            Mz[k, m] = acc
+    # z into x[nv:], solved in place on its own rows
+    for k in range(nc):
+        y[nv + k] = x[nv + k]
+    if not _solve_small(Mz, y[nv:], nc):
+        return False
+    for k in range(nc):
+        x[nv + k] = y[nv + k]
+    for r in range(nv):
+        acc = y[r]
+        for m in range(nc):
+            if ckind[s, m] == 0:
+                acc += Sinv[r, cdof[s, m]] * x[nv + m]
+        x[r] = acc
+    return True
+
+
+@njit(cache=True, inline="always")
 def _static_residual(s, i, nb, no, k, xi, a, shape_kind, span, flex, obs_x, tab_off, WS, MS,
                      obs, Kb, PH, RW, RM):
     """R_ip: the exact static deflection (moment) at output point p per unit load on patch i
@@ -453,6 +540,14 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
         dd = np.zeros(nc)
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
+        # the vehicle block's inverse for the steps with every tyre on the road
+        Sinv = np.zeros((nv, nv))
+        Wf = np.zeros((nc, nc))
+        Gm = np.zeros((nc, nc))
+        Mz = np.zeros((nc, nc))
+        yf = np.zeros(n_small)
+        fixed = nv > 0 and nc > 0 and _fixed_set_factors(s, nv, nc, Svv, ckind, cdof, Sinv,
+                                                         Wf, A, x)
         act = act0[s, :nc].copy()  # tyres on the road (from the start state)
         was_on = act.copy()  # ... at the last step
         fcur = np.zeros(nc)  # tyre force, or the force it would carry off the road
@@ -575,12 +670,18 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
                 # negative leaves the road (force 0), one whose would-be force is compressive
                 # lands again; repeat until the set holds (docs/theory.md "One-way contact")
                 for sweep in range(nc + 2):
-                    _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
-                              cdof, act, tyre_a, ft_pred, at_)
-                    if n_small > 0:
-                        if not _solve_small(A, x, n_small):
+                    if fixed and _all_on(s, nc, act, tyre_a):
+                        if not _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft,
+                                                alpha, ckind, cdof, Sinv, Wf, Gm, Mz, yf):
                             st = 2
                             break
+                    else:
+                        _assemble(s, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha,
+                                  ckind, cdof, act, tyre_a, ft_pred, at_)
+                        if n_small > 0:
+                            if not _solve_small(A, x, n_small):
+                                st = 2
+                                break
                     for j in range(nv):
                         a_v[j] = x[j]
                     for i in range(nc):
