@@ -61,3 +61,42 @@ def test_static_influence_line_and_moment():
     q = P * br.shape([L / 2])[0] / (br.modal_mass * br.omega**2)
     assert abs(br.moment_shape([L / 2])[0] @ q - P * L / 4) / (P * L / 4) < 0.02
     assert abs(br.shape([L / 2])[0] @ q - P * L**3 / (48 * EI)) / (P * L**3 / (48 * EI)) < 1e-5
+
+
+def test_rotated_patch_end_shapes_equal_the_direct_ones():
+    """The general kernel's closed-form shapes from sin, cos of the patch ends rotated a step
+    at a time (modes._ends_trig, re-evaluated every REANCHOR steps) and clipped at the
+    supports (modes._sine_patch_ends), against modes._sine_patch_at with its own four trig
+    calls, for a patch and a point entering, crossing and leaving a 25 m span in both
+    directions: the same bits at the anchor steps, 1e-12 of each quantity's peak between
+    them (the rotation adds ~1e-16 a step to the ends' sin and cos; the patch average
+    divides their difference by k_n a, which makes that ~3e-13 for mode 10 after 31
+    steps)."""
+    from numba import njit
+
+    from vpbi_cli.core.modes import REANCHOR, _ends_trig, _sine_patch_at, _sine_patch_ends
+
+    @njit
+    def both(x0, v, h, a, L, nb, steps):
+        k1 = np.pi / L
+        tr = np.zeros((4, 1))
+        dlt = np.array([[np.cos(k1 * v * h)], [np.sin(k1 * v * h)]])
+        got = np.zeros((steps, 3, nb))
+        want = np.zeros((steps, 3, nb))
+        for k in range(1, steps + 1):
+            x = x0 + v * (k * h)
+            _ends_trig(k, x, a, k1, dlt, tr, 0)
+            _sine_patch_ends(x, a, L, nb, got[k - 1, 0], got[k - 1, 1], got[k - 1, 2], v,
+                             v * v, True, tr, 0, np.sin(k1 * L), np.cos(k1 * L))
+            _sine_patch_at(x, a, L, nb, want[k - 1, 0], want[k - 1, 1], want[k - 1, 2], v,
+                           v * v, True)
+        return got, want
+
+    L, h = 25.0, 1e-3
+    for a in (0.0, 0.25):
+        for x0, v in ((-1.0, 25.0), (L + 1.0, -25.0)):
+            got, want = both(x0, v, h, a, L, 10, 1200)  # 30 m: on, across and off
+            scale = np.abs(want).max(axis=(0, 2), keepdims=True)
+            assert (np.abs(got - want) <= 1e-12 * scale).all()
+            anchors = np.arange(0, 1200, REANCHOR)
+            assert np.array_equal(got[anchors], want[anchors])

@@ -41,11 +41,10 @@ import numpy as np
 from numba import njit
 
 from .jit import kernel_jit, map_threads
-from .modes import _ss_static_patch_at
+from .modes import _ends_trig, _ss_static_patch_at
 from .newmark import BLOWUP_LIMIT, _profile_at
 
 LANES = 16  # scenarios per group (module docstring: why 16)
-REANCHOR = 32  # steps between direct evaluations of the patch ends' sin and cos
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
 
 
@@ -277,7 +276,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         if recd[l]:
             _history_row(st[4], l, hist, B.hcol, hbase[l])
     rec = np.empty((10, L))  # Chebyshev recurrence state of the patch ends (_sine_seed)
-    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (_ends_lane)
+    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (modes._ends_trig)
     k1s = np.empty(L)  # π/L [1/m]
     inv_a = np.empty(L)
     dlt = np.empty((2, L))  # cos, sin of the angle k₁ v Δt a step moves them by
@@ -390,7 +389,7 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
         for l in range(L):
             xi = x0[l] + vel[l] * (k * h[l])
             on[l] = xi + 0.5 * clen[l] >= 0.0 and xi - 0.5 * clen[l] <= span[l]
-            _ends_lane(k, xi, clen[l], k1s[l], dlt, tr, l)
+            _ends_trig(k, xi, clen[l], k1s[l], dlt, tr, l)
             live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], sA, cA, spA, cpA,
                                  c1A, sB, cB, spB, cpB, c1B, l)
             RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
@@ -535,28 +534,6 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             for l in range(L):
                 if recd[l] and act[l] and k % dec[l] == 0:
                     _history_row(snow, l, hist, hcol, hbase[l] + k // dec[l])
-
-
-@njit(cache=True, inline="always")
-def _ends_lane(k, xi, a, k1, dlt, tr, l):
-    """sin and cos of k₁ x at the patch ends x ∓ a/2 (a = 0: at x) for lane l into tr[0:4,
-    l]: evaluated every REANCHOR steps and rotated by the step's angle δ = k₁ v Δt in
-    between (four trig calls per step cost as much as the rest of the shape update; the
-    rotation's rounding grows by ~1e-16 a step and is reset at each anchor)."""
-    if (k - 1) % REANCHOR == 0:
-        tr[0, l] = np.sin(k1 * (xi - 0.5 * a))
-        tr[1, l] = np.cos(k1 * (xi - 0.5 * a))
-        tr[2, l] = np.sin(k1 * (xi + 0.5 * a))
-        tr[3, l] = np.cos(k1 * (xi + 0.5 * a))
-    else:
-        cd = dlt[0, l]
-        sd = dlt[1, l]
-        s1 = tr[0, l]
-        tr[0, l] = s1 * cd + tr[1, l] * sd
-        tr[1, l] = tr[1, l] * cd - s1 * sd
-        s2 = tr[2, l]
-        tr[2, l] = s2 * cd + tr[3, l] * sd
-        tr[3, l] = tr[3, l] * cd - s2 * sd
 
 
 @njit(cache=True, inline="always")

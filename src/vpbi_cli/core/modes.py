@@ -19,6 +19,32 @@ from numba import njit, prange
 from .contracts import register_bridge
 
 
+REANCHOR = 32  # steps between direct evaluations of the patch ends' sin and cos
+
+
+@njit(cache=True, inline="always")
+def _ends_trig(k, xi, a, k1, dlt, tr, l):
+    """sin and cos of k₁ x at the patch ends x ∓ a/2 (a = 0: at x) at step k ≥ 1 of patch
+    (or lane) l into tr[0:4, l], dlt[:, l] = cos δ, sin δ of the angle δ = k₁ v Δt a step
+    moves them by: evaluated every REANCHOR steps (from step 1) and rotated by δ in
+    between (four trig calls per step cost as much as the rest of the shape update; the
+    rotation's rounding grows by ~1e-16 a step and is reset at each anchor)."""
+    if (k - 1) % REANCHOR == 0:
+        tr[0, l] = np.sin(k1 * (xi - 0.5 * a))
+        tr[1, l] = np.cos(k1 * (xi - 0.5 * a))
+        tr[2, l] = np.sin(k1 * (xi + 0.5 * a))
+        tr[3, l] = np.cos(k1 * (xi + 0.5 * a))
+    else:
+        cd = dlt[0, l]
+        sd = dlt[1, l]
+        s1 = tr[0, l]
+        tr[0, l] = s1 * cd + tr[1, l] * sd
+        tr[1, l] = tr[1, l] * cd - s1 * sd
+        s2 = tr[2, l]
+        tr[2, l] = s2 * cd + tr[3, l] * sd
+        tr[3, l] = tr[3, l] * cd - s2 * sd
+
+
 @njit(cache=True, inline="always")
 def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
     """Closed-form patch average of sin(nπx/L) over [x - a/2, x + a/2] ∩ [0, L] (a = 0:
@@ -26,38 +52,71 @@ def _sine_patch_at(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2):
 
     The Chebyshev recurrence sin((n+1)t) = 2 cos t sin(n t) - sin((n-1)t) needs only four
     trig calls whatever the mode count. The ends of the patch that are clipped by the deck
-    do not move with x, so their terms drop out of the derivatives. Used by the Newmark kernel
-    at every step (no per-step tables) and by the array version below."""
+    do not move with x, so their terms drop out of the derivatives. Used by the array
+    version below; the kernels take the trig values from _ends_trig (_sine_patch_ends)."""
+    if _patch_off(x, a, L, nb, phi, dphi, d2phi):
+        return
+    k1 = np.pi / L
+    if a <= 0.0:
+        s = np.sin(k1 * x)
+        c = np.cos(k1 * x)
+        _sine_patch_trig(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2, s, c, s, c)
+        return
+    lo = max(x - 0.5 * a, 0.0)
+    hi = min(x + 0.5 * a, L)
+    _sine_patch_trig(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2, np.sin(k1 * lo),
+                     np.cos(k1 * lo), np.sin(k1 * hi), np.cos(k1 * hi))
+
+
+@njit(cache=True, inline="always")
+def _sine_patch_ends(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2, tr, i, sL, cL):
+    """_sine_patch_at with the sin and cos of k₁ = π/L times the patch ends x ∓ a/2 (x for
+    a point) from tr[0:4, i] (_ends_trig); an end clipped by a support takes the support's:
+    (0, 1) at x = 0, (sL, cL) = (sin k₁L, cos k₁L) at x = L. The same numbers as
+    _sine_patch_at at _ends_trig's anchor steps."""
+    if _patch_off(x, a, L, nb, phi, dphi, d2phi):
+        return
+    if a <= 0.0:
+        _sine_patch_trig(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2, tr[0, i], tr[1, i],
+                         tr[0, i], tr[1, i])
+        return
+    lo_in = x - 0.5 * a > 0.0
+    hi_in = x + 0.5 * a < L
+    _sine_patch_trig(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2,
+                     tr[0, i] if lo_in else 0.0, tr[1, i] if lo_in else 1.0,
+                     tr[2, i] if hi_in else sL, tr[3, i] if hi_in else cL)
+
+
+@njit(cache=True, inline="always")
+def _patch_off(x, a, L, nb, phi, dphi, d2phi):
+    """Zero phi, dphi, d2phi; True where the patch (the point, a = 0) misses the deck."""
     for n in range(nb):
         phi[n] = 0.0
         dphi[n] = 0.0
         d2phi[n] = 0.0
+    if a <= 0.0:
+        return x < 0.0 or x > L
+    return max(x - 0.5 * a, 0.0) >= min(x + 0.5 * a, L)
+
+
+@njit(cache=True, inline="always")
+def _sine_patch_trig(x, a, L, nb, phi, dphi, d2phi, s1, s2, need2, sl, cl, sh, ch):
+    """The recurrences of _sine_patch_at from sin, cos of k₁ times the clipped ends (sl, cl
+    at the lower, sh, ch at the upper; both at x for a point, a = 0)."""
     k1 = np.pi / L
     if a <= 0.0:
-        if x < 0.0 or x > L:
-            return
-        sn1 = np.sin(k1 * x)
-        cn1 = np.cos(k1 * x)
-        s_prev, s_cur, c_prev, c_cur = 0.0, sn1, 1.0, cn1
+        s_prev, s_cur, c_prev, c_cur = 0.0, sl, 1.0, cl
         for n in range(nb):
             k = k1 * (n + 1)
             phi[n] = s_cur
             dphi[n] = s1 * k * c_cur
             if need2:
                 d2phi[n] = -s2 * k * k * s_cur
-            s_prev, s_cur = s_cur, 2.0 * cn1 * s_cur - s_prev
-            c_prev, c_cur = c_cur, 2.0 * cn1 * c_cur - c_prev
+            s_prev, s_cur = s_cur, 2.0 * cl * s_cur - s_prev
+            c_prev, c_cur = c_cur, 2.0 * cl * c_cur - c_prev
         return
-    x1 = x - 0.5 * a
-    x2 = x + 0.5 * a
-    lo = max(x1, 0.0)
-    hi = min(x2, L)
-    if lo >= hi:
-        return
-    in_lo = 1.0 if x1 > 0.0 else 0.0
-    in_hi = 1.0 if x2 < L else 0.0
-    sl, cl = np.sin(k1 * lo), np.cos(k1 * lo)
-    sh, ch = np.sin(k1 * hi), np.cos(k1 * hi)
+    in_lo = 1.0 if x - 0.5 * a > 0.0 else 0.0
+    in_hi = 1.0 if x + 0.5 * a < L else 0.0
     sl_prev, sl_cur, cl_prev, cl_cur = 0.0, sl, 1.0, cl
     sh_prev, sh_cur, ch_prev, ch_cur = 0.0, sh, 1.0, ch
     inv_a = 1.0 / a

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from .jit import chunks, kernel_jit, map_threads
-from .modes import _sine_patch_at, _ss_static_patch_at
+from .modes import _ends_trig, _sine_patch_ends, _ss_static_patch_at
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -586,6 +586,16 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
             rowon[r] = tout[s, r] < 0 or act[tout[s, r]]
         on_deck = on0
         st = 0
+        # closed-form shapes: sin, cos of k₁x at the patch ends, rotated a step at a time
+        # (modes._ends_trig) and evaluated directly every REANCHOR steps
+        k1 = np.pi / span[s]
+        sL = np.sin(k1 * span[s])
+        cL = np.cos(k1 * span[s])
+        tr = np.zeros((4, nc))
+        dlt = np.empty((2, nc))
+        for i in range(nc):
+            dlt[0, i] = np.cos(k1 * cvel[s, i] * h)
+            dlt[1, i] = np.sin(k1 * cvel[s, i] * h)
         terms = _row_terms(Lout, s, nv, nc, nl)
         for k in range(nsteps + 1):
             if k > 0:  # step k; at k = 0 the start state is recorded as it is
@@ -614,8 +624,9 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
                     if on_i[i]:
                         on_deck = True
                     if shape_kind[s] == 0:
-                        _sine_patch_at(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i], vel,
-                                       vel * vel, need2)
+                        _ends_trig(k, xi, clen[s, i], k1, dlt, tr, i)
+                        _sine_patch_ends(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i],
+                                         vel, vel * vel, need2, tr, i, sL, cL)
                     else:
                         row = tab_off[s] + k
                         for n in range(nb):
