@@ -74,3 +74,63 @@ def test_bad_profiles_refused():
         Profile(np.array([0.0, 0.0, 1.0]), np.zeros(3))
     with pytest.raises(ValueError):
         iso8608_profile("Z", 1, 0, 10)
+
+
+def test_generated_road_is_its_harmonic_sum():
+    """The road samples (one real inverse FFT of the half spectrum) against the sum they
+    stand for, r(x) = Σ_i A_i cos(2π n_i x + θ_i), evaluated directly at 40 samples, with
+    A_i = √(2 G_d(n0) n0² (1/lo_i − 1/hi_i)) over each band and θ_i from road_seed."""
+    from vpbi_cli.core.roughness import N0, _period_exponent, road_seed
+
+    n_min, n_max, seed, real = 0.05, 4.0, 3, 2
+    prof = iso8608_profile("C", seed, -3.0, 9.0, n_min, n_max, realization=real)
+    dn = 1.0 / road_period(n_min)
+    assert road_period(n_min) == 2 ** _period_exponent(n_min) / n_min
+    i = np.arange(int(np.ceil(n_min / dn - 1e-9)), int(np.floor(n_max / dn + 1e-9)) + 1)
+    n_i = i * dn
+    theta = np.random.default_rng(road_seed(seed, real)).uniform(0.0, 2 * np.pi, i.size)
+    lo, hi = np.maximum(n_i - 0.5 * dn, n_min), np.minimum(n_i + 0.5 * dn, n_max)
+    amp = np.sqrt(2 * ISO8608_GD0["C"] * N0**2 * (1 / lo - 1 / hi))
+    pick = np.linspace(0, prof.x.size - 1, 40).astype(int)
+    direct = (amp * np.cos(2 * np.pi * n_i * prof.x[pick, None] + theta)).sum(axis=1)
+    np.testing.assert_allclose(prof.r[pick], direct, rtol=0, atol=1e-12 * np.abs(direct).max())
+
+
+def test_road_periods_made_once_whoever_asks(monkeypatch):
+    """Two threads asking for the same road period (two batches in flight) make it once;
+    prefetch_periods on two threads gives the roads made one at a time, bit for bit."""
+    import threading
+
+    from vpbi_cli.core import roughness as R
+
+    made = []
+    real = R._road_period
+
+    def counting(*key):
+        made.append(key)
+        return real(*key)
+
+    monkeypatch.setattr(R, "_road_period", counting)
+    monkeypatch.setattr(R, "_ROADS", type(R._ROADS)())
+    roads = [("B", 11, r, 0.02, 5.0) for r in range(4)]
+    start = threading.Barrier(2)
+
+    def ask():
+        start.wait()
+        for r in roads:
+            R._periodic_road(*R._period_key(*r))
+
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(made) == sorted(R._period_key(*r) for r in roads)  # each once
+    one_by_one = [iso8608_profile("B", 11, -2.0, 30.0, 0.02, 5.0, realization=r).r
+                  for r in range(4)]
+    monkeypatch.setattr(R, "_ROADS", type(R._ROADS)())
+    R.prefetch_periods(roads, 2)
+    assert len(made) == 8 and len(R._ROADS) == 4
+    for r in range(4):
+        np.testing.assert_array_equal(
+            iso8608_profile("B", 11, -2.0, 30.0, 0.02, 5.0, realization=r).r, one_by_one[r])

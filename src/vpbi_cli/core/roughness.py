@@ -165,26 +165,72 @@ def road_seed(seed: int, realization: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(int(seed), spawn_key=(int(realization),))
 
 
-ROAD_CACHE_BYTES = 256 * 2**20  # periods kept per process (a 2^18-sample period is 2 MiB)
+ROAD_CACHE_BYTES = 256 * 2**20  # periods kept per process (a 2^20-sample period is 8 MiB)
 _ROADS: "collections.OrderedDict" = collections.OrderedDict()
 _ROADS_LOCK = threading.Lock()  # two batches may be built at once (run/executor)
+_MAKING: dict = {}  # key -> Event: a period one thread is making, which the others wait for
 
 
 def _periodic_road(*key):
     """One period of a road (see _road_period), cached by size rather than count: a batch
     of 20 realisations asks for 20 periods in turn, which a 16-entry cache would drop and
-    recompute at every grid point."""
-    with _ROADS_LOCK:
-        if key in _ROADS:
-            _ROADS.move_to_end(key)
-            return _ROADS[key]
-    out = _road_period(*key)  # (outside the lock: a period is the same whoever makes it)
-    with _ROADS_LOCK:
-        _ROADS[key] = out
-        while (sum(r.nbytes for r, _ in _ROADS.values()) > ROAD_CACHE_BYTES
-               and len(_ROADS) > 1):
-            _ROADS.popitem(last=False)
+    recompute at every grid point. A period another thread is making is waited for, not
+    made twice (two batches in flight start by asking for the same roads)."""
+    while True:
+        with _ROADS_LOCK:
+            if key in _ROADS:
+                _ROADS.move_to_end(key)
+                return _ROADS[key]
+            making = _MAKING.get(key)
+            if making is None:
+                making = _MAKING[key] = threading.Event()
+                break
+        making.wait()  # then read it from the cache (or make it, had that thread failed)
+    try:
+        out = _road_period(*key)  # (outside the lock: other periods go on meanwhile)
+        with _ROADS_LOCK:
+            _ROADS[key] = out
+            while (sum(r.nbytes for r, _ in _ROADS.values()) > ROAD_CACHE_BYTES
+                   and len(_ROADS) > 1):
+                _ROADS.popitem(last=False)
+    finally:
+        with _ROADS_LOCK:
+            del _MAKING[key]
+        making.set()
     return out
+
+
+def prefetch_periods(roads, threads: int) -> None:
+    """Make the road periods of ``roads`` ((class, seed, realization, n_min, n_max), ...)
+    on up to ``threads`` threads (numpy's FFT releases the GIL), where they all fit the
+    cache; otherwise leave them to be made one at a time as they are asked for. A run's
+    first batch asks for every realisation (about 20 ms of FFT each)."""
+    keys = list(dict.fromkeys(_period_key(*r) for r in roads))
+    with _ROADS_LOCK:
+        missing = [k for k in keys if k not in _ROADS]
+    size = sum(8 * road_samples(k[3], k[4], k[5]) for k in keys)
+    if threads <= 1 or len(missing) <= 1 or size > ROAD_CACHE_BYTES:
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(min(threads, len(missing))) as pool:
+        list(pool.map(_make_quietly, missing))
+
+
+def _make_quietly(key) -> None:
+    """_periodic_road for prefetch_periods: a period that cannot be made raises again when
+    its scenario asks for it, which then fails that scenario alone."""
+    try:
+        _periodic_road(*key)
+    except Exception:  # noqa: BLE001 (reported where the scenario asks for it)
+        pass
+
+
+def _period_key(road_class: str, seed: int, realization: int, n_min: float, n_max: float,
+                samples_per_wavelength: int = SAMPLES_PER_WAVELENGTH) -> tuple:
+    """The _periodic_road key of a road."""
+    return (road_class.upper(), int(seed), int(realization), float(n_min), float(n_max),
+            int(samples_per_wavelength), _period_exponent(n_min))
 
 
 def _road_period(road_class: str, seed: int, realization: int, n_min: float, n_max: float,
@@ -206,9 +252,14 @@ def _road_period(road_class: str, seed: int, realization: int, n_min: float, n_m
     band_var = ISO8608_GD0[road_class] * N0**2 * (1.0 / lo - 1.0 / hi)
     amp = np.sqrt(2.0 * band_var)
     n_fft = road_samples(n_min, n_max, samples_per_wavelength)
-    spec = np.zeros(n_fft, dtype=complex)
-    spec[idx] = amp * np.exp(1j * theta)
-    r_grid = np.real(np.fft.ifft(spec)) * n_fft  # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}
+    # r(k dx) = Re Σ c_i e^{2πi i k / n_fft}, c_i = A_i e^{iθ_i} on 0 < i < n_fft / 2: the
+    # real inverse FFT of the half spectrum, which sums c_i and its conjugate, so n_fft / 2
+    # (half the cost of the complex transform; the same road to 1e-15 of its peak)
+    if i_hi >= n_fft // 2:
+        raise ValueError("a generated road needs more than 2 samples per shortest wavelength")
+    half = np.zeros(n_fft // 2 + 1, dtype=complex)
+    half[idx] = amp * np.exp(1j * theta)
+    r_grid = np.fft.irfft(half, n_fft) * (0.5 * n_fft)
     r_grid.setflags(write=False)
     return r_grid, period
 
@@ -239,9 +290,8 @@ def iso8608_profile(
         raise ValueError(f"unknown roughness class {road_class!r}; allowed: A..H")
     if not (0 < n_min < n_max):
         raise ValueError("need 0 < n_min < n_max")
-    m = _period_exponent(n_min)
-    r_grid, period = _periodic_road(road_class.upper(), int(seed), int(realization),
-                                    float(n_min), float(n_max), int(samples_per_wavelength), m)
+    r_grid, period = _periodic_road(*_period_key(road_class, seed, realization, n_min, n_max,
+                                                 samples_per_wavelength))
     n_fft = r_grid.size
     dx = period / n_fft
     k0 = int(np.floor(x_start / dx))

@@ -12,6 +12,7 @@ import pandas as pd
 
 from ..core.metrics import default_names
 from ..core.metrics.peaks import gives_moments
+from ..core.roughness import prefetch_periods
 from ..core.solver import solve
 from ..study.build import (
     build_scenario,
@@ -80,6 +81,28 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     return pc, sc, kp, cp
 
 
+def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) -> dict:
+    """{sets key: _grid_point(...) or the error it raised} for the batch's items, and the
+    road periods their ISO 8608 roads are cut from made beforehand on numba's threads
+    (roughness.prefetch_periods)."""
+    points, roads = {}, []
+    for _, r, _, sets in items:
+        key = repr(sorted(sets.items()))
+        if key not in points:
+            try:
+                points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
+            except SCENARIO_ERRORS as exc:
+                points[key] = exc
+        if not isinstance(points[key], BaseException):
+            rough = points[key][0].roughness
+            if rough.profile_file is None and rough.class_ != "smooth":
+                roads.append((rough.class_, rough.seed, r, rough.n_min, rough.n_max))
+    import numba
+
+    prefetch_periods(roads, numba.get_num_threads())
+    return points
+
+
 def _interned(veh, cache: dict):
     """The batch's vehicle equal to ``veh`` (same matrices, contacts and outputs), or veh
     itself if it is the first such: grid points that sweep the speed or the bridge build
@@ -93,18 +116,14 @@ def _interned(veh, cache: dict):
 def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
     cache: dict = {}
     base_dir = Path(base_dir)
-    points: dict = {}
+    items = list(items)
+    points = _grid_points(items, base_raw, base_dir, file, cache)
     scen, meta, rows = [], [], []
     for cid, r, cols, sets in items:
         row = {"case_id": cid, "realization": r,
                **{k: (v if isinstance(v, str) else float(v)) for k, v in cols.items()}}
         key = repr(sorted(sets.items()))
         try:
-            if key not in points:
-                try:
-                    points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
-                except SCENARIO_ERRORS as exc:
-                    points[key] = exc
             if isinstance(points[key], BaseException):
                 raise points[key]
             pc, base, kp, cp = points[key]
