@@ -393,3 +393,26 @@ def test_fixed_set_solve_equals_the_full_elimination():
         ok, full, fixed = both(*args)
         assert ok
         np.testing.assert_allclose(fixed, full, rtol=1e-11, atol=1e-11 * np.abs(full).max())
+
+
+def test_a_batch_shares_static_references_only_along_the_same_path():
+    """The static reference is worked out once per batch for scenarios whose loads travel
+    the same path (one vehicle at several speeds, or on several roads): each scenario's
+    static_midspan_displacement equals static_reference of that scenario alone (rounding:
+    the samples are the same fractions of the path); a vehicle that starts further back
+    or a heavier one gets its own."""
+    from vpbi_cli.core.metrics.indices import static_reference
+
+    br = SimplySupportedBeam(24.0, EI, MBAR, n_modes=4)
+    q = qcar()
+    heavy = qcar(body_mass=2 * MV)
+    prof = iso8608_profile("B", 3, -20.0, 40.0)
+    scen = ([Scenario(br, q, v, dt=2e-3, profile=prof) for v in (8.0, 17.0, 30.0)]
+            + [Scenario(br, q, 17.0, dt=2e-3, approach_length=6.0),
+               Scenario(br, heavy, 17.0, dt=2e-3)])
+    res = solve(scen)
+    for sc, r in zip(scen, res):
+        alone = static_reference(sc, 12.0)
+        assert abs(r.peaks["static_midspan_displacement"] - alone) <= 1e-14 * alone
+    stat = [r.peaks["static_midspan_displacement"] for r in res]
+    assert stat[4] > 1.5 * stat[0]  # the heavy one has its own

@@ -84,10 +84,14 @@ class StaticAndDaf:
         _, x0 = ctx.points[0]
         sc = ctx.sc
         # the same loads on the same bridge along the same path: the same number (by the
-        # loads, not the vehicle: each traffic scenario combines its vehicles anew)
+        # loads, not the vehicle: each traffic scenario combines its vehicles anew; and by
+        # the distance each load travels, not its speed: the grid's speeds of one vehicle
+        # cross the same configurations, and static_reference samples them at the same
+        # fractions of the run, so it differs between them by rounding only)
         loads = np.array([c.static_load for c in sc.vehicle.contacts])
-        key = ("static", id(sc.bridge), loads.tobytes(), sc.x0s.tobytes(),
-               sc.speeds.tobytes(), sc.exit_time, x0)
+        travel = np.round(sc.speeds * sc.exit_time, 9)  # [m], signed
+        key = ("static", id(sc.bridge), loads.tobytes(), sc.x0s.tobytes(), travel.tobytes(),
+               x0)
         if key not in ctx.shared:
             ctx.shared[key] = static_reference(sc, x0)
         return ctx.shared[key]
