@@ -71,7 +71,7 @@ def test_rotated_patch_end_shapes_equal_the_direct_ones():
     directions: the same bits at the anchor steps, 1e-12 of each quantity's peak between
     them (the rotation adds ~1e-16 a step to the ends' sin and cos; the patch average
     divides their difference by k_n a, which makes that ~3e-13 for mode 10 after 31
-    steps)."""
+    steps); a 0.1 mm patch (k₁a < TINY_PATCH) the same bits at every step."""
     from numba import njit
 
     from vpbi_cli.core.modes import REANCHOR, _ends_trig, _sine_patch_at, _sine_patch_ends
@@ -93,10 +93,12 @@ def test_rotated_patch_end_shapes_equal_the_direct_ones():
         return got, want
 
     L, h = 25.0, 1e-3
-    for a in (0.0, 0.25):
+    for a in (0.0, 0.25, 1e-4):
         for x0, v in ((-1.0, 25.0), (L + 1.0, -25.0)):
             got, want = both(x0, v, h, a, L, 10, 1200)  # 30 m: on, across and off
             scale = np.abs(want).max(axis=(0, 2), keepdims=True)
             assert (np.abs(got - want) <= 1e-12 * scale).all()
             anchors = np.arange(0, 1200, REANCHOR)
             assert np.array_equal(got[anchors], want[anchors])
+            if a == 1e-4:  # k₁a < TINY_PATCH: evaluated at every step
+                assert np.array_equal(got, want)

@@ -20,6 +20,10 @@ from .contracts import register_bridge
 
 
 REANCHOR = 32  # steps between direct evaluations of the patch ends' sin and cos
+# k₁a below which a patch's ends are evaluated at every step: its average divides their
+# difference by k_n a, which would magnify the rotation's rounding (1e-16 a step) past the
+# direct formula's own (a 1 cm patch on a 30 m span: 3e-12 of the peak at 1e-3)
+TINY_PATCH = 1e-3
 
 
 @njit(cache=True, inline="always")
@@ -28,8 +32,9 @@ def _ends_trig(k, xi, a, k1, dlt, tr, l):
     (or lane) l into tr[0:4, l], dlt[:, l] = cos δ, sin δ of the angle δ = k₁ v Δt a step
     moves them by: evaluated every REANCHOR steps (from step 1) and rotated by δ in
     between (four trig calls per step cost as much as the rest of the shape update; the
-    rotation's rounding grows by ~1e-16 a step and is reset at each anchor)."""
-    if (k - 1) % REANCHOR == 0:
+    rotation's rounding grows by ~1e-16 a step and is reset at each anchor; a patch with
+    k₁a < TINY_PATCH is evaluated at every step)."""
+    if (k - 1) % REANCHOR == 0 or (a > 0.0 and k1 * a < TINY_PATCH):
         tr[0, l] = np.sin(k1 * (xi - 0.5 * a))
         tr[1, l] = np.cos(k1 * (xi - 0.5 * a))
         tr[2, l] = np.sin(k1 * (xi + 0.5 * a))

@@ -176,28 +176,31 @@ def _periodic_road(*key):
     of 20 realisations asks for 20 periods in turn, which a 16-entry cache would drop and
     recompute at every grid point. A period another thread is making is waited for, not
     made twice (two batches in flight start by asking for the same roads)."""
-    while True:
-        with _ROADS_LOCK:
-            if key in _ROADS:
-                _ROADS.move_to_end(key)
-                return _ROADS[key]
-            making = _MAKING.get(key)
-            if making is None:
-                making = _MAKING[key] = threading.Event()
-                break
-        making.wait()  # then read it from the cache (or make it, had that thread failed)
+    mine = None  # the Event of the period this thread makes (set however it ends)
     try:
+        while True:
+            with _ROADS_LOCK:
+                if key in _ROADS:
+                    _ROADS.move_to_end(key)
+                    return _ROADS[key]
+                making = _MAKING.get(key)
+                if making is None:
+                    mine = threading.Event()
+                    _MAKING[key] = mine
+                    break
+            making.wait()  # then read it from the cache (or make it, had that thread failed)
         out = _road_period(*key)  # (outside the lock: other periods go on meanwhile)
         with _ROADS_LOCK:
             _ROADS[key] = out
             while (sum(r.nbytes for r, _ in _ROADS.values()) > ROAD_CACHE_BYTES
                    and len(_ROADS) > 1):
                 _ROADS.popitem(last=False)
+        return out
     finally:
-        with _ROADS_LOCK:
-            del _MAKING[key]
-        making.set()
-    return out
+        if mine is not None:
+            with _ROADS_LOCK:
+                _MAKING.pop(key, None)
+            mine.set()
 
 
 def prefetch_periods(roads, threads: int) -> None:
