@@ -150,3 +150,48 @@ def test_map_threads_runs_every_task_once_and_raises_the_first_error(threads):
         assert chunks(np.arange(0), 4) == []
     finally:
         numba.set_num_threads(old)
+
+
+def test_kernel_caches_are_stamped_with_the_whole_core_package(tmp_path):
+    """numba would key a kernel's disk cache on its own file only, so a change to a helper
+    it inlines from another module (modes.py into lanes.py) would leave stale machine code
+    loaded. Every cached function of vpbi_cli.core carries the package stamp instead
+    (core/_cache_stamp.py); the stamp changes with any core file's content or name, and
+    solver._uncompiled reads an index stamped otherwise as not compiled."""
+    import shutil
+
+    from vpbi_cli.core import _cache_stamp, fe_beam, lanes, modes, newmark, solver
+
+    for f in (lanes.integrate_group, lanes._steps, newmark.integrate_scenarios,
+              fe_beam._eval_fields, modes._sine_patch_serial):
+        loc = f._cache._impl._locator
+        assert isinstance(loc, (_cache_stamp.CoreInTreeLocator,
+                                _cache_stamp.CoreUserProvidedLocator))
+        assert loc.get_source_stamp() == _cache_stamp.core_stamp()
+    # outside the package numba's own locators apply
+    here = test_kernel_caches_are_stamped_with_the_whole_core_package
+    assert _cache_stamp.CoreInTreeLocator.from_function(here, __file__) is None
+    # the stamp follows every file's content and name
+    root = tmp_path / "core"
+    shutil.copytree(_cache_stamp.CORE, root, ignore=shutil.ignore_patterns("__pycache__"))
+    before = _cache_stamp.core_stamp(root)
+    (root / "modes.py").write_text((root / "modes.py").read_text() + "\n# edited\n")
+    edited = _cache_stamp.core_stamp(root)
+    (root / "modes.py").rename(root / "modes2.py")
+    assert len({before, edited, _cache_stamp.core_stamp(root)}) == 3
+    # numba reads an index stamped with other sources as empty, which _uncompiled takes
+    # for "not compiled" (the first call compiles, and says so)
+    from types import SimpleNamespace
+
+    cf = lanes.integrate_group._cache._cache_file
+    saved = cf._source_stamp
+    try:
+        cf._source_stamp = "another version"
+        assert cf._load_index() == {}
+    finally:
+        cf._source_stamp = saved
+    fake = SimpleNamespace(signatures=[], _cache=SimpleNamespace(
+        _cache_file=SimpleNamespace(_load_index=dict)))
+    assert solver._uncompiled(fake)
+    fake._cache._cache_file._load_index = lambda: {"a signature": "its file"}
+    assert not solver._uncompiled(fake)

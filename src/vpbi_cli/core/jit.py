@@ -137,8 +137,9 @@ class _NoAliasKernelCompiler(_KernelCompiler):
 
 def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False):
     """Compile a kernel: numpy error model, array copies forwarded, GIL released, cached
-    on disk unless cache is False (numba keys that cache on the kernel's own source file:
-    a change here, or in an inlined helper of another module, needs its __pycache__ gone).
+    on disk unless cache is False (stamped with the whole core package's sources, so a
+    change to any of them, an inlined helper's module included, compiles it afresh:
+    core/_cache_stamp.py).
 
     noalias=True promises that no two array arguments of a call overlap where either is
     written (module docstring: what it buys); a caller that breaks it gets wrong numbers."""

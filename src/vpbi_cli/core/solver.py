@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,12 +31,13 @@ KERNELS = (lanes.integrate_group, nm.integrate_scenarios)
 
 
 def _uncompiled(kernel) -> bool:
-    """True where this process has not loaded the numba kernel and its on-disk cache has
-    no index for it (the first call compiles); False where unsure."""
+    """True where this process has not loaded the numba kernel and its on-disk cache holds
+    nothing for the current sources (none yet, or stamped with other sources: core/
+    _cache_stamp.py), so the first call compiles; False where unsure."""
     if kernel.signatures:
         return False
     try:
-        return not os.path.exists(kernel._cache._cache_file._index_path)
+        return not kernel._cache._cache_file._load_index()
     except AttributeError:  # a numba without this layout
         return False
 

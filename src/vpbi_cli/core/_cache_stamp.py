@@ -1,0 +1,90 @@
+"""numba's on-disk cache of the compiled kernels, stamped with the whole core package.
+
+numba keys a cached function on its own source file only. The kernels inline helpers
+from other modules of this package (core/modes.py's shape recurrences into core/lanes.py
+and core/newmark.py, newmark's road look-up into lanes, ...), so after an update that
+changes only a helper's file (``git pull`` on an editable install) numba would go on
+loading machine code built from the old helper: wrong numbers, silently. Here every
+cached function of vpbi_cli.core is stamped with a hash of all of the package's source
+files instead, so any change to them compiles the kernels afresh (once, about a minute).
+Installed by importing this module, which vpbi_cli/core/__init__.py does before any
+kernel is defined (numba picks a function's cache locator when it is decorated).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+from numba.core import caching
+
+CORE = Path(__file__).resolve().parent
+
+
+def core_files(root: Path = CORE) -> list[Path]:
+    """The package's Python sources, in a fixed order."""
+    return sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def core_stamp(root: Path = CORE) -> str:
+    """SHA-256 over the relative path and content of every source file under root."""
+    files = core_files(root)
+    return _stamp(str(root), tuple((str(p), *_mtime_size(p)) for p in files))
+
+
+def _mtime_size(p: Path) -> tuple:
+    st = os.stat(p)
+    return st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=8)
+def _stamp(root: str, files: tuple) -> str:
+    """(Memoised on the files' mtimes and sizes: hashed again only when one changes.)"""
+    h = hashlib.sha256()
+    for path, _, _ in files:
+        h.update(os.path.relpath(path, root).encode())
+        h.update(b"\0")
+        h.update(Path(path).read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _in_core(py_file: str) -> bool:
+    try:
+        return Path(py_file).resolve().is_relative_to(CORE)
+    except OSError:
+        return False
+
+
+class _CoreStamp:
+    """Source stamp of a cached function of vpbi_cli.core: the whole package's."""
+
+    def get_source_stamp(self):
+        return core_stamp()
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not _in_core(py_file):
+            return None
+        return super().from_function(py_func, py_file)
+
+
+class CoreUserProvidedLocator(_CoreStamp, caching.UserProvidedCacheLocator):
+    """NUMBA_CACHE_DIR set: numba's own folder layout there, the package stamp."""
+
+
+class CoreInTreeLocator(_CoreStamp, caching.InTreeCacheLocator):
+    """The package's __pycache__ folders, the package stamp."""
+
+
+def install() -> None:
+    """Put the two locators first in numba's list (once)."""
+    classes = caching.CacheImpl._locator_classes
+    for cls in (CoreInTreeLocator, CoreUserProvidedLocator):  # user-provided ends first
+        if cls not in classes:
+            classes.insert(0, cls)
+
+
+install()
