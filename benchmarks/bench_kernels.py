@@ -39,9 +39,9 @@ def packed_batches(plan, out: Path) -> list:
     seen = []
     real = lanes.lane_kernel
 
-    def keep(B, groups, inverse, stats, hist, status):
+    def keep(B, groups, inverse, stats, hist, status, on_done=None):
         seen.append((B, groups, inverse, stats.copy(), hist.copy(), status.copy()))
-        return real(B, groups, inverse, stats, hist, status)
+        return real(B, groups, inverse, stats, hist, status, on_done)
 
     solver.lanes.lane_kernel = keep
     try:

@@ -264,9 +264,9 @@ def test_dask_executor_without_dask_installed_says_how_to_get_it(tmp_path, monke
 
 
 def test_progress_moves_within_a_batch(tmp_path):
-    # issue 14: one batch of 18 scenarios is solved in parts, the progress callback hears
-    # each part (a fraction of the batch) before the batch is done; the summary equals the
-    # one of a run without a progress callback (a batch's split does not change results)
+    # issue 14: one batch of 18 scenarios, the progress callback hears the kernel's parts
+    # (two lane groups: a fraction of the batch each) before the batch is done; the summary
+    # equals the one of a run without a progress callback
     p = write(tmp_path, CASE.format(histories="false"))
     calls = []
     run_plan(make_plan(load_case(p)), tmp_path / "o",

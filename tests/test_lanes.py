@@ -167,7 +167,7 @@ def test_solver_uses_the_lanes(monkeypatch):
     calls = []
     real = lanes.lane_kernel
     monkeypatch.setattr(solver_mod.lanes, "lane_kernel",
-                        lambda *a: (calls.append(a[1].shape[0]), real(*a))[1])
+                        lambda *a, **k: (calls.append(a[1].shape[0]), real(*a, **k))[1])
     # LANES + 3 scenarios of one layout: two groups
     batch = [replace(family_batch()[0], speed=v)
              for v in np.linspace(10.0, 30.0, lanes.LANES + 3)]

@@ -166,19 +166,25 @@ class Cancelled(BaseException):
 STOP = threading.Event()
 
 
-def map_threads(call, tasks) -> None:
+def map_threads(call, tasks, on_done=None) -> None:
     """call(task) for every task, on up to numba.get_num_threads() threads in the order
     given (each takes the next task when it is done); the first exception is raised, and
-    Cancelled once STOP is set (the tasks not started are dropped)."""
+    Cancelled once STOP is set (the tasks not started are dropped). on_done(k, n), on the
+    calling thread, as the first k of the n tasks have finished (a progress bar)."""
     n = min(numba.get_num_threads(), len(tasks))
     if n <= 1:
-        for task in tasks:
+        for k, task in enumerate(tasks):
             _unless_stopped(call, task)
+            if on_done is not None:
+                on_done(k + 1, len(tasks))
         return
     pool = ThreadPoolExecutor(n)
     try:
-        for done in [pool.submit(_unless_stopped, call, task) for task in tasks]:
+        futures = [pool.submit(_unless_stopped, call, task) for task in tasks]
+        for k, done in enumerate(futures):
             done.result()
+            if on_done is not None:
+                on_done(k + 1, len(tasks))
     finally:  # on an error (or Ctrl-C) the tasks not started are dropped
         pool.shutdown(wait=True, cancel_futures=True)
 

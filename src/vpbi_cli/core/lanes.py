@@ -97,18 +97,18 @@ def lane_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
     return inv, ok
 
 
-def lane_kernel(B, groups, Sinv, stats, hist, status):
+def lane_kernel(B, groups, Sinv, stats, hist, status, on_done=None):
     """Integrate the scenarios of ``groups`` (lane_groups) of batch B into stats and status
     (the general kernel's output arrays, core/pack.Outputs); Sinv (S, NV, NV) holds each
     scenario's S_vv⁻¹. Lanes run to their group's longest scenario; a lane's peaks stop at
     its own last step. The groups run on a pool of numba.get_num_threads() threads
-    (core/jit.map_threads)."""
+    (core/jit.map_threads; on_done(k, n) as k of the n groups are done)."""
     NO = B.obs.shape[2]
     NL = B.Lout.shape[1]
     NC = B.ckind.shape[1]
     nch = stats.shape[1]
     map_threads(lambda grp: integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch),
-                list(groups))
+                list(groups), on_done)
 
 
 @kernel_jit

@@ -434,7 +434,7 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
     return mu, (am - af * mu) / (1.0 - af), -af / (1.0 - af), (am - af) / (1.0 - af)
 
 
-def newmark_kernel(B, todo, airborne, stats, hist, status):
+def newmark_kernel(B, todo, airborne, stats, hist, status, on_done=None):
     """Integrate the scenarios ``todo`` (indices) of the batch B (a core.pack.Batch: its
     fields are documented there) into the output arrays (core.pack.Outputs; separate arguments: numba dropped
     writes to an output array reached through a tuple after an early loop exit); see the
@@ -454,9 +454,10 @@ def newmark_kernel(B, todo, airborne, stats, hist, status):
     Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step (vehicle and contact
     channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
     ``decim``-th step from hist_off[s] (when record[s]; the channels hcol maps), status[s].
+    on_done(k, n): as k of the n parts of todo are done (core/jit.map_threads).
     """
     map_threads(lambda part: integrate_scenarios(B, part, airborne, stats, hist, status),
-                chunks(todo, 4))
+                chunks(todo, 4), on_done)
 
 
 @kernel_jit

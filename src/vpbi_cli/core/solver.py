@@ -42,6 +42,20 @@ def _uncompiled(kernel) -> bool:
         return False
 
 
+def _share(on_progress, start: float, part: float):
+    """on_done(k, n) of a kernel doing ``part`` of the batch's scenarios after ``start``
+    of them were done: on_progress(start + part k / n), never below what it was told."""
+    if on_progress is None:
+        return None
+    told = [0.0]
+
+    def on_done(k, n):
+        told[0] = max(told[0], start + part * k / n)
+        on_progress(told[0])
+
+    return on_done
+
+
 def _announce(kernel, what: str) -> None:
     if compile_notice is not None and _uncompiled(kernel):
         compile_notice(what)
@@ -377,12 +391,14 @@ def channel_layout(sc: Scenario, NO: int, NL: int, NC: int):
     return names, idx
 
 
-def solve(scenarios, metrics=None):
+def solve(scenarios, metrics=None, on_progress=None):
     """Solve a batch of scenarios; returns one ScenarioResult per scenario (same order), its
     ``peaks`` filled by the metrics pipeline (core/metrics: the registered metrics, or the
     given list). Channels a metric needs as a history are kept in memory at every step for
     it (``result.signals``) and dropped once the metrics are computed; ``history`` holds
-    every channel, every ``decimate``-th step, where the scenario asks for it."""
+    every channel, every ``decimate``-th step, where the scenario asks for it.
+    ``on_progress(fraction)``: told how far the kernels have got (never less than before),
+    on this thread."""
     from .metrics import compute_batch, history_needs
 
     scenarios = list(scenarios)
@@ -423,11 +439,13 @@ def solve(scenarios, metrics=None):
         family &= invertible
         _announce(lanes.integrate_group, "lane kernel (about half a minute)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
-                          out.hist, out.status)
+                          out.hist, out.status,
+                          _share(on_progress, 0.0, family.sum() / S))
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         _announce(nm.integrate_scenarios, "general kernel (about half a minute)")
-        nm.newmark_kernel(batch, todo, *out)
+        nm.newmark_kernel(batch, todo, *out,
+                          on_done=_share(on_progress, 1.0 - todo.size / S, todo.size / S))
     del batch
     results, shared = [], {}
     index = {}  # channel name -> row of res.stats, once per layout (ScenarioResult._index)

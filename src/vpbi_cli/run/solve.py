@@ -53,15 +53,10 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None)
     """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df).
     A scenario that cannot be built or solved is a failed row with its reason; numpy's
     overflow warnings are silenced because such rows are marked failed instead.
-    ``on_solved(fraction)``: the batch is then solved in PROGRESS_PARTS parts (results do
-    not depend on how a batch is split: scenarios are solved independently), and told the
-    fraction done after each."""
+    ``on_solved(fraction)``: told how far the batch's kernels have got (core/solver.solve's
+    on_progress)."""
     with np.errstate(all="ignore"):
         return _solve_items(items, base_raw, base_dir, file, on_solved)
-
-
-PROGRESS_PARTS = 8  # parts of a batch solved between progress reports
-PROGRESS_MIN_PART = 8  # scenarios: no smaller parts (each kernel call has a fixed cost)
 
 
 def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: dict):
@@ -141,7 +136,7 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
         rows.append(row)
     hist = []
     sc_of = {row["case_id"]: sc for row, sc in zip(meta, scen)}
-    for row, res in zip(meta, _solve_in_parts(scen, on_solved)):
+    for row, res in zip(meta, _solve_each_on_error(scen, on_solved)):
         if isinstance(res, BaseException):
             _fail(row, res)
             continue
@@ -159,27 +154,16 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
     return rows, (pd.concat(hist, ignore_index=True) if hist else None)
 
 
-def _solve_in_parts(scen: list, on_solved) -> list:
-    """_solve_each_on_error over the batch, in parts with a report after each when
-    on_solved is given."""
-    if on_solved is None or len(scen) < 2 * PROGRESS_MIN_PART:
-        return _solve_each_on_error(scen)
-    size = max(PROGRESS_MIN_PART, math.ceil(len(scen) / PROGRESS_PARTS))
-    out = []
-    for a in range(0, len(scen), size):
-        out += _solve_each_on_error(scen[a:a + size])
-        on_solved(len(out) / len(scen))
-    return out
-
-
-def _solve_each_on_error(scen: list) -> list:
-    """solve() over the batch; if the batch raises, each scenario alone, so the exception
-    is recorded against the scenario that caused it (the others' results are unchanged:
-    the kernel solves scenarios independently)."""
+def _solve_each_on_error(scen: list, on_solved=None) -> list:
+    """solve() over the batch (in one call: a batch solved in parts for a progress bar
+    left threads idle at every part's end, 0.66 -> 0.90 s on issue 14's grid); if the batch
+    raises, each scenario alone, so the exception is recorded against the scenario that
+    caused it (the others' results are unchanged: the kernel solves scenarios
+    independently)."""
     if not scen:
         return []
     try:
-        return solve(scen)
+        return solve(scen, on_progress=on_solved)
     except SCENARIO_ERRORS:
         out = []
         for sc in scen:
