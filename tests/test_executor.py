@@ -364,3 +364,34 @@ def test_one_batch_at_a_time_where_two_would_pass_the_memory_limit(tmp_path, mon
     monkeypatch.setattr(executor, "_overlapped", refuse)
     run_plan(plan, tmp_path / "o", batch_size=2)
     assert len(pd.read_parquet(tmp_path / "o" / "summary.parquet")) == 18
+
+
+def test_progress_errors_are_raised_not_blamed_on_scenarios(tmp_path, monkeypatch):
+    """A progress callback that raises (stderr closed under a bar) stops the run with its
+    own error, as before the batch stopped being split; it is not taken for a scenario's
+    error (which would solve the batch again one at a time and mark every row failed).
+    And while a batch that raised is solved one scenario at a time, the callback hears it."""
+    from vpbi_cli.run import solve as solve_mod
+
+    p = write(tmp_path, CASE.format(histories="false"))
+
+    def broken(done, total):
+        if 0 < done < 1:
+            raise ValueError("I/O operation on closed file")
+
+    with pytest.raises(ValueError, match="closed file"):
+        run_plan(make_plan(load_case(p)), tmp_path / "o", progress=broken)
+    real = solve_mod.solve
+
+    def first_batch_call_raises(scen, **kw):
+        if len(scen) > 1:
+            raise ArithmeticError("a degenerate scenario")
+        return real(scen, **kw)
+
+    monkeypatch.setattr(solve_mod, "solve", first_batch_call_raises)
+    calls = []
+    run_plan(make_plan(load_case(p)), tmp_path / "again",
+             progress=lambda done, total: calls.append(done))
+    parts = [d for d in calls if 0 < d < 1]
+    assert len(parts) >= 2 and parts == sorted(parts)
+    assert (pd.read_parquet(tmp_path / "again" / "summary.parquet")["status"] == "ok").all()

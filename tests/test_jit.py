@@ -179,6 +179,18 @@ def test_kernel_caches_are_stamped_with_the_whole_core_package(tmp_path):
     edited = _cache_stamp.core_stamp(root)
     (root / "modes.py").rename(root / "modes2.py")
     assert len({before, edited, _cache_stamp.core_stamp(root)}) == 3
+    # an editor's lock link (a dangling symlink) is no source and breaks nothing
+    renamed = _cache_stamp.core_stamp(root)
+    (root / ".#lanes.py").symlink_to("user@host.1:1")
+    assert _cache_stamp.core_stamp(root) == renamed
+    # numba's three folder locators (NUMBA_CACHE_DIR, __pycache__, a read-only install's
+    # user-wide folder) come first, in numba's order
+    from numba.core import caching
+
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    assert impl._locator_classes[:3] == [_cache_stamp.CoreUserProvidedLocator,
+                                         _cache_stamp.CoreInTreeLocator,
+                                         _cache_stamp.CoreUserWideLocator]
     # numba reads an index stamped with other sources as empty, which _uncompiled takes
     # for "not compiled" (the first call compiles, and says so)
     from types import SimpleNamespace

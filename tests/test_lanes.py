@@ -180,3 +180,26 @@ def test_solver_uses_the_lanes(monkeypatch):
     solve([replace(sc, unilateral=True, profile=iso8608_profile("H", 1, -10.0, 60.0),
                    speed=33.0, dt=5e-4) for sc in batch[:2]])
     assert calls == [1]  # lanes tried; their tyres leave the road: the general kernel
+
+
+def test_progress_rises_to_one_across_both_kernels():
+    """solve(on_progress) hears the kernels' finished parts: within [0, 1], never back,
+    ending at 1, also where lanes are handed back to the general kernel (class E at 120
+    km/h beside smooth roads that stay in the lanes) and where only the general kernel
+    runs (a planar truck)."""
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    rough = iso8608_profile("E", 3, -10.0, 60.0)
+    back = [Scenario(br, qcar(), v, rough, dt=5e-4, unilateral=True, record_history=False)
+            for v in np.linspace(32.0, 34.0, 16)]
+    stay = [replace(sc, profile=None) for sc in back]
+    truck = planar_vehicle(*PRESETS["hs20"](), pavement="spring_damper",
+                           pavement_stiffness=1.27e10, pavement_damping=5e7,
+                           contact_length=0.2, contact_width=0.2, contact_mass=9.6)
+    general = [Scenario(br, truck, v, None, dt=1e-3, record_history=False)
+               for v in (15.0, 20.0, 25.0)]
+    for batch in (back, back + stay, general):
+        seen = []
+        res = solve(batch, on_progress=seen.append)
+        assert all(r.ok for r in res)
+        assert seen and seen == sorted(seen) and seen[-1] == 1.0
+        assert all(0.0 < f <= 1.0 for f in seen)

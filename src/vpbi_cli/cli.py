@@ -115,8 +115,7 @@ def _plan_progress(quiet: bool):
 
 
 def _run_progress(quiet: bool):
-    """The progress callback of `vpbi run`: a bar where stderr is a terminal, else none
-    (then no batch is split to report on it)."""
+    """The progress callback of `vpbi run`: a bar where stderr is a terminal, else none."""
     return _progress_bar if not quiet and sys.stderr.isatty() else None
 
 

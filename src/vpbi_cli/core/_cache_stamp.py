@@ -24,19 +24,22 @@ CORE = Path(__file__).resolve().parent
 
 
 def core_files(root: Path = CORE) -> list[Path]:
-    """The package's Python sources, in a fixed order."""
-    return sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+    """The package's Python sources, in a fixed order (regular files only: an editor's
+    lock link such as .#modes.py is not a source)."""
+    return sorted(p for p in root.rglob("*.py")
+                  if "__pycache__" not in p.parts and p.is_file())
 
 
 def core_stamp(root: Path = CORE) -> str:
     """SHA-256 over the relative path and content of every source file under root."""
-    files = core_files(root)
-    return _stamp(str(root), tuple((str(p), *_mtime_size(p)) for p in files))
-
-
-def _mtime_size(p: Path) -> tuple:
-    st = os.stat(p)
-    return st.st_mtime_ns, st.st_size
+    files = []
+    for p in core_files(root):
+        try:
+            st = os.stat(p)
+        except OSError:  # gone since it was listed
+            continue
+        files.append((str(p), st.st_mtime_ns, st.st_size))
+    return _stamp(str(root), tuple(files))
 
 
 @functools.lru_cache(maxsize=8)
@@ -46,7 +49,10 @@ def _stamp(root: str, files: tuple) -> str:
     for path, _, _ in files:
         h.update(os.path.relpath(path, root).encode())
         h.update(b"\0")
-        h.update(Path(path).read_bytes())
+        try:
+            h.update(Path(path).read_bytes())
+        except OSError:
+            h.update(b"(unreadable)")
         h.update(b"\0")
     return h.hexdigest()
 
@@ -71,20 +77,29 @@ class _CoreStamp:
         return super().from_function(py_func, py_file)
 
 
-class CoreUserProvidedLocator(_CoreStamp, caching.UserProvidedCacheLocator):
+def _numba_class(name: str):
+    """numba's locator class of that name (numba < 0.62 spells it with a leading _)."""
+    return getattr(caching, name, None) or getattr(caching, "_" + name)
+
+
+class CoreUserProvidedLocator(_CoreStamp, _numba_class("UserProvidedCacheLocator")):
     """NUMBA_CACHE_DIR set: numba's own folder layout there, the package stamp."""
 
 
-class CoreInTreeLocator(_CoreStamp, caching.InTreeCacheLocator):
+class CoreInTreeLocator(_CoreStamp, _numba_class("InTreeCacheLocator")):
     """The package's __pycache__ folders, the package stamp."""
 
 
+class CoreUserWideLocator(_CoreStamp, _numba_class("UserWideCacheLocator")):
+    """A read-only install: numba's user-wide cache folder, the package stamp."""
+
+
 def install() -> None:
-    """Put the two locators first in numba's list (once)."""
-    classes = caching.CacheImpl._locator_classes
-    for cls in (CoreInTreeLocator, CoreUserProvidedLocator):  # user-provided ends first
-        if cls not in classes:
-            classes.insert(0, cls)
+    """Put the three locators first in numba's list, in numba's own order (once). (An
+    install from a zip file, or NUMBA_CACHE_LOCATOR_CLASSES set, keeps numba's own.)"""
+    classes = _numba_class("CacheImpl")._locator_classes
+    ours = [CoreUserProvidedLocator, CoreInTreeLocator, CoreUserWideLocator]
+    classes[:] = ours + [c for c in classes if c not in ours]
 
 
 install()

@@ -42,15 +42,15 @@ def _uncompiled(kernel) -> bool:
         return False
 
 
-def _share(on_progress, start: float, part: float):
-    """on_done(k, n) of a kernel doing ``part`` of the batch's scenarios after ``start``
-    of them were done: on_progress(start + part k / n), never below what it was told."""
+def _share(on_progress, told: list, part: float):
+    """on_done(k, n) of a kernel that takes the batch ``part`` further from where told[0]
+    stands now: on_progress(start + part k / n), told[0] following it (at most 1)."""
     if on_progress is None:
         return None
-    told = [0.0]
+    start = told[0]
 
     def on_done(k, n):
-        told[0] = max(told[0], start + part * k / n)
+        told[0] = min(max(told[0], start + part * k / n), 1.0)
         on_progress(told[0])
 
     return on_done
@@ -433,19 +433,20 @@ def solve(scenarios, metrics=None, on_progress=None):
                   hist=np.zeros((max(int(hist_off[-1]), 1), max(len(kept), 1))),
                   status=np.zeros(S, dtype=np.int64))
     # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
+    told = [0.0]  # how far on_progress was told (both kernels move it on, never back)
     family = lanes.eligible(batch)
     if family.any():
         inverse, invertible = lanes.lane_inverse(batch, family)
         family &= invertible
         _announce(lanes.integrate_group, "lane kernel (about half a minute)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
-                          out.hist, out.status,
-                          _share(on_progress, 0.0, family.sum() / S))
+                          out.hist, out.status, _share(on_progress, told, family.sum() / S))
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         _announce(nm.integrate_scenarios, "general kernel (about half a minute)")
+        # (the rest of the range: lanes it takes back were counted in the lanes' share)
         nm.newmark_kernel(batch, todo, *out,
-                          on_done=_share(on_progress, 1.0 - todo.size / S, todo.size / S))
+                          on_done=_share(on_progress, told, 1.0 - told[0]))
     del batch
     results, shared = [], {}
     index = {}  # channel name -> row of res.stats, once per layout (ScenarioResult._index)

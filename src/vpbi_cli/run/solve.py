@@ -159,19 +159,43 @@ def _solve_each_on_error(scen: list, on_solved=None) -> list:
     left threads idle at every part's end, 0.66 -> 0.90 s on issue 14's grid); if the batch
     raises, each scenario alone, so the exception is recorded against the scenario that
     caused it (the others' results are unchanged: the kernel solves scenarios
-    independently)."""
+    independently). on_solved(fraction) hears either; what it raises is raised (it is no
+    scenario's fault)."""
     if not scen:
         return []
+    report = _reporting(on_solved)
     try:
-        return solve(scen, on_progress=on_solved)
+        return solve(scen, on_progress=report)
+    except _ProgressFailed as exc:
+        raise exc.__cause__ from None
     except SCENARIO_ERRORS:
         out = []
-        for sc in scen:
+        for i, sc in enumerate(scen):
             try:
                 out.append(solve([sc])[0])
             except SCENARIO_ERRORS as exc:
                 out.append(exc)
+            if on_solved is not None:
+                on_solved((i + 1) / len(scen))
         return out
+
+
+class _ProgressFailed(Exception):
+    """What the progress callback raised, carried past the scenario errors."""
+
+
+def _reporting(on_solved):
+    """on_solved with its exceptions wrapped in _ProgressFailed (None stays None)."""
+    if on_solved is None:
+        return None
+
+    def report(fraction):
+        try:
+            on_solved(fraction)
+        except Exception as exc:  # noqa: BLE001 (re-raised as it was by the caller)
+            raise _ProgressFailed() from exc
+
+    return report
 
 
 # what a degenerate scenario raises (a singular system, an overflow, an allocation it
