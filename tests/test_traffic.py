@@ -68,3 +68,28 @@ def test_static_reference_of_two_vehicles_meeting():
     # both reach mid-span together: static = 2 P L³/(48 EI)
     ref = 2 * P * 30.0**3 / (48 * EI)
     assert abs(r.peaks["static_midspan_displacement"] / ref - 1) < 1e-9
+
+
+def test_equal_vehicles_built_apart_are_worked_out_once(monkeypatch):
+    """Traffic scenarios combine their vehicles anew, so equal vehicles arrive as distinct
+    objects; solve() makes them share one (core/solver._sharing_vehicles), so what it
+    works out per vehicle is worked out once, and the results are those of each scenario
+    solved alone."""
+    from vpbi_cli.core import solver as solver_mod
+
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    q = qcar()
+    scen = [traffic_scenario(br, [TrafficVehicle(q, v, 1), TrafficVehicle(q, v, -1)],
+                             dt=1e-3, record_history=False) for v in (12.0, 18.0, 24.0)]
+    assert len({id(sc.vehicle) for sc in scen}) == 3
+    calls = []
+    real = solver_mod._start_operator
+    monkeypatch.setattr(solver_mod, "_start_operator",
+                        lambda veh: (calls.append(id(veh)), real(veh))[1])
+    together = solve(scen)
+    assert len(set(calls)) == 1
+    for sc, res in zip(scen, together):
+        alone = solve([sc])[0]
+        assert res.ok and res.peaks.keys() == alone.peaks.keys()
+        for k, v in alone.peaks.items():
+            assert res.peaks[k] == v or (np.isnan(v) and np.isnan(res.peaks[k])), k

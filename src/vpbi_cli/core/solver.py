@@ -9,6 +9,7 @@ vehicle starts in (quasi-)static equilibrium on the approach; the bridge at rest
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -19,7 +20,7 @@ from . import lanes
 from . import newmark as nm
 from .pack import Outputs, pack
 from .roughness import Profile
-from .vehicles import SPRING, Vehicle
+from .vehicles import SPRING, Vehicle, vehicle_key
 
 # called with a kernel's description before this process compiles it (numba's cache lacks
 # it): the CLI prints a line, so a first use does not sit silent; the core does no I/O
@@ -54,6 +55,23 @@ def _share(on_progress, told: list, part: float):
         on_progress(told[0])
 
     return on_done
+
+
+def _sharing_vehicles(scenarios: list) -> list:
+    """The scenarios with equal vehicles (vehicles.vehicle_key) sharing one object: what
+    solve() works out per vehicle (start operator, channel layout, the metrics' groups) is
+    keyed by the object, and a caller that builds each scenario's vehicle anew (traffic
+    combines its vehicles per scenario) had every one worked out apart. Equal vehicles
+    give the same numbers; the key is made once per distinct object."""
+    canon, by_id, out = {}, {}, []
+    for sc in scenarios:
+        veh = sc.vehicle
+        if id(veh) not in by_id:
+            key = vehicle_key(veh)
+            by_id[id(veh)] = veh if key is None else canon.setdefault(key, veh)
+        shared = by_id[id(veh)]
+        out.append(sc if shared is veh else dataclasses.replace(sc, vehicle=shared))
+    return out
 
 
 def _announce(kernel, what: str) -> None:
@@ -401,7 +419,7 @@ def solve(scenarios, metrics=None, on_progress=None):
     on this thread."""
     from .metrics import compute_batch, history_needs
 
-    scenarios = list(scenarios)
+    scenarios = _sharing_vehicles(list(scenarios))
     S = len(scenarios)
     if S == 0:
         return []

@@ -287,3 +287,17 @@ def _sprung_mass_from(v, **pavement) -> Vehicle:
 def _quarter_car_from(v, **pavement) -> Vehicle:
     return quarter_car(v.resolved_body_mass(), v.axle_mass, v.suspension_stiffness,
                        v.suspension_damping, v.tire_stiffness, v.tire_damping, **pavement)
+
+
+def vehicle_key(veh):
+    """A hashable key equal for equal vehicles (matrices, contacts, outputs, pavement), or
+    None where something in a vehicle of another kind cannot be hashed."""
+    key = (veh.model, veh.pavement, veh.groups, repr(veh.contacts),
+           tuple((a.shape, a.tobytes()) for a in (veh.mass, veh.damping, veh.stiffness,
+                                                   veh.gravity_load)),
+           tuple((k, np.asarray(r).tobytes()) for k, r in veh.outputs.items()))
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key

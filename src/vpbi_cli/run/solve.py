@@ -14,11 +14,11 @@ from ..core.metrics import default_names
 from ..core.metrics.peaks import gives_moments
 from ..core.roughness import prefetch_periods
 from ..core.solver import solve
+from ..core.vehicles import vehicle_key
 from ..study.build import (
     build_scenario,
     point_case,
     resolve_auto,
-    vehicle_key,
     with_road,
 )
 from ..study.material import pavement_coefficients

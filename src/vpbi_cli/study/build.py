@@ -301,20 +301,6 @@ def output_points(case: Case, bridge):
     return tuple(pts), tuple(labels)
 
 
-def vehicle_key(veh):
-    """A hashable key equal for equal vehicles (matrices, contacts, outputs, pavement), or
-    None where something in a vehicle of another kind cannot be hashed."""
-    key = (veh.model, veh.pavement, veh.groups, repr(veh.contacts),
-           tuple((a.shape, a.tobytes()) for a in (veh.mass, veh.damping, veh.stiffness,
-                                                   veh.gravity_load)),
-           tuple((k, np.asarray(r).tobytes()) for k, r in veh.outputs.items()))
-    try:
-        hash(key)
-    except TypeError:
-        return None
-    return key
-
-
 def bridge_cached(case: Case, cache: dict, base_dir: Path):
     """FE models (a damaged simple span is one) cost an eigen-solve and a modes file a read
     and its splines: reuse them between scenarios of a batch (the closed-form beam is

@@ -10,12 +10,12 @@ import numpy as np
 
 from ..core.roughness import road_period
 from ..core.solver import Scenario
+from ..core.vehicles import vehicle_key
 from .build import (
     _unconditionally_stable,
     _vehicle_rates,
     bridge_cached,
     vehicle_from,
-    vehicle_key,
 )
 from .material import dma_warnings
 from .readers import PLAUSIBLE_PROFILE_ELEVATION, _cached_profile
