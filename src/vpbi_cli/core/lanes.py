@@ -42,7 +42,7 @@ from numba import njit
 
 from .jit import kernel_jit, map_threads
 from .modes import _ends_trig, _ss_static_patch_at
-from .newmark import BLOWUP_LIMIT, _profile_at
+from .newmark import BLOWUP_LIMIT, _profile_at, _row_terms
 
 LANES = 16  # scenarios per group (module docstring: why 16)
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
@@ -251,8 +251,14 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             st[3, c, l] = np.nan
             st[4, c, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
         on[l] = x0[l] + 0.5 * clen[l] >= 0.0 and x0[l] - 0.5 * clen[l] <= span[l]
-    # vehicle output rows: only their nonzero terms (in the general kernel's order)
-    toff, tcol = _row_terms(Lo, nl, nlo)
+    # vehicle output rows: only the terms nonzero in some lane (newmark._row_terms)
+    used = np.zeros((nl, nlo))
+    for r in range(nl):
+        for c in range(nlo):
+            for l in range(L):
+                if Lo[r, c, l] != 0.0:
+                    used[r, c] = 1.0
+    terms = _row_terms(used, nv, 1, nl)
     # history rows: from hist_off[s], every decim[s]-th step, where the scenario records
     # them (a padded lane never does)
     hbase = np.empty(L, dtype=np.int64)
@@ -270,7 +276,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     # step 0: the start state (the deck at rest)
     _record_lanes(nv, no, nl, u, v, a, F, d, dd, np.zeros((no, L)), np.zeros((no, L)),
                   np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)),
-                  Lo, toff, tcol, NO, NL, NC, st[0], st[1], st[2], st[3], st[4], tk, act, onl,
+                  Lo, terms, NO, NL, NC, st[0], st[1], st[2], st[3], st[4], tk, act, onl,
                   val)
     for l in range(L):
         if recd[l]:
@@ -331,7 +337,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
-           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, toff, tcol,
+           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
            B.pxs, B.pr, B.pslope, B.pcum, jj, tr,
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8], rec[9],
@@ -361,7 +367,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
 def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
-           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, toff, tcol,
+           fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
            pxs, pr, pslope, pcum, jj, tr,
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B,
@@ -528,8 +534,8 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             tk[l] = k * h[l]
             ok = np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT
             bad[l] = bad[l] or (act[l] and not ok)
-        _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
-                      tcol, NO, NL, NC, smax, smin, stmax, stmin, snow, tk, act, onl, val)
+        _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
+                      NO, NL, NC, smax, smin, stmax, stmin, snow, tk, act, onl, val)
         if anyrec:
             for l in range(L):
                 if recd[l] and act[l] and k % dec[l] == 0:
@@ -580,36 +586,6 @@ def _seed_end(s, c, sp, cp, c1, l, s1, co1):
     c1[l] = co1
 
 
-@njit(cache=True)
-def _row_terms(Lo, nl, nlo):
-    """(toff (nl+1,), tcol): the columns of vehicle output row r with a nonzero coefficient
-    in any lane are tcol[toff[r]:toff[r+1]], in the order the general kernel sums them
-    (u, u̇, ü of each DOF in turn, then F, d, d̈): skipping zero terms leaves the sums as
-    they are."""
-    nv = (nlo - 3) // 3
-    order = np.empty(nlo, dtype=np.int64)
-    for m in range(nv):
-        order[3 * m] = m
-        order[3 * m + 1] = nv + m
-        order[3 * m + 2] = 2 * nv + m
-    for e in range(3):
-        order[3 * nv + e] = 3 * nv + e
-    toff = np.zeros(nl + 1, dtype=np.int64)
-    cols = np.empty(nl * nlo, dtype=np.int64)
-    k = 0
-    for r in range(nl):
-        for c in order:
-            nz = False
-            for l in range(Lo.shape[2]):
-                if Lo[r, c, l] != 0.0:
-                    nz = True
-            if nz:
-                cols[k] = c
-                k += 1
-        toff[r + 1] = k
-    return toff, cols[:k]
-
-
 @njit(cache=True, inline="always")
 def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
     """newmark._stat for every lane at once, branch-free (one SIMD loop): the peaks of
@@ -632,8 +608,8 @@ def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
 # and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
 @kernel_jit(noalias=True)
-def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, toff,
-                  tcol, NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
+def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
+                  NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
     bacc, bmom, bvel at the output points: peaks of the bridge channels where the lane runs
     (act), of the vehicle and contact channels where its patch is also on the deck (onl);
@@ -653,8 +629,8 @@ def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, L
     for r in range(nl):
         for l in range(L):
             val[l] = 0.0
-        for e in range(toff[r], toff[r + 1]):
-            c = tcol[e]
+        for e in range(terms[r], terms[r + 1]):
+            c = terms[e]
             if c < nv:
                 for l in range(L):
                     val[l] += Lo[r, c, l] * u[c, l]

@@ -186,24 +186,25 @@ def _record(t, s, nv, nb, nc, no, nl, u_v, v_v, a_v, q, qd, qdd, F, d, dd, obs, 
 
 
 @njit(cache=True, inline="always")
-def _row_terms(Lout, s, nv, nc, nl):
-    """The columns of scenario s's vehicle output rows with a nonzero coefficient, in the
-    order _record sums them (u, u̇, ü of each DOF in turn, then F, d, d̈ of each contact):
-    row r's are terms[terms[r]:terms[r + 1]], after the nl + 1 offsets. A zero term adds
-    ±0 to the sum and changes no bit of it (the states are finite where _record runs), and
-    most are zero: a row reads one or two of the 3 nv + 3 nc columns."""
+def _row_terms(coef, nv, nc, nl):
+    """The columns of the vehicle output rows coef (nl, 3 nv + 3 nc: a scenario's Lout
+    rows, or for the lane kernel a 1 wherever any lane's is nonzero) with a nonzero
+    coefficient, in the order _record sums them (u, u̇, ü of each DOF in turn, then F, d,
+    d̈ of each contact): row r's are terms[terms[r]:terms[r + 1]], after the nl + 1
+    offsets. A zero term adds ±0 to the sum and changes no bit of it (the states are
+    finite where _record runs), and most are zero: a row reads one or two columns."""
     terms = np.empty(nl + 1 + nl * (3 * nv + 3 * nc), dtype=np.int64)
     ne = nl + 1
     terms[0] = ne
     for r in range(nl):
         for j in range(nv):
             for blk in range(3):
-                if Lout[s, r, blk * nv + j] != 0.0:
+                if coef[r, blk * nv + j] != 0.0:
                     terms[ne] = blk * nv + j
                     ne += 1
         for i in range(nc):
             for blk in range(3):
-                if Lout[s, r, 3 * nv + blk * nc + i] != 0.0:
+                if coef[r, 3 * nv + blk * nc + i] != 0.0:
                     terms[ne] = 3 * nv + blk * nc + i
                     ne += 1
         terms[r + 1] = ne
@@ -597,7 +598,7 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
         for i in range(nc):
             dlt[0, i] = np.cos(k1 * cvel[s, i] * h)
             dlt[1, i] = np.sin(k1 * cvel[s, i] * h)
-        terms = _row_terms(Lout, s, nv, nc, nl)
+        terms = _row_terms(Lout[s], nv, nc, nl)
         for k in range(nsteps + 1):
             if k > 0:  # step k; at k = 0 the start state is recorded as it is
                 c1 = (0.5 - b) * h * h
