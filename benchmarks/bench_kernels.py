@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 
 from bench_run import E2E, dense_rate  # noqa: E402
 from vpbi_cli.core import lanes, newmark, solver  # noqa: E402
+from vpbi_cli.core.pack import vehicle_inverse  # noqa: E402
 from vpbi_cli.run.executor import run_plan  # noqa: E402
 from vpbi_cli.run.plan import make_plan  # noqa: E402
 from vpbi_cli.study.schema import load_case  # noqa: E402
@@ -62,7 +63,7 @@ def lane_call(B, groups, inverse, stats, hist, status) -> list:
 
 def general_call(B, groups, inverse, stats, hist, status) -> list:
     out = [np.zeros((B.nv.size, B.ckind.shape[1])), stats.copy(), hist.copy(), status.copy()]
-    newmark.newmark_kernel(B, np.arange(B.nv.size), *out)
+    newmark.newmark_kernel(B, np.arange(B.nv.size), *vehicle_inverse(B, B.nv >= 0), *out)
     return out
 
 

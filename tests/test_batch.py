@@ -345,8 +345,9 @@ def test_batch_metrics_equal_each_scenario_alone(monkeypatch):
 
 def test_fixed_set_solve_equals_the_full_elimination():
     """newmark._solve_fixed_set (the small system by the vehicle block's constant inverse,
-    used on the steps with every tyre on the road) against _assemble + _solve_small (the
-    whole (nv + nc) system by Gaussian elimination) on random systems of a truck's shape:
+    numpy's here as pack.vehicle_inverse's, on the steps with every tyre on the road)
+    against _assemble + _solve_small (the whole (nv + nc) system by Gaussian elimination)
+    on random systems of a truck's shape:
     9 vehicle DOFs, three spring contacts on three of them and one rigid contact (no vehicle
     DOF), 9 modes; internal tyres (tyre_a >= 0) and a contact that cannot leave the road."""
     from numba import njit
@@ -354,7 +355,7 @@ def test_fixed_set_solve_equals_the_full_elimination():
     from vpbi_cli.core import newmark as nm
 
     @njit
-    def both(Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, tyre_a, ft_pred, at_):
+    def both(Svv, Sinv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, tyre_a, ft_pred, at_):
         nv, nc, nb = Svv.shape[1], V.shape[0], V.shape[1]
         n = nv + nc
         A = np.zeros((n, n))
@@ -363,15 +364,13 @@ def test_fixed_set_solve_equals_the_full_elimination():
         nm._assemble(0, nv, nb, nc, A, x, Svv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof,
                      act, tyre_a, ft_pred, at_)
         ok1 = nm._solve_small(A, x, n)
-        Sinv = np.zeros((nv, nv))
         W = np.zeros((nc, nc))
-        ok0 = nm._fixed_set_factors(0, nv, nc, Svv, ckind, cdof, Sinv, W, np.zeros((n, n)),
-                                    np.zeros(n))
+        nm._contact_block(0, nc, Sinv, ckind, cdof, W)
         x2 = np.zeros(n)
         ok2 = nm._solve_fixed_set(0, nv, nb, nc, x2, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
                                   cdof, Sinv, W, np.zeros((nc, nc)), np.zeros((nc, nc)),
                                   np.zeros(n))
-        return ok0 and ok1 and ok2 and nm._all_on(0, nc, act, tyre_a), x, x2
+        return ok1 and ok2 and nm._all_on(0, nc, act, tyre_a), x, x2
 
     rng = np.random.default_rng(5)
     nv, nc, nb = 9, 4, 9
@@ -387,7 +386,7 @@ def test_fixed_set_solve_equals_the_full_elimination():
         V = rng.normal(size=(nc, nb)) * 1e3
         PH = rng.normal(size=(nc, nb)) * 1e-2
         Dinv = rng.uniform(1e-4, 1e-2, nb)
-        args = (Svv, rng.normal(size=nv) * 1e4, rng.normal(size=nc), V, Dinv, PH,
+        args = (Svv, np.linalg.inv(Svv[0]), rng.normal(size=nv) * 1e4, rng.normal(size=nc), V, Dinv, PH,
                 rng.normal(size=nc) * 1e4, alpha, ckind, cdof, tyre_a, np.zeros(nc),
                 np.zeros(nc))
         ok, full, fixed = both(*args)

@@ -12,7 +12,7 @@ from vpbi_cli.core import lanes
 from vpbi_cli.core import solver as solver_mod
 from vpbi_cli.core.modes import SimplySupportedBeam
 from vpbi_cli.core.newmark import generalized_alpha
-from vpbi_cli.core.pack import pack
+from vpbi_cli.core.pack import pack, vehicle_inverse
 from vpbi_cli.core.planar import PRESETS, planar_vehicle
 from vpbi_cli.core.roughness import iso8608_profile
 from vpbi_cli.core.solver import Scenario, _initial_state, _start_states, solve
@@ -74,7 +74,7 @@ def test_every_member_of_the_lane_family_is_in_it():
     # roads; the moving mass on the pavement has no tyre to check)
     stats = np.full((len(batch), 12, 4), np.nan)
     status = np.full(len(batch), 99, dtype=np.int64)
-    lanes.lane_kernel(B, groups, lanes.lane_inverse(B, lanes.eligible(B))[0], stats,
+    lanes.lane_kernel(B, groups, vehicle_inverse(B, lanes.eligible(B))[0], stats,
                       np.zeros((1, 1)), status)
     assert (status == 0).all(), status
 
@@ -99,7 +99,7 @@ def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
     stats = np.full((1, 12, 4), np.nan)
     status = np.zeros(1, dtype=np.int64)
     lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
-                      lanes.lane_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
+                      vehicle_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
                       status)
     assert status[0] == lanes.STATUS_FALLBACK
     fast = solve([sc])[0]

@@ -8,7 +8,7 @@ starting with the tyre on the road; peaks and history rows as the general kernel
 them. With one contact the
 small system of newmark.py (module docstring) has one coupling unknown z = Vᵀq̈, and the
 vehicle block S_vv is constant while the tyre stays on the road, so its inverse is formed
-once (``lane_inverse``) and a step solves
+once (``pack.vehicle_inverse``) and a step solves
 
     ü_v = S_vv⁻¹ (r̃_v − e_j F̃) + w z,   w = S_vv⁻¹ e_j,
     z = (h + G F̃ + G α ü⁰_j) / (1 + G − G α w_j)
@@ -74,27 +74,6 @@ def lane_groups(B, which) -> np.ndarray:
     # this order as threads come free, so the short ones fill in at the end
     groups.sort(key=lambda g: -max(steps[s] for s in g if s >= 0))
     return np.array(groups, dtype=np.int64).reshape(-1, LANES)
-
-
-def lane_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
-    """(inv (S, NV, NV), ok (S,)): S_vv⁻¹ of the scenarios ``which``, each inverted at its
-    own size nv (so a scenario's numbers do not depend on the batch around it); ok is False
-    where S_vv is singular (such a scenario goes to the general kernel, which reports it)."""
-    inv = np.zeros_like(B.Svv)
-    ok = np.zeros(B.nv.size, dtype=np.bool_)
-    for n in np.unique(B.nv[which]):
-        idx = np.flatnonzero(which & (B.nv == n))
-        try:
-            inv[idx, :n, :n] = np.linalg.inv(B.Svv[idx, :n, :n])
-            ok[idx] = True
-        except np.linalg.LinAlgError:  # one singular among them: one at a time
-            for s in idx:
-                try:
-                    inv[s, :n, :n] = np.linalg.inv(B.Svv[s, :n, :n])
-                    ok[s] = True
-                except np.linalg.LinAlgError:
-                    pass
-    return inv, ok
 
 
 def lane_kernel(B, groups, Sinv, stats, hist, status, on_done=None):

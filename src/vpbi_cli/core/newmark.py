@@ -297,32 +297,21 @@ def _all_on(s, nc, act, tyre_a):
 
 
 @njit(cache=True, inline="always")
-def _fixed_set_factors(s, nv, nc, Svv, ckind, cdof, Sinv, W, A, x):
-    """Sinv = S_vv⁻¹ (nv × nv) of scenario s with every tyre on the road, and W[i, m] =
-    (S_vv⁻¹)[j_i, j_m] for spring contacts i, m on DOFs j (0 for rigid contacts, which
-    couple to no vehicle DOF). False where S_vv is singular (then every step eliminates the
-    whole small system). A, x: (nv + nc)² and (nv + nc,) scratch."""
-    for c in range(nv):
-        for r in range(nv):
-            for q in range(nv):
-                A[r, q] = Svv[s, r, q]
-            x[r] = 1.0 if r == c else 0.0
-        if not _solve_small(A, x, nv):
-            return False
-        for r in range(nv):
-            Sinv[r, c] = x[r]
+def _contact_block(s, nc, Sinv, ckind, cdof, W):
+    """W[i, m] = (S_vv⁻¹)[j_i, j_m] for spring contacts i, m on DOFs j of scenario s (0 for
+    rigid contacts, which couple to no vehicle DOF); Sinv (NV, NV): S_vv⁻¹ with every tyre
+    on the road (pack.vehicle_inverse)."""
     for i in range(nc):
         for m in range(nc):
             W[i, m] = (Sinv[cdof[s, i], cdof[s, m]]
                        if ckind[s, i] == 0 and ckind[s, m] == 0 else 0.0)
-    return True
 
 
 @njit(cache=True, inline="always")
 def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, Sinv, W,
                      Gm, Mz, y):
     """The small system of _assemble with every tyre on the road, by its vehicle block's
-    constant inverse (_fixed_set_factors): ü_v = y + S_vv⁻¹ E z with y = S_vv⁻¹ (r̃_v − E F̃)
+    constant inverse Sinv (pack.vehicle_inverse; W from _contact_block): ü_v = y + S_vv⁻¹ E z with y = S_vv⁻¹ (r̃_v − E F̃)
     (E: the spring contacts' DOF columns), and the nc × nc system
     (I + G − G α W) z = h + G F̃ + G α Eᵀ y for z = Vᵀ q̈. Solution into x as _solve_small
     leaves it; False where that system is singular. A 12-unknown elimination a step
@@ -435,7 +424,7 @@ def alpha_coefficients(am: float, af: float) -> tuple[float, float, float, float
     return mu, (am - af * mu) / (1.0 - af), -af / (1.0 - af), (am - af) / (1.0 - af)
 
 
-def newmark_kernel(B, todo, airborne, stats, hist, status, on_done=None):
+def newmark_kernel(B, todo, Sinv, Sok, airborne, stats, hist, status, on_done=None):
     """Integrate the scenarios ``todo`` (indices) of the batch B (a core.pack.Batch: its
     fields are documented there) into the output arrays (core.pack.Outputs; separate arguments: numba dropped
     writes to an output array reached through a tuple after an early loop exit); see the
@@ -455,14 +444,17 @@ def newmark_kernel(B, todo, airborne, stats, hist, status, on_done=None):
     Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step (vehicle and contact
     channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
     ``decim``-th step from hist_off[s] (when record[s]; the channels hcol maps), status[s].
-    on_done(k, n): as k of the n parts of todo are done (core/jit.map_threads).
+    Sinv, Sok: S_vv⁻¹ of every scenario and where it is usable (pack.vehicle_inverse), for
+    the steps with every tyre on the road. on_done(k, n): as k of the n parts of todo are
+    done (core/jit.map_threads).
     """
-    map_threads(lambda part: integrate_scenarios(B, part, airborne, stats, hist, status),
+    map_threads(lambda part: integrate_scenarios(B, part, Sinv, Sok, airborne, stats, hist,
+                                                 status),
                 chunks(todo, 4), on_done)
 
 
 @kernel_jit
-def integrate_scenarios(B, todo, airborne, stats, hist, status):
+def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
     """The scenarios ``todo`` of newmark_kernel, one after the other on this thread."""
     (step_off, hist_off, dt, gamma, beta, acoef, decim, nv_arr, nb_arr, nc_arr, no_arr,
      nl_arr) = (B.step_off, B.hist_off, B.dt, B.gamma, B.beta, B.acoef, B.decim, B.nv, B.nb,
@@ -543,13 +535,14 @@ def integrate_scenarios(B, todo, airborne, stats, hist, status):
         A = np.zeros((n_small, n_small))
         x = np.zeros(n_small)
         # the vehicle block's inverse for the steps with every tyre on the road
-        Sinv = np.zeros((nv, nv))
+        Sinv = Sinv_all[s]
         Wf = np.zeros((nc, nc))
         Gm = np.zeros((nc, nc))
         Mz = np.zeros((nc, nc))
         yf = np.zeros(n_small)
-        fixed = nv > 0 and nc > 0 and _fixed_set_factors(s, nv, nc, Svv, ckind, cdof, Sinv,
-                                                         Wf, A, x)
+        fixed = nv > 0 and nc > 0 and Sok[s]
+        if fixed:
+            _contact_block(s, nc, Sinv, ckind, cdof, Wf)
         act = act0[s, :nc].copy()  # tyres on the road (from the start state)
         was_on = act.copy()  # ... at the last step
         fcur = np.zeros(nc)  # tyre force, or the force it would carry off the road

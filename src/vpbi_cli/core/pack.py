@@ -293,3 +293,30 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         arr[copies] = arr[owner[copies]]
     return Batch(**{name: np.ascontiguousarray(val) for name, val in locals().items()
                     if name in Batch._fields})
+
+
+def vehicle_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:
+    """(inv (S, NV, NV), ok (S,)): S_vv⁻¹ of the scenarios ``which`` of batch B (the vehicle
+    block with every tyre on the road, as packed), each inverted at its own size nv (so a
+    scenario's numbers do not depend on the batch around it). ok is False where S_vv is
+    singular or not finite, or the vehicle has no DOFs: the lane kernel leaves such a
+    scenario to the general kernel, which then eliminates its whole small system every step
+    (and reports the failure)."""
+    inv = np.zeros_like(B.Svv)
+    ok = np.zeros(B.nv.size, dtype=np.bool_)
+    for n in np.unique(B.nv[which]):
+        if n == 0:
+            continue
+        idx = np.flatnonzero(which & (B.nv == n))
+        try:
+            inv[idx, :n, :n] = np.linalg.inv(B.Svv[idx, :n, :n])
+            ok[idx] = True
+        except np.linalg.LinAlgError:  # one singular among them: one at a time
+            for s in idx:
+                try:
+                    inv[s, :n, :n] = np.linalg.inv(B.Svv[s, :n, :n])
+                    ok[s] = True
+                except np.linalg.LinAlgError:
+                    pass
+    ok &= np.isfinite(inv).all(axis=(1, 2))
+    return inv, ok

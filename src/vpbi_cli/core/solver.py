@@ -18,7 +18,7 @@ import numpy as np
 
 from . import lanes
 from . import newmark as nm
-from .pack import Outputs, pack
+from .pack import Outputs, pack, vehicle_inverse
 from .roughness import Profile
 from .vehicles import SPRING, Vehicle, vehicle_key
 
@@ -453,8 +453,10 @@ def solve(scenarios, metrics=None, on_progress=None):
     # the lane family (core/lanes.py) first; the rest, and lanes it hands back, in general
     told = [0.0]  # how far on_progress was told (both kernels move it on, never back)
     family = lanes.eligible(batch)
+    # S_vv⁻¹ (every tyre on the road) of every scenario: the lane kernel's steps and the
+    # general kernel's while its tyres stay on the road
+    inverse, invertible = vehicle_inverse(batch, np.ones(S, dtype=np.bool_))
     if family.any():
-        inverse, invertible = lanes.lane_inverse(batch, family)
         family &= invertible
         _announce(lanes.integrate_group, "lane kernel (about half a minute)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
@@ -463,7 +465,7 @@ def solve(scenarios, metrics=None, on_progress=None):
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         _announce(nm.integrate_scenarios, "general kernel (about half a minute)")
         # (the rest of the range: lanes it takes back were counted in the lanes' share)
-        nm.newmark_kernel(batch, todo, *out,
+        nm.newmark_kernel(batch, todo, inverse, invertible, *out,
                           on_done=_share(on_progress, told, 1.0 - told[0]))
     del batch
     results, shared = [], {}
