@@ -134,3 +134,40 @@ def test_road_periods_made_once_whoever_asks(monkeypatch):
     for r in range(4):
         np.testing.assert_array_equal(
             iso8608_profile("B", 11, -2.0, 30.0, 0.02, 5.0, realization=r).r, one_by_one[r])
+
+
+def test_start_roads_are_the_kernels_patch_average():
+    """pack._start_roads (numpy, over the contacts on one profile at a time) gives the start
+    state's road under each patch with the compiled kernels' own arithmetic
+    (newmark._profile_at, called contact by contact): the same bits, for patches before the
+    first sample, across it, inside, across the last and beyond it, point contacts (one
+    sample spacing) and a smooth road (0)."""
+    from vpbi_cli.core import newmark
+    from vpbi_cli.core.pack import _start_roads
+
+    rng = np.random.default_rng(3)
+    profiles = [Profile(np.cumsum(rng.uniform(0.02, 0.2, n)) - 1.0, rng.normal(0, 0.01, n))
+                for n in (300, 120)]
+    pxs, pr, pslope, pcum = (np.concatenate(a) for a in
+                             zip(*(p.kernel_arrays() for p in profiles)))
+    starts = np.array([0, 300, -1, 300, 0])
+    ends = np.array([300, 420, -1, 420, 300])
+    S, NC = starts.size, 3
+    nc = np.array([3, 2, 2, 1, 3])
+    x0 = rng.uniform(-3.0, 40.0, (S, NC))
+    x0[0] = [-5.0, profiles[0].x[0], profiles[0].x[-1] + 0.01]  # before, across, beyond
+    x0[1, 0] = profiles[1].x[-1] - 0.05  # across the last sample
+    rlen = rng.uniform(0.1, 0.4, (S, NC))
+    rlen[4] = profiles[0].road_length(0.0)  # point contacts
+    vel = rng.uniform(-30.0, 30.0, (S, NC))
+    rb0, drb0 = _start_roads(pxs, pr, pslope, pcum, starts, ends, x0, rlen, vel, nc)
+    for s in range(S):
+        for i in range(NC):
+            if i >= nc[s]:
+                assert rb0[s, i] == 0.0 and drb0[s, i] == 0.0
+                continue
+            jj = np.full((NC, 2), -1, dtype=np.int64)
+            want = newmark._profile_at(pxs, pr, pslope, pcum, starts[s], ends[s], x0[s, i],
+                                       rlen[s, i], vel[s, i], jj, i)
+            assert (rb0[s, i], drb0[s, i]) == want[:2], (s, i)
+    assert not rb0[2].any() and rb0[0].all()

@@ -135,17 +135,22 @@ class _NoAliasKernelCompiler(_KernelCompiler):
         return super().define_pipelines()
 
 
-def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False):
+def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False,
+               internal: bool = False):
     """Compile a kernel: numpy error model, array copies forwarded, GIL released, cached
     on disk unless cache is False (stamped with the whole core package's sources, so a
     change to any of them, an inlined helper's module included, compiles it afresh:
     core/_cache_stamp.py).
 
     noalias=True promises that no two array arguments of a call overlap where either is
-    written (module docstring: what it buys); a caller that breaks it gets wrong numbers."""
+    written (module docstring: what it buys); a caller that breaks it gets wrong numbers.
+    internal=True: called only from other compiled code, so numba makes none of the
+    wrappers through which Python (and C) would call it; for a loop of 130 arguments those
+    cost a second of a first run's compile."""
     if func is None:
-        return lambda f: kernel_jit(f, cache=cache, noalias=noalias)
+        return lambda f: kernel_jit(f, cache=cache, noalias=noalias, internal=internal)
     return njit(cache=cache, nogil=True, error_model="numpy",
+                no_cpython_wrapper=internal, no_cfunc_wrapper=internal,
                 pipeline_class=_NoAliasKernelCompiler if noalias else _KernelCompiler)(func)
 
 

@@ -200,7 +200,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     v = np.empty((nv, L))
     a = np.empty((nv, L))
     Bv = np.zeros((nv, L))
-    jj = np.full((L, 2), -1, dtype=np.int64)
+    jj = np.empty((L, 2), dtype=np.int64)  # road segments walked from (-1: none yet)
     st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
     d = np.empty(L)
     dd = np.empty(L)
@@ -208,6 +208,8 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     on = np.empty(L, dtype=np.bool_)
     for l in range(L):
         s = lane_s[l]
+        jj[l, 0] = -1
+        jj[l, 1] = -1
         b0 = B.acoef[s, 3]
         for r in range(nv):
             u[r, l] = B.u0[s, r]
@@ -248,8 +250,11 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         hbase[l] = B.hist_off[s]
         dec[l] = B.decim[s]
         recd[l] = B.record[s] and grp[l] >= 0
-    act = np.ones(L, dtype=np.bool_)  # the lane has not ended
-    onl = on.copy()  # ... and its patch is on the deck
+    act = np.empty(L, dtype=np.bool_)  # the lane has not ended
+    onl = np.empty(L, dtype=np.bool_)  # ... and its patch is on the deck
+    for l in range(L):
+        act[l] = True
+        onl[l] = on[l]
     tk = np.zeros(L)  # the step's time per lane [s]
     val = np.empty(L)
     # step 0: the start state (the deck at rest)
@@ -310,9 +315,12 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     bvel = np.empty((no, L))
     z = np.empty(L)
     mva = np.empty(L)  # (M ü) of a vehicle row, per lane
-    # (the longest lane's steps, from the array: a kmax started at the constant 0 would be
-    # typed as a literal first and _steps compiled twice)
-    kmax = nst.max()
+    # the longest lane's steps (started from the array: a kmax started at the constant 0
+    # would be typed as a literal first and _steps compiled twice; loops here and below,
+    # not nst.max() and recd.any(), which numba compiles for 0.5 s on a first run)
+    kmax = nst[0]
+    for l in range(1, L):
+        kmax = max(kmax, nst[l])
     _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
@@ -338,11 +346,14 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
 
 
 # The time loop apart from the set-up, compiled with noalias (core/jit.py: every array it
-# gets is its own memory, so LLVM needs no overlap checks around its loops over the lanes).
-# LLVM inlines it into integrate_group, where the arrays' shapes are constants of their
-# allocation: the set-up done in numpy instead, with only this compiled, compiled in 16
-# against 22 s but ran 10 % slower (246 against 222 ns per scenario-step), not kept.
-@kernel_jit(noalias=True)
+# gets is its own memory, so LLVM needs no overlap checks around its loops over the lanes),
+# and without the wrappers that would let Python call it (internal: 1 s less compile).
+# integrate_group calls it (LLVM does not inline it; numba still links a copy of its code
+# into integrate_group's and compiles that again). Tried and not kept: the set-up done in
+# numpy with only this compiled (16 against 22 s of compile, but 10 % slower to run: 246
+# against 222 ns per scenario-step); the set-up's arrays made in numpy and the loop in the
+# same compiled function (more compile, not less: 19.5 s, the wrapper unboxing 150 arrays).
+@kernel_jit(noalias=True, internal=True)
 def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
@@ -356,7 +367,9 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            val, recd, dec, hbase, hcol, hist):
     """integrate_group's steps 1..kmax: the scenarios of one group side by side."""
     L = LANES
-    anyrec = recd.any()
+    anyrec = False
+    for l in range(L):
+        anyrec = anyrec or recd[l]
     for k in range(1, kmax + 1):
         # vehicle predictors and residual r̃_v
         for r in range(nv):
@@ -586,7 +599,7 @@ def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
 # inlined copies took the lane kernel's compile from 19 to 31 s of CPU; one call per group
 # and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
-@kernel_jit(noalias=True)
+@kernel_jit(noalias=True, internal=True)
 def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
                   NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,

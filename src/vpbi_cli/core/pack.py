@@ -35,29 +35,44 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
 
 from . import newmark as nm
 from .vehicles import RIGID, SPRING
 
 
-@njit(cache=True)
 def _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, x0, rlen, vel, nc):
-    """(S, NC) r̄ and v dr̄/dx under each patch at t = 0: the kernel's own patch average
-    (Profile.patch_average in compiled code; the numpy route cost more per scenario than a
-    short crossing's solve)."""
+    """(S, NC) r̄ and v dr̄/dx under each patch at t = 0: the kernels' patch average
+    (newmark._profile_at), the same arithmetic in the same order, in numpy over the
+    contacts on one road profile at a time (compiled, it took 1.2 s of a first run's
+    compile; per scenario in Python, more than a short crossing's solve)."""
     S, NC = x0.shape
     rb0 = np.zeros((S, NC))
     drb0 = np.zeros((S, NC))
-    jj = np.full((NC, 2), -1, dtype=np.int64)
-    for s in range(S):
-        for i in range(nc[s]):
-            jj[i, 0] = -1
-            jj[i, 1] = -1
-            rb0[s, i], drb0[s, i], _ = nm._profile_at(pxs, pr, pslope, pcum, prof_start[s],
-                                                      prof_end[s], x0[s, i], rlen[s, i],
-                                                      vel[s, i], jj, i)
+    on_road = (np.arange(NC)[None, :] < nc[:, None]) & (prof_start >= 0)[:, None]
+    for p0, p1 in {(int(a), int(b)) for a, b in zip(prof_start, prof_end) if a >= 0}:
+        m = on_road & ((prof_start == p0) & (prof_end == p1))[:, None]
+        x, a, v = x0[m], rlen[m], vel[m]
+        va, ia = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x - 0.5 * a)
+        vb, ib = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x + 0.5 * a)
+        rb0[m] = (ib - ia) / a
+        drb0[m] = v * (vb - va) / a
     return rb0, drb0
+
+
+def _pl_value_integral(xs, r, slope, cum, p0, p1, x):
+    """(value, integral) of the piecewise-linear profile xs[p0:p1] at the points x, with
+    held ends: newmark._pl_at's arithmetic (its segment by bisection, as its first query)."""
+    j = p0 + np.searchsorted(xs[p0:p1 - 1], x, side="right") - 1
+    j = np.clip(j, p0, p1 - 2)
+    sx = x - xs[j]
+    value = r[j] + slope[j] * sx
+    integral = cum[j] + r[j] * sx + 0.5 * slope[j] * sx * sx
+    below, above = x <= xs[p0], x >= xs[p1 - 1]
+    value[below] = r[p0]
+    integral[below] = (x[below] - xs[p0]) * r[p0]
+    value[above] = r[p1 - 1]
+    integral[above] = cum[p1 - 1] + (x[above] - xs[p1 - 1]) * r[p1 - 1]
+    return value, integral
 
 
 def _road_arrays(scenarios):
