@@ -203,3 +203,26 @@ def test_progress_rises_to_one_across_both_kernels():
         assert all(r.ok for r in res)
         assert seen and seen == sorted(seen) and seen[-1] == 1.0
         assert all(0.0 < f <= 1.0 for f in seen)
+
+
+def test_a_road_prefetch_is_only_a_hint():
+    """The lane kernel asks the CPU for the road samples its patch ends will read two steps
+    on (lanes._prefetch_road through newmark._prefetch), at an index guessed from the last
+    step's, which may fall past either end of the road arrays or far off where a walk
+    starts: any index never faults and changes no value. (That the kernel's numbers are
+    untouched: test_lane_kernel_equals_the_general_kernel, rough and smooth roads.)"""
+    from numba import njit
+
+    from vpbi_cli.core.newmark import _prefetch
+
+    @njit
+    def touch(a, idx):
+        for i in idx:
+            _prefetch(a, i)
+        return a.sum()
+
+    a = np.arange(10.0)
+    before = a.copy()
+    idx = np.array([-1, 0, 9, 10, -2**40, 2**40, 2**62, -2**62], dtype=np.int64)
+    assert touch(a, idx) == before.sum()
+    assert np.array_equal(a, before)

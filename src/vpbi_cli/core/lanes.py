@@ -42,7 +42,7 @@ from numba import njit
 
 from .jit import kernel_jit, map_threads
 from .modes import _ends_trig, _ss_static_patch_at
-from .newmark import BLOWUP_LIMIT, _profile_at, _row_terms
+from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms
 
 LANES = 16  # scenarios per group (module docstring: why 16)
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
@@ -200,7 +200,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     v = np.empty((nv, L))
     a = np.empty((nv, L))
     Bv = np.zeros((nv, L))
-    jj = np.empty((L, 2), dtype=np.int64)  # road segments walked from (-1: none yet)
+    # road segments of the patch ends: walked from (-1: none yet), and at the last step
+    # (_prefetch_road)
+    jj = np.empty((L, 4), dtype=np.int64)
     st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
     d = np.empty(L)
     dd = np.empty(L)
@@ -222,6 +224,8 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             Bv[r, l] = b0 * acc
         rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[l], rlen[l],
                                 vel[l], jj, l)
+        jj[l, 2] = jj[l, 0]
+        jj[l, 3] = jj[l, 1]
         d[l] = u[j, l] + rr
         dd[l] = a[j, l]
         F[l] = kk[l] * d[l] + cd[l] * (v[j, l] + dr)
@@ -392,6 +396,8 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
                                  c1A, sB, cB, spB, cpB, c1B, l)
             RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
                                            rlen[l], vel[l], jj, l)
+            if pa[l] >= 0:
+                _prefetch_road(pxs, pr, pslope, pcum, jj, l)
             if scorr:
                 for p in range(no):
                     RW[p, l], RM[p, l] = _ss_static_patch_at(xi, clen[l], span[l], flex[l],
@@ -532,6 +538,26 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             for l in range(L):
                 if recd[l] and act[l] and k % dec[l] == 0:
                     _history_row(snow, l, hist, hcol, hbase[l] + k // dec[l])
+
+
+PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
+
+
+@njit(cache=True, inline="always")
+def _prefetch_road(pxs, pr, pslope, pcum, jj, l):
+    """Ask for the road samples lane l's patch ends will read PREFETCH_STEPS steps on, from
+    the segments jj[l, 0:2] now and jj[l, 2:4] a step ago (then updated). Why: the 16 lanes
+    of a group ride 16 road realisations, 32 patch ends moving 5 to 22 samples a step
+    through four arrays each, more streams than the CPU's own prefetcher follows, and the
+    road look-up waits for memory. A prefetch changes no value."""
+    for e in range(2):
+        now = jj[l, e]
+        ahead = now + PREFETCH_STEPS * (now - jj[l, 2 + e])
+        jj[l, 2 + e] = now
+        _prefetch(pxs, ahead)
+        _prefetch(pr, ahead)
+        _prefetch(pslope, ahead)
+        _prefetch(pcum, ahead)
 
 
 @njit(cache=True, inline="always")

@@ -29,7 +29,10 @@ Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .jit import chunks, kernel_jit, map_threads
 from .modes import _ends_trig, _sine_patch_ends, _ss_static_patch_at
@@ -115,6 +118,26 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j):
         j -= 1
     sx = x - xs[j]
     return r[j] + slope[j] * sx, slope[j], cum[j] + r[j] * sx + 0.5 * slope[j] * sx * sx, j
+
+
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Ask the CPU to bring arr[idx] into cache (LLVM's prefetch: a hint, never a fault,
+    whatever idx is; no effect on any value)."""
+    if not isinstance(arr, types.Array) or not isinstance(idx, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), llir.IntType(8).as_pointer())
+        i32 = llir.IntType(32)
+        fnty = llir.FunctionType(llir.VoidType(), [ptr.type, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # read, keep in every cache level, data
+        builder.call(fn, [ptr, llir.Constant(i32, 0), llir.Constant(i32, 3), llir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.void(arr, idx), codegen
 
 
 @njit(cache=True, inline="always")
