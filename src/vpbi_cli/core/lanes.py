@@ -200,8 +200,8 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     v = np.empty((nv, L))
     a = np.empty((nv, L))
     Bv = np.zeros((nv, L))
-    # road segments of the patch ends: walked from (-1: none yet), and at the last step
-    # (_prefetch_road)
+    # road segments of the patch ends (walked from; -1: none yet) and how far each moved
+    # in the last step (this step's guess, _prefetch_road)
     jj = np.empty((L, 4), dtype=np.int64)
     st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
     d = np.empty(L)
@@ -223,9 +223,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                 acc += Mv[r, m, l] * a[m, l]
             Bv[r, l] = b0 * acc
         rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[l], rlen[l],
-                                vel[l], jj, l)
-        jj[l, 2] = jj[l, 0]
-        jj[l, 3] = jj[l, 1]
+                                vel[l], jj, l, True)
+        jj[l, 2] = 0
+        jj[l, 3] = 0
         d[l] = u[j, l] + rr
         dd[l] = a[j, l]
         F[l] = kk[l] * d[l] + cd[l] * (v[j, l] + dr)
@@ -394,10 +394,21 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             _ends_trig(k, xi, clen[l], k1s[l], dlt, tr, l)
             live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], sA, cA, spA, cpA,
                                  c1A, sB, cB, spB, cpB, c1B, l)
-            RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
-                                           rlen[l], vel[l], jj, l)
             if pa[l] >= 0:
+                # this step's segments guessed from the last step's advance: a walk of ±1
+                # where the general kernel divides by the sample spacing to jump
+                j0 = jj[l, 0]
+                j1 = jj[l, 1]
+                jj[l, 0] = j0 + jj[l, 2]
+                jj[l, 1] = j1 + jj[l, 3]
+                RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
+                                               rlen[l], vel[l], jj, l, False)
+                jj[l, 2] = jj[l, 0] - j0
+                jj[l, 3] = jj[l, 1] - j1
                 _prefetch_road(pxs, pr, pslope, pcum, jj, l)
+            else:
+                RB[l] = 0.0
+                DRB[l] = 0.0
             if scorr:
                 for p in range(no):
                     RW[p, l], RM[p, l] = _ss_static_patch_at(xi, clen[l], span[l], flex[l],
@@ -546,14 +557,12 @@ PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
 @njit(cache=True, inline="always")
 def _prefetch_road(pxs, pr, pslope, pcum, jj, l):
     """Ask for the road samples lane l's patch ends will read PREFETCH_STEPS steps on, from
-    the segments jj[l, 0:2] now and jj[l, 2:4] a step ago (then updated). Why: the 16 lanes
+    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the 16 lanes
     of a group ride 16 road realisations, 32 patch ends moving 5 to 22 samples a step
     through four arrays each, more streams than the CPU's own prefetcher follows, and the
     road look-up waits for memory. A prefetch changes no value."""
     for e in range(2):
-        now = jj[l, e]
-        ahead = now + PREFETCH_STEPS * (now - jj[l, 2 + e])
-        jj[l, 2 + e] = now
+        ahead = jj[l, e] + PREFETCH_STEPS * jj[l, 2 + e]
         _prefetch(pxs, ahead)
         _prefetch(pr, ahead)
         _prefetch(pslope, ahead)

@@ -88,9 +88,11 @@ def _solve_small(A, b, n):
 
 
 @njit(cache=True, inline="always")
-def _pl_at(xs, r, slope, cum, p0, p1, x, j):
+def _pl_at(xs, r, slope, cum, p0, p1, x, j, jump):
     """(value, slope, integral, segment) of the piecewise-linear profile xs[p0:p1] at x, with
-    held ends; j is the previous segment (queries move along the road, so walk from it)."""
+    held ends; j is the previous segment, or with jump False a guess of this one (queries
+    move along the road, so walk from it). Any start gives the same segment, the one the
+    walk ends on, so the same numbers."""
     if x <= xs[p0]:
         return r[p0], 0.0, (x - xs[p0]) * r[p0], p0
     if x >= xs[p1 - 1]:
@@ -106,7 +108,7 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j):
             else:
                 hi = mid - 1
         j = lo
-    else:
+    elif jump:
         # jump by the local spacing (on a uniform road this lands on the segment, ±1), then
         # walk: a step at highway speed passes ~20 samples of a fine road
         jf = j + (x - xs[j]) / (xs[j + 1] - xs[j])
@@ -141,14 +143,14 @@ def _prefetch(typingctx, arr, idx):
 
 
 @njit(cache=True, inline="always")
-def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
+def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i, jump):
     """(r̄, v dr̄/dx, v² d²r̄/dx²) of the road under a patch at x averaged over a > 0 (a point
     contact averages over one sample spacing: Profile.road_length); jj[i, 0:2] hold walking
-    segment indices."""
+    segment indices (_pl_at: the last step's, or with jump False a guess of this step's)."""
     if p0 < 0:
         return 0.0, 0.0, 0.0
-    va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0])
-    vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1])
+    va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0], jump)
+    vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1], jump)
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
 
 
@@ -579,7 +581,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
             rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
-                                      rlen[s, i], cvel[s, i], jj, i)
+                                      rlen[s, i], cvel[s, i], jj, i, True)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
                 d[i] = u_v[j] + rr
@@ -652,7 +654,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                             DPH[i, n] = DPHI[row, i, n]
                             D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
                     RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
-                                                            rlen[s, i], vel, jj, i)
+                                                            rlen[s, i], vel, jj, i, True)
                     if scorr[s]:
                         _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
                                          obs_x, tab_off, WS, MS, obs, Kb, PH, RW, RM)
