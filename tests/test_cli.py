@@ -309,7 +309,7 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     monkeypatch.setattr(solver, "_uncompiled", lambda kernel: True)
     r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "o")
     assert r.exit_code == 0
-    assert "compiling the solver's lane kernel (about half a minute), first use only" in r.stderr
+    assert "compiling the solver's lane kernel (about 15 s), first use only" in r.stderr
     assert solver.compile_notice is None
     r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "q", "-q")
     assert r.exit_code == 0 and "compiling" not in r.stderr

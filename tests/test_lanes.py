@@ -161,6 +161,12 @@ def test_lane_histories_equal_the_general_kernel(monkeypatch):
             np.testing.assert_allclose(a.history[k], v, rtol=1e-10,
                                        atol=1e-10 * (np.abs(v).max() + 1e-30), err_msg=k)
         assert_same(a, b)
+        # and bit for bit (== : a zero may take either sign, module docstring): the lane
+        # kernel does each lane's arithmetic in the general kernel's order, and its road
+        # look-up's guessed segment and prefetch change no number
+        assert np.array_equal(a.stats, b.stats, equal_nan=True)
+        for k, v in b.history.items():
+            assert np.array_equal(a.history[k], v, equal_nan=True), k
 
 
 def test_solver_uses_the_lanes(monkeypatch):
@@ -226,3 +232,5 @@ def test_a_road_prefetch_is_only_a_hint():
     idx = np.array([-1, 0, 9, 10, -2**40, 2**40, 2**62, -2**62], dtype=np.int64)
     assert touch(a, idx) == before.sum()
     assert np.array_equal(a, before)
+    # the hint is there (a prefetch LLVM dropped would pass the above as well)
+    assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])

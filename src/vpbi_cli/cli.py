@@ -196,7 +196,7 @@ def run(
     from .core import solver
 
     if not quiet and not kernels_compiled():
-        typer.echo("compiling the solver kernels, first run only (about half a minute)...",
+        typer.echo("compiling the solver kernels, first run only (15-45 s)...",
                    err=True)
     elif not quiet:  # a kernel first needed by this case says so when it compiles
         solver.compile_notice = _compile_notice

@@ -124,9 +124,10 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j, jump):
 
 @intrinsic
 def _prefetch(typingctx, arr, idx):
-    """Ask the CPU to bring arr[idx] into cache (LLVM's prefetch: a hint, never a fault,
-    whatever idx is; no effect on any value)."""
-    if not isinstance(arr, types.Array) or not isinstance(idx, types.Integer):
+    """Ask the CPU to bring arr[idx] of a 1-D contiguous array into cache (LLVM's prefetch:
+    a hint, never a fault, whatever idx is; no effect on any value)."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and arr.layout == "C"
+            and isinstance(idx, types.Integer)):
         return None
 
     def codegen(context, builder, signature, args):

@@ -42,36 +42,48 @@ from .vehicles import RIGID, SPRING
 
 def _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, x0, rlen, vel, nc):
     """(S, NC) r̄ and v dr̄/dx under each patch at t = 0: the kernels' patch average
-    (newmark._profile_at), the same arithmetic in the same order, in numpy over the
-    contacts on one road profile at a time (compiled, it took 1.2 s of a first run's
-    compile; per scenario in Python, more than a short crossing's solve)."""
+    (newmark._profile_at), the same arithmetic in the same order, in numpy over every
+    contact on a road at once (compiled, it took 1.2 s of a first run's compile; per
+    scenario in Python, more than a short crossing's solve)."""
     S, NC = x0.shape
     rb0 = np.zeros((S, NC))
     drb0 = np.zeros((S, NC))
-    on_road = (np.arange(NC)[None, :] < nc[:, None]) & (prof_start >= 0)[:, None]
-    for p0, p1 in {(int(a), int(b)) for a, b in zip(prof_start, prof_end) if a >= 0}:
-        m = on_road & ((prof_start == p0) & (prof_end == p1))[:, None]
-        x, a, v = x0[m], rlen[m], vel[m]
-        va, ia = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x - 0.5 * a)
-        vb, ib = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x + 0.5 * a)
-        rb0[m] = (ib - ia) / a
-        drb0[m] = v * (vb - va) / a
+    m = (np.arange(NC)[None, :] < nc[:, None]) & (prof_start >= 0)[:, None]
+    p0 = np.broadcast_to(prof_start[:, None], (S, NC))[m]
+    p1 = np.broadcast_to(prof_end[:, None], (S, NC))[m]
+    x, a, v = x0[m], rlen[m], vel[m]
+    va, ia = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x - 0.5 * a)
+    vb, ib = _pl_value_integral(pxs, pr, pslope, pcum, p0, p1, x + 0.5 * a)
+    rb0[m] = (ib - ia) / a
+    drb0[m] = v * (vb - va) / a
     return rb0, drb0
 
 
 def _pl_value_integral(xs, r, slope, cum, p0, p1, x):
-    """(value, integral) of the piecewise-linear profile xs[p0:p1] at the points x, with
-    held ends: newmark._pl_at's arithmetic (its segment by bisection, as its first query)."""
-    j = p0 + np.searchsorted(xs[p0:p1 - 1], x, side="right") - 1
-    j = np.clip(j, p0, p1 - 2)
+    """(value, integral) at the points x of the piecewise-linear profiles xs[p0:p1] (p0, p1
+    per point), with held ends: newmark._pl_at's arithmetic, its segment by its bisection,
+    run on every point at once (about 17 rounds for a 10⁵-sample road, whatever the number
+    of profiles)."""
+    lo, hi = p0.copy(), p1 - 2
+    while True:
+        searching = lo < hi
+        if not searching.any():
+            break
+        mid = (lo + hi + 1) // 2
+        right = xs[mid] <= x
+        lo = np.where(searching & right, mid, lo)
+        hi = np.where(searching & ~right, mid - 1, hi)
+    j = lo
     sx = x - xs[j]
     value = r[j] + slope[j] * sx
     integral = cum[j] + r[j] * sx + 0.5 * slope[j] * sx * sx
-    below, above = x <= xs[p0], x >= xs[p1 - 1]
-    value[below] = r[p0]
-    integral[below] = (x[below] - xs[p0]) * r[p0]
-    value[above] = r[p1 - 1]
-    integral[above] = cum[p1 - 1] + (x[above] - xs[p1 - 1]) * r[p1 - 1]
+    # held ends (the kernel's first two branches, below first)
+    above = x >= xs[p1 - 1]
+    value = np.where(above, r[p1 - 1], value)
+    integral = np.where(above, cum[p1 - 1] + (x - xs[p1 - 1]) * r[p1 - 1], integral)
+    below = x <= xs[p0]
+    value = np.where(below, r[p0], value)
+    integral = np.where(below, (x - xs[p0]) * r[p0], integral)
     return value, integral
 
 

@@ -458,7 +458,7 @@ def solve(scenarios, metrics=None, on_progress=None):
     inverse, invertible = vehicle_inverse(batch, np.ones(S, dtype=np.bool_))
     if family.any():
         family &= invertible
-        _announce(lanes.integrate_group, "lane kernel (about half a minute)")
+        _announce(lanes.integrate_group, "lane kernel (about 15 s)")
         lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
                           out.hist, out.status, _share(on_progress, told, family.sum() / S))
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
