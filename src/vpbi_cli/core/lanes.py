@@ -557,10 +557,10 @@ PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
 @njit(cache=True, inline="always")
 def _prefetch_road(pxs, pr, pslope, pcum, jj, l):
     """Ask for the road samples lane l's patch ends will read PREFETCH_STEPS steps on, from
-    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the 16 lanes
-    of a group ride 16 road realisations, 32 patch ends moving 5 to 22 samples a step
-    through four arrays each, more streams than the CPU's own prefetcher follows, and the
-    road look-up waits for memory. A prefetch changes no value."""
+    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the 16 lanes of a group
+    ride 16 road realisations, 32 patch ends moving 5 to 22 samples a step through four
+    arrays each, more streams than the CPU's own prefetcher follows, and the road look-up
+    waited for memory (benchmarks/README.md). A prefetch changes no value."""
     for e in range(2):
         ahead = jj[l, e] + PREFETCH_STEPS * jj[l, 2 + e]
         _prefetch(pxs, ahead)
