@@ -14,7 +14,6 @@ from ..core.metrics import default_names
 from ..core.metrics.peaks import gives_moments
 from ..core.roughness import prefetch_periods
 from ..core.solver import solve
-from ..core.vehicles import vehicle_key
 from ..study.build import (
     build_scenario,
     point_case,
@@ -64,12 +63,12 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
     its realisations differ only in the road."""
     pc = resolve_auto(point_case(base_raw, sets, file), base_dir, cache)
     sc = build_scenario(pc, 0, base_dir, cache, with_profile=False)
-    veh = _interned(sc.vehicle, cache)
     # equal [bridge] settings give equal bridges (study/build.bridge_cached keeps FE models
-    # under this key already; a closed-form beam is shared here, within the batch)
+    # under this key already; a closed-form beam is shared here, within the batch); equal
+    # vehicles are made to share one object by solve() itself (core/solver._sharing_vehicles)
     br = cache.setdefault(("bridge", str(base_dir), pc.bridge.model_dump_json()), sc.bridge)
-    if veh is not sc.vehicle or br is not sc.bridge:
-        sc = dataclasses.replace(sc, vehicle=veh, bridge=br)
+    if br is not sc.bridge:
+        sc = dataclasses.replace(sc, bridge=br)
     sc.points()  # worked out once here: the realisations' copies (on_road) carry it
     rigid = pc.pavement.model == "rigid"
     kp, cp = (np.nan, np.nan) if rigid else pavement_coefficients(pc.pavement, base_dir)
@@ -96,16 +95,6 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
 
     prefetch_periods(roads, numba.get_num_threads())
     return points
-
-
-def _interned(veh, cache: dict):
-    """The batch's vehicle equal to ``veh`` (same matrices, contacts and outputs), or veh
-    itself if it is the first such: grid points that sweep the speed or the bridge build
-    equal vehicles, and what solve() works out per vehicle (start operator, channel layout,
-    static reference) is keyed by the vehicle object. Vehicles are read-only, so an equal
-    one gives the same numbers."""
-    key = vehicle_key(veh)
-    return veh if key is None else cache.setdefault(("vehicle", key), veh)
 
 
 def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
