@@ -9,7 +9,6 @@ vehicle starts in (quasi-)static equilibrium on the approach; the bridge at rest
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -70,7 +69,7 @@ def _sharing_vehicles(scenarios: list) -> list:
             key = vehicle_key(veh)
             by_id[id(veh)] = veh if key is None else canon.setdefault(key, veh)
         shared = by_id[id(veh)]
-        out.append(sc if shared is veh else dataclasses.replace(sc, vehicle=shared))
+        out.append(sc if shared is veh else sc.with_vehicle(shared))
     return out
 
 
@@ -174,6 +173,15 @@ class Scenario:
         out = object.__new__(type(self))  # copy.copy, without its protocol's cost
         out.__dict__.update(self.__dict__)
         object.__setattr__(out, "profile", profile)
+        return out
+
+    def with_vehicle(self, vehicle) -> Scenario:
+        """This scenario with an equal vehicle (vehicles.vehicle_key: the same matrices,
+        contacts and outputs) as another object: a copy whose kinematics, computed once,
+        carry over as in on_road (dataclasses.replace would work them out again)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        object.__setattr__(out, "vehicle", vehicle)
         return out
 
     def points(self):
