@@ -190,3 +190,40 @@ def test_a_road_segment_is_found_from_any_start():
             for jump in (True, False):
                 assert newmark._pl_at(xs, r, slope, cum, p0, p1, x, start, jump) == want
         assert want[0] == p.value(np.array([x]))[0]
+
+
+def test_a_batch_makes_its_road_periods_ahead_and_rides_those(monkeypatch):
+    """run/solve makes a batch's ISO 8608 road periods beforehand on two threads
+    (prefetch_periods, from study/build.iso_road, the roads with_road cuts its windows
+    from): every period the batch's scenarios ride was made there, none after, each once."""
+    from pathlib import Path
+
+    from vpbi_cli.core import roughness as R
+    from vpbi_cli.run import solve as S
+    from vpbi_cli.run.plan import make_plan
+    from vpbi_cli.study import build
+    from vpbi_cli.study.schema import load_case
+
+    made, ahead = [], []
+    real_period, real_prefetch = R._road_period, S.prefetch_periods
+
+    def counting(*key):
+        made.append(key)
+        return real_period(*key)
+
+    def prefetch(roads, threads):
+        real_prefetch(roads, 2)
+        ahead.extend(made)
+
+    monkeypatch.setattr(R, "_road_period", counting)
+    monkeypatch.setattr(R, "_ROADS", type(R._ROADS)())
+    monkeypatch.setattr(S, "prefetch_periods", prefetch)
+    build._road.cache_clear()
+    loaded = load_case(Path(__file__).parents[1] / "cases" / "span_sweep.toml")
+    plan = make_plan(loaded)
+    items = [(10 * i + r, r, {}, {"bridge.span": span})
+             for i, span in enumerate((20.0, 30.0)) for r in range(3)]
+    rows, _ = S.solve_items(items, plan.base_raw, str(loaded.base_dir), str(loaded.path))
+    assert all(row["status"] == "ok" for row in rows)
+    assert len(made) == 3 and sorted(made) == sorted(ahead)  # 3 realisations, made ahead
+    assert {k[2] for k in made} == {0, 1, 2}

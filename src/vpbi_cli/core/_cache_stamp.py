@@ -6,7 +6,8 @@ and core/newmark.py, newmark's road look-up into lanes, ...), so after an update
 changes only a helper's file (``git pull`` on an editable install) numba would go on
 loading machine code built from the old helper: wrong numbers, silently. Here every
 cached function of vpbi_cli.core is stamped with a hash of all of the package's source
-files instead, so any change to them compiles the kernels afresh (once, about a minute).
+files instead, so any change to them compiles the kernels afresh (once: about 15 s for
+the lane kernel, 25 s more for the general kernel where a run needs it).
 Installed by importing this module, which vpbi_cli/core/__init__.py does before any
 kernel is defined (numba picks a function's cache locator when it is decorated).
 """

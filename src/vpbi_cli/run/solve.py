@@ -16,6 +16,7 @@ from ..core.roughness import prefetch_periods
 from ..core.solver import solve
 from ..study.build import (
     build_scenario,
+    iso_road,
     point_case,
     resolve_auto,
     with_road,
@@ -88,9 +89,9 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
             except SCENARIO_ERRORS as exc:
                 points[key] = exc
         if not isinstance(points[key], BaseException):
-            rough = points[key][0].roughness
-            if rough.profile_file is None and rough.class_ != "smooth":
-                roads.append((rough.class_, rough.seed, r, rough.n_min, rough.n_max))
+            iso = iso_road(points[key][0], r)
+            if iso is not None:
+                roads.append(iso)
     import numba
 
     prefetch_periods(roads, numba.get_num_threads())

@@ -244,7 +244,8 @@ def with_road(case: Case, sc: Scenario, realization: int, base_dir: Path,
         if key not in cache:
             cache[key] = load_profile_file(p)
         return sc.on_road(cache[key])
-    if rough.class_ == "smooth":
+    iso = iso_road(case, realization)
+    if iso is None:  # smooth
         return sc
     lo, hi = sc.x_range()
     # the window is the scenario's own, rounded out to whole ROAD_BLOCKs (never widened for
@@ -252,8 +253,17 @@ def with_road(case: Case, sc: Scenario, realization: int, base_dir: Path,
     # depend on batch composition; scenarios with the same rounded window share one Profile
     lo = math.floor((lo - 1.0) / ROAD_BLOCK) * ROAD_BLOCK
     hi = math.ceil((hi + 1.0) / ROAD_BLOCK) * ROAD_BLOCK
-    return sc.on_road(_road(rough.class_, rough.seed, realization, rough.n_min, rough.n_max,
-                            lo, hi))
+    return sc.on_road(_road(*iso, lo, hi))
+
+
+def iso_road(case: Case, realization: int):
+    """(class, seed, realization, n_min, n_max) of the case's generated ISO 8608 road, or
+    None where it reads a profile file or is smooth: the roads with_road cuts windows from,
+    and the periods run/solve has made beforehand (roughness.prefetch_periods)."""
+    rough = case.roughness
+    if rough.profile_file is not None or rough.class_ == "smooth":
+        return None
+    return (rough.class_, rough.seed, realization, rough.n_min, rough.n_max)
 
 
 @functools.lru_cache(maxsize=32)

@@ -84,7 +84,7 @@ class StaticAndDaf:
         _, x0 = ctx.points[0]
         sc = ctx.sc
         # the same loads on the same bridge along the same path: the same number (by the
-        # loads, not the vehicle: each traffic scenario combines its vehicles anew; and by
+        # loads, not the vehicle: vehicles of equal static loads share it; and by
         # the distance each load travels, not its speed: the grid's speeds of one vehicle
         # cross the same configurations, and static_reference samples them at the same
         # fractions of the run, so it differs between them by rounding only)
