@@ -370,12 +370,8 @@ def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cd
                 acc -= Gm[k, i] * alpha[i] * W[i, m]
             Mz[k, m] = acc
     # z into x[nv:], solved in place on its own rows
-    for k in range(nc):
-        y[nv + k] = x[nv + k]
-    if not _solve_small(Mz, y[nv:], nc):
+    if not _solve_small(Mz, x[nv:], nc):  # z in place
         return False
-    for k in range(nc):
-        x[nv + k] = y[nv + k]
     for r in range(nv):
         acc = y[r]
         for m in range(nc):
@@ -565,7 +561,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
         Wf = np.zeros((nc, nc))
         Gm = np.zeros((nc, nc))
         Mz = np.zeros((nc, nc))
-        yf = np.zeros(n_small)
+        yf = np.zeros(nv)  # y = S_vv⁻¹ (r̃_v − E F̃) (_solve_fixed_set)
         fixed = nv > 0 and nc > 0 and Sok[s]
         if fixed:
             _contact_block(s, nc, Sinv, ckind, cdof, Wf)
