@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numba
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
@@ -306,7 +307,7 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     from vpbi_cli.core import solver
 
     monkeypatch.setattr(cli, "kernels_compiled", lambda: True)
-    monkeypatch.setattr(solver, "_uncompiled", lambda kernel: True)
+    monkeypatch.setattr(solver, "_uncompiled", lambda kernel, last=None: True)
     r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "o")
     assert r.exit_code == 0
     assert "compiling the solver's lane kernel (about 15 s), first use only" in r.stderr
@@ -316,3 +317,8 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     # a kernel this process has loaded is not announced again
     monkeypatch.undo()
     assert not solver._uncompiled(solver.lanes.integrate_group)
+    # ... for the contact count it was loaded for; another count is compiled on its first
+    # use (core/lanes.py) and is announced (seven contacts: no case here has them)
+    one, seven = (numba.typeof((0,) * n) for n in (1, 7))
+    assert not solver._uncompiled(solver.lanes.integrate_group, one)
+    assert solver._uncompiled(solver.lanes.integrate_group, seven)

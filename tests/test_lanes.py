@@ -234,3 +234,80 @@ def test_a_road_prefetch_is_only_a_hint():
     assert np.array_equal(a, before)
     # the hint is there (a prefetch LLVM dropped would pass the above as well)
     assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])
+
+
+def several_contacts_batch():
+    """Lane-family scenarios with several contacts: two quarter trucks meeting (one in -x,
+    entering at x = L), an HS20 planar truck (three axles on pavement plates, internal
+    tyres) with and without one-way contact, a three-axle truck on a rigid deck (the tyre is
+    the contact spring); histories on, at two decimations."""
+    from vpbi_cli.core.traffic import TrafficVehicle, traffic_scenario
+
+    prof = iso8608_profile("B", 5, -30.0, 70.0)
+    b25 = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    b32 = SimplySupportedBeam(32.0, EI * 1.2, MBAR, n_modes=5, damping_ratio=0.03)
+    pav = dict(pavement="spring_damper", pavement_stiffness=1.27e10, pavement_damping=5e7,
+               contact_length=0.2, contact_width=0.2, contact_mass=9.6)
+    hs20 = planar_vehicle(*PRESETS["hs20"](), **pav)
+    rigid = planar_vehicle(*PRESETS["hs20"](), pavement="rigid")
+    q = quarter_car(4500.0, 650.0, 5.7e5, 2.1e4, 3e6, 0.0, **pav)
+    meet = [traffic_scenario(b25, [TrafficVehicle(q, v, 1), TrafficVehicle(q, 0.8 * v, -1,
+                                                                           entry_time=0.2)],
+                             profile=prof, dt=1e-3, approach_length=5.0, decimate=2)
+            for v in (12.0, 25.0)]
+    return meet + [
+        Scenario(b32, hs20, 20.0, prof, dt=1e-3, approach_length=5.0),
+        Scenario(b32, hs20, 27.0, prof, dt=1e-3, approach_length=5.0, unilateral=True,
+                 decimate=3),
+        Scenario(b25, rigid, 15.0, prof, dt=1e-3, approach_length=5.0, unilateral=True),
+    ]
+
+
+def test_several_contacts_in_lanes_equal_the_general_kernel_bit_for_bit(monkeypatch):
+    batch = several_contacts_batch()
+    B = pack(batch, [True] * len(batch), [1] * len(batch), np.full(40, -1))
+    family = lanes.eligible(B)
+    assert family.all() and sorted(set(B.nc.tolist())) == [2, 3]
+    # the lane kernel finishes them itself (no tyre leaves these roads), one compiled
+    # contact count per group
+    groups = lanes.lane_groups(B, family)
+    assert {len(lanes._contacts(B, g)) for g in groups} == {2, 3}
+    stats = np.full((len(batch), 40, 4), np.nan)
+    status = np.full(len(batch), 99, dtype=np.int64)
+    lanes.lane_kernel(B, groups, vehicle_inverse(B, family)[0], stats,
+                      np.zeros((int(B.hist_off[-1]), 40)), status)
+    assert (status == 0).all(), status
+    fast = solve(batch)
+    general_only(monkeypatch)
+    slow = solve(batch)
+    for a, b in zip(fast, slow):
+        assert a.ok and a.channels == b.channels and a.history.keys() == b.history.keys()
+        # every peak and its time, every history row: the same arithmetic in the same order
+        # (newmark._solve_fixed_set's elimination lane by lane)
+        assert np.array_equal(a.stats, b.stats, equal_nan=True)
+        for k, v in b.history.items():
+            assert np.array_equal(a.history[k], v, equal_nan=True), k
+        assert_same(a, b, rtol=1e-15)
+
+
+def test_a_truck_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
+    # an HS20 on a class E road at 30 m/s with one-way contact: a tyre leaves the road, which
+    # only the general kernel's active set follows
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=5)
+    prof = iso8608_profile("E", 2, -30.0, 60.0)
+    veh = planar_vehicle(*PRESETS["hs20"](), pavement="rigid")
+    sc = Scenario(br, veh, 30.0, prof, dt=5e-4, approach_length=5.0, unilateral=True,
+                  record_history=False)
+    B = pack([sc], [False], [1], np.full(40, -1))
+    assert lanes.eligible(B).all()
+    stats = np.full((1, 40, 4), np.nan)
+    status = np.zeros(1, dtype=np.int64)
+    lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
+                      vehicle_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
+                      status)
+    assert status[0] == lanes.STATUS_FALLBACK
+    fast = solve([sc])[0]
+    assert fast.ok and max(v for k, v in fast.peaks.items()
+                           if k.startswith("contact_loss_time")) > 0
+    general_only(monkeypatch)
+    assert_same(fast, solve([sc])[0])

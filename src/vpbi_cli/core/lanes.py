@@ -1,23 +1,30 @@
-"""The Newmark step of core/newmark.py specialised for the commonest scenario, with LANES
+"""The Newmark step of core/newmark.py specialised for the commonest scenarios, with LANES
 scenarios side by side and the lanes as the innermost loop, so that the compiler does a
 vector register's worth of scenarios (four doubles with AVX2) in one instruction.
 
-Family (``eligible``): one spring contact (a quarter car, sprung mass or moving mass on a
-pavement spring, or a tyre on a rigid deck) on the closed-form simply supported beam,
-starting with the tyre on the road; peaks and history rows as the general kernel keeps
-them. With one contact the
-small system of newmark.py (module docstring) has one coupling unknown z = Vᵀq̈, and the
-vehicle block S_vv is constant while the tyre stays on the road, so its inverse is formed
-once (``pack.vehicle_inverse``) and a step solves
+Family (``eligible``): every contact a spring on a vehicle DOF (quarter cars, sprung or
+moving masses on a pavement spring, tyres on a rigid deck, planar trucks, several vehicles
+of a traffic scenario) on the closed-form simply supported beam, every tyre on the road at
+t = 0; peaks and history rows as the general kernel keeps them. While every tyre stays on
+the road the vehicle block S_vv of the small system of newmark.py (module docstring) is
+constant, so its inverse is formed once (``pack.vehicle_inverse``) and a step solves, with
+z = Vᵀq̈ the nc coupling unknowns,
 
-    ü_v = S_vv⁻¹ (r̃_v − e_j F̃) + w z,   w = S_vv⁻¹ e_j,
-    z = (h + G F̃ + G α ü⁰_j) / (1 + G − G α w_j)
+    ü_v = y + S_vv⁻¹ E z,   y = S_vv⁻¹ (r̃_v − E F̃),
+    (I + G − G α W) z = h + G F̃ + G α Eᵀ y,   W = Eᵀ S_vv⁻¹ E
 
-in place of the Gaussian elimination of the general kernel; everything else is the same
-arithmetic in the same order. A lane whose tyre would leave the road (the one-way contact's
-active set changes), whose response breaks down or blows up is handed back
-(STATUS_FALLBACK) and integrated again by the general kernel, which reports what happened.
-Results agree with the general kernel to rounding (tests/test_lanes.py).
+(newmark._solve_fixed_set: one contact in closed form, z = (h + G F̃ + G α y_j) / (1 + G −
+G α W), several by that elimination lane by lane) in place of the Gaussian elimination of
+the general kernel's whole small system; everything else is the same arithmetic in the same
+order, and the results are the general kernel's bit for bit (tests/test_lanes.py). A lane
+whose tyre would leave the road (the one-way contact's active set changes), whose response
+breaks down or blows up is handed back (STATUS_FALLBACK) and integrated again by the
+general kernel, which reports what happened.
+
+The contact count is part of the compiled code: integrate_group gets it as the length of a
+tuple (a type to numba), so each count is compiled on its first use and its loops over the
+contacts have a constant trip count. With the count a run-time number the one-contact
+kernel ran 5 % slower (its contact loops kept; benchmarks/README.md).
 
 How the lanes become vector code: ``_steps`` (the time loop) and ``_record_lanes`` get every
 array they touch as an argument and are compiled with ``noalias`` (core/jit.py), so LLVM may
@@ -37,21 +44,27 @@ four doubles per loop.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
 from .jit import kernel_jit, map_threads
 from .modes import _ends_trig, _ss_static_patch_at
-from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms
+from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms, _solve_small
 
 LANES = 16  # scenarios per group (module docstring: why 16)
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
 
 
 def eligible(B) -> np.ndarray:
-    """(S,) True where scenario s of the packed batch B belongs to the lane family."""
-    return ((B.nc == 1) & (B.ckind[:, 0] == 0) & (B.shape_kind == 0) & B.act0[:, 0]
-            & (B.nv >= 1))
+    """(S,) True where scenario s of the packed batch B belongs to the lane family: every
+    contact a spring on a vehicle DOF, on the road at t = 0, on the closed-form simply
+    supported beam."""
+    S, NC = B.ckind.shape
+    real = np.arange(NC)[None, :] < B.nc[:, None]  # the padded contacts aside
+    springs = ((B.ckind == 0) | ~real).all(axis=1)
+    on_road = (B.act0 | ~real).all(axis=1)
+    return (B.nc >= 1) & springs & on_road & (B.shape_kind == 0) & (B.nv >= 1)
 
 
 def lane_groups(B, which) -> np.ndarray:
@@ -61,8 +74,9 @@ def lane_groups(B, which) -> np.ndarray:
     steps = B.step_off[1:] - B.step_off[:-1]
     by_layout = {}
     for s in np.flatnonzero(which):
-        layout = (B.nv[s], B.nb[s], B.no[s], B.nl[s], B.cdof[s, 0], B.tyre_a[s, 0],
-                  B.uni[s], B.scorr[s], B.clen[s, 0] > 0.0)
+        nc = B.nc[s]
+        layout = (B.nv[s], B.nb[s], B.no[s], B.nl[s], nc, tuple(B.cdof[s, :nc]),
+                  tuple(B.tyre_a[s, :nc]), B.uni[s], B.scorr[s], tuple(B.clen[s, :nc] > 0.0))
         by_layout.setdefault(layout, []).append(int(s))
     groups = []
     for members in by_layout.values():
@@ -86,13 +100,28 @@ def lane_kernel(B, groups, Sinv, stats, hist, status, on_done=None):
     NL = B.Lout.shape[1]
     NC = B.ckind.shape[1]
     nch = stats.shape[1]
-    map_threads(lambda grp: integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch),
+    map_threads(lambda grp: integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch,
+                                            _contacts(B, grp)),
                 list(groups), on_done)
 
 
+def _contacts(B, grp) -> tuple:
+    """The contact count of group grp as integrate_group gets it: a tuple that long (its
+    length is a type to numba, module docstring)."""
+    return (0,) * int(B.nc[grp[0]])
+
+
+def compiled_for(B, groups) -> set:
+    """The numba types of integrate_group's last argument that the groups need, one per
+    contact count (which is compiled on its first use)."""
+    return {numba.typeof(_contacts(B, grp)) for grp in groups}
+
+
 @kernel_jit
-def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
-    """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side."""
+def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
+    """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side.
+    Per-contact arrays are (nc, LANES); the patch-end recurrences, trig and road segments
+    of contact c in lane l are slot c·LANES + l of their arrays."""
     L = LANES
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)
@@ -102,10 +131,17 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     nb = B.nb[s0]
     no = B.no[s0]
     nl = B.nl[s0]
-    j = B.cdof[s0, 0]
-    ja = B.tyre_a[s0, 0]
+    nc = len(ncs)
     uni = B.uni[s0]
     scorr = B.scorr[s0]
+    # the contact layout, the same in every lane (lane_groups)
+    jc = np.empty(nc, dtype=np.int64)  # the vehicle DOF each contact spring is on
+    jac = np.empty(nc, dtype=np.int64)  # its tyre's axle DOF (-1 the spring, -2 none)
+    patchc = np.empty(nc, dtype=np.bool_)  # a patch (else a point contact)
+    for c in range(nc):
+        jc[c] = B.cdof[s0, c]
+        jac[c] = B.tyre_a[s0, c]
+        patchc[c] = B.clen[s0, c] > 0.0
     # per-lane constants
     h = np.empty(L)
     g = np.empty(L)
@@ -117,22 +153,23 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     c2 = np.empty(L)
     bh2 = np.empty(L)
     gh = np.empty(L)
-    kk = np.empty(L)
-    cd = np.empty(L)
-    alpha = np.empty(L)
-    bhc = np.empty(L)
-    tk_ = np.empty(L)
-    tc_ = np.empty(L)
-    at_ = np.empty(L)
-    clen = np.empty(L)
-    rlen = np.empty(L)
-    x0 = np.empty(L)
-    vel = np.empty(L)
     span = np.empty(L)
     flex = np.empty(L)
     nst = np.empty(L, dtype=np.int64)
     pa = np.empty(L, dtype=np.int64)
     pb = np.empty(L, dtype=np.int64)
+    # per contact and lane
+    kk = np.empty((nc, L))
+    cd = np.empty((nc, L))
+    alpha = np.empty((nc, L))
+    bhc = np.empty((nc, L))
+    tk_ = np.empty((nc, L))
+    tc_ = np.empty((nc, L))
+    at_ = np.empty((nc, L))
+    clen = np.empty((nc, L))
+    rlen = np.empty((nc, L))
+    x0 = np.empty((nc, L))
+    vel = np.empty((nc, L))
     Mv = np.empty((nv, nv, L))
     Cv = np.empty((nv, nv, L))
     Kv = np.empty((nv, nv, L))
@@ -144,7 +181,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     Dinv = np.empty((nb, L))
     obs = np.empty((3, no, nb, L))
     obs_x = np.empty((no, L))
-    nlo = 3 * nv + 3
+    nlo = 3 * nv + 3 * nc
     Lo = np.empty((nl, nlo, L))
     for l in range(L):
         s = lane_s[l]
@@ -158,17 +195,18 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         c2[l] = (1.0 - g[l]) * h[l]
         bh2[l] = b[l] * h[l] * h[l]
         gh[l] = g[l] * h[l]
-        kk[l] = B.ck[s, 0]
-        cd[l] = B.cc[s, 0]
-        alpha[l] = g[l] * h[l] * cd[l] + b[l] * h[l] * h[l] * kk[l]
-        bhc[l] = b[l] * h[l] * h[l] * cd[l]
-        tk_[l] = B.tyre_k[s, 0]
-        tc_[l] = B.tyre_c[s, 0]
-        at_[l] = g[l] * h[l] * tc_[l] + b[l] * h[l] * h[l] * tk_[l]
-        clen[l] = B.clen[s, 0]
-        rlen[l] = B.rlen[s, 0]
-        x0[l] = B.cx0[s, 0]
-        vel[l] = B.cvel[s, 0]
+        for c in range(nc):
+            kk[c, l] = B.ck[s, c]
+            cd[c, l] = B.cc[s, c]
+            alpha[c, l] = g[l] * h[l] * cd[c, l] + b[l] * h[l] * h[l] * kk[c, l]
+            bhc[c, l] = b[l] * h[l] * h[l] * cd[c, l]
+            tk_[c, l] = B.tyre_k[s, c]
+            tc_[c, l] = B.tyre_c[s, c]
+            at_[c, l] = g[l] * h[l] * tc_[c, l] + b[l] * h[l] * h[l] * tk_[c, l]
+            clen[c, l] = B.clen[s, c]
+            rlen[c, l] = B.rlen[s, c]
+            x0[c, l] = B.cx0[s, c]
+            vel[c, l] = B.cvel[s, c]
         span[l] = B.span[s]
         flex[l] = B.flex[s]
         nst[l] = B.step_off[s + 1] - B.step_off[s] - 1
@@ -176,11 +214,11 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         pb[l] = B.prof_end[s]
         for r in range(nv):
             fv[r, l] = B.fv[s, r]
-            for c in range(nv):
-                Mv[r, c, l] = B.Mv[s, r, c]
-                Cv[r, c, l] = B.Cv[s, r, c]
-                Kv[r, c, l] = B.Kv[s, r, c]
-                Si[r, c, l] = Sinv[s, r, c]
+            for m in range(nv):
+                Mv[r, m, l] = B.Mv[s, r, m]
+                Cv[r, m, l] = B.Cv[s, r, m]
+                Kv[r, m, l] = B.Kv[s, r, m]
+                Si[r, m, l] = Sinv[s, r, m]
         for n in range(nb):
             Cb[n, l] = B.Cb[s, n]
             Kb[n, l] = B.Kb[s, n]
@@ -193,25 +231,23 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
                 for n in range(nb):
                     obs[q_, p, n, l] = B.obs[s, q_, p, n]
         for r in range(nl):
-            for c in range(nlo):
-                Lo[r, c, l] = B.Lout[s, r, c]
+            for m in range(nlo):
+                Lo[r, m, l] = B.Lout[s, r, m]
     # state
     u = np.empty((nv, L))
     v = np.empty((nv, L))
     a = np.empty((nv, L))
     Bv = np.zeros((nv, L))
     # road segments of the patch ends (walked from; -1: none yet) and how far each moved
-    # in the last step (this step's guess, _prefetch_road)
-    jj = np.empty((L, 4), dtype=np.int64)
+    # in the last step (this step's guess, _prefetch_road), per slot
+    jj = np.empty((nc * L, 4), dtype=np.int64)
     st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
-    d = np.empty(L)
-    dd = np.empty(L)
-    F = np.empty(L)
+    d = np.empty((nc, L))
+    dd = np.empty((nc, L))
+    F = np.empty((nc, L))
     on = np.empty(L, dtype=np.bool_)
     for l in range(L):
         s = lane_s[l]
-        jj[l, 0] = -1
-        jj[l, 1] = -1
         b0 = B.acoef[s, 3]
         for r in range(nv):
             u[r, l] = B.u0[s, r]
@@ -222,28 +258,35 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             for m in range(nv):
                 acc += Mv[r, m, l] * a[m, l]
             Bv[r, l] = b0 * acc
-        rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[l], rlen[l],
-                                vel[l], jj, l, True)
-        jj[l, 2] = 0
-        jj[l, 3] = 0
-        d[l] = u[j, l] + rr
-        dd[l] = a[j, l]
-        F[l] = kk[l] * d[l] + cd[l] * (v[j, l] + dr)
-        for c in range(nch):
-            st[0, c, l] = -np.inf
-            st[1, c, l] = np.inf
-            st[2, c, l] = np.nan
-            st[3, c, l] = np.nan
-            st[4, c, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
-        on[l] = x0[l] + 0.5 * clen[l] >= 0.0 and x0[l] - 0.5 * clen[l] <= span[l]
+        on[l] = False
+        for c in range(nc):
+            i = c * L + l
+            jj[i, 0] = -1
+            jj[i, 1] = -1
+            rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[c, l],
+                                    rlen[c, l], vel[c, l], jj, i, True)
+            jj[i, 2] = 0
+            jj[i, 3] = 0
+            j = jc[c]
+            d[c, l] = u[j, l] + rr
+            dd[c, l] = a[j, l]
+            F[c, l] = kk[c, l] * d[c, l] + cd[c, l] * (v[j, l] + dr)
+            if x0[c, l] + 0.5 * clen[c, l] >= 0.0 and x0[c, l] - 0.5 * clen[c, l] <= span[l]:
+                on[l] = True
+        for m in range(nch):
+            st[0, m, l] = -np.inf
+            st[1, m, l] = np.inf
+            st[2, m, l] = np.nan
+            st[3, m, l] = np.nan
+            st[4, m, l] = 0.0  # a channel this scenario lacks: 0 in its history rows
     # vehicle output rows: only the terms nonzero in some lane (newmark._row_terms)
     used = np.zeros((nl, nlo))
     for r in range(nl):
-        for c in range(nlo):
+        for m in range(nlo):
             for l in range(L):
-                if Lo[r, c, l] != 0.0:
-                    used[r, c] = 1.0
-    terms = _row_terms(used, nv, 1, nl)
+                if Lo[r, m, l] != 0.0:
+                    used[r, m] = 1.0
+    terms = _row_terms(used, nv, nc, nl)
     # history rows: from hist_off[s], every decim[s]-th step, where the scenario records
     # them (a padded lane never does)
     hbase = np.empty(L, dtype=np.int64)
@@ -255,41 +298,45 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
         dec[l] = B.decim[s]
         recd[l] = B.record[s] and grp[l] >= 0
     act = np.empty(L, dtype=np.bool_)  # the lane has not ended
-    onl = np.empty(L, dtype=np.bool_)  # ... and its patch is on the deck
+    onl = np.empty(L, dtype=np.bool_)  # ... and a patch is on the deck
     for l in range(L):
         act[l] = True
         onl[l] = on[l]
     tk = np.zeros(L)  # the step's time per lane [s]
     val = np.empty(L)
+    RW = np.zeros((nc, no, L))
+    RM = np.zeros((nc, no, L))
     # step 0: the start state (the deck at rest)
-    _record_lanes(nv, no, nl, u, v, a, F, d, dd, np.zeros((no, L)), np.zeros((no, L)),
-                  np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)), np.zeros((no, L)),
-                  Lo, terms, NO, NL, NC, st[0], st[1], st[2], st[3], st[4], tk, act, onl,
-                  val)
+    _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, np.zeros((no, L)), np.zeros((no, L)),
+                  np.zeros((no, L)), np.zeros((no, L)), RW, RM, Lo, terms, NO, NL, NC,
+                  st[0], st[1], st[2], st[3], st[4], tk, act, onl, val)
     for l in range(L):
         if recd[l]:
             _history_row(st[4], l, hist, B.hcol, hbase[l])
-    rec = np.empty((10, L))  # Chebyshev recurrence state of the patch ends (_sine_seed)
-    tr = np.empty((4, L))  # sin, cos of k₁x at the patch ends (modes._ends_trig)
+    ns = nc * L
+    rec = np.empty((10, ns))  # Chebyshev recurrence state of the patch ends (_sine_seed)
+    tr = np.empty((4, ns))  # sin, cos of k₁x at the patch ends (modes._ends_trig)
+    dlt = np.empty((2, ns))  # cos, sin of the angle k₁ v Δt a step moves them by
     k1s = np.empty(L)  # π/L [1/m]
-    inv_a = np.empty(L)
-    dlt = np.empty((2, L))  # cos, sin of the angle k₁ v Δt a step moves them by
+    inv_a = np.empty((nc, L))
     sL = np.empty(L)
     cL = np.empty(L)
     for l in range(L):
         k1 = np.pi / span[l]
         k1s[l] = k1
-        inv_a[l] = 1.0 / clen[l] if clen[l] > 0.0 else 0.0
-        dlt[0, l] = np.cos(k1 * vel[l] * h[l])
-        dlt[1, l] = np.sin(k1 * vel[l] * h[l])
         sL[l] = np.sin(k1 * span[l])
         cL[l] = np.cos(k1 * span[l])
+        for c in range(nc):
+            i = c * L + l
+            inv_a[c, l] = 1.0 / clen[c, l] if clen[c, l] > 0.0 else 0.0
+            dlt[0, i] = np.cos(k1 * vel[c, l] * h[l])
+            dlt[1, i] = np.sin(k1 * vel[c, l] * h[l])
     bad = np.zeros(L, dtype=np.bool_)
-    patch = clen[0] > 0.0  # the same in every lane (lane_groups)
     # the step's work arrays, allocated here: _steps is told no two of them overlap
     ut = np.empty((nv, L))
     vt = np.empty((nv, L))
     rv = np.empty((nv, L))
+    xr = np.empty((nv, L))
     y = np.empty((nv, L))
     q = np.zeros((nb, L))
     qd = np.zeros((nb, L))
@@ -298,26 +345,29 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     qdt = np.empty((nb, L))
     rb = np.empty((nb, L))
     Bb = np.zeros((nb, L))
-    PH = np.zeros((nb, L))
-    DPH = np.zeros((nb, L))
-    RW = np.zeros((no, L))
-    RM = np.zeros((no, L))
-    RB = np.zeros(L)
-    DRB = np.zeros(L)
-    Ft = np.empty(L)
-    hk = np.empty(L)
-    Gs = np.empty(L)
-    live = np.empty(L)  # 1: the patch touches the deck (else its shapes are 0)
-    w = np.empty(L)
-    wd = np.empty(L)
-    wc = np.empty(L)
+    PH = np.zeros((nc, nb, L))
+    DPH = np.zeros((nc, nb, L))
+    RB = np.zeros((nc, L))
+    DRB = np.zeros((nc, L))
+    Ft = np.empty((nc, L))
+    hk = np.empty((nc, L))
+    VN = np.empty((nc, L))
+    Gs = np.empty((nc, nc, L))
+    live = np.empty((nc, L))  # 1: the patch touches the deck (else its shapes are 0)
+    w = np.empty((nc, L))
+    wd = np.empty((nc, L))
+    wc = np.empty((nc, L))
+    z = np.empty((nc, L))
+    Mz = np.empty((nc, nc, L))  # the nc × nc system's matrix (nc > 1)
+    Az = np.empty((nc, nc))  # ... of one lane
+    bz = np.empty(nc)
     big = np.empty(L)
     fin = np.empty(L)
+    acc_ = np.empty(L)
     bw = np.empty((no, L))
     bacc = np.empty((no, L))
     bmom = np.empty((no, L))
     bvel = np.empty((no, L))
-    z = np.empty(L)
     mva = np.empty(L)  # (M ü) of a vehicle row, per lane
     # the longest lane's steps (started from the array: a kmax started at the constant 0
     # would be typed as a literal first and _steps compiled twice; loops here and below,
@@ -325,7 +375,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
     kmax = nst[0]
     for l in range(1, L):
         kmax = max(kmax, nst[l])
-    _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
+    _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
@@ -333,8 +383,8 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8], rec[9],
            st[0], st[1], st[2], st[3], st[4],
-           ut, vt, rv, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk, Gs,
-           live, w, wd, wc, big, fin, bw, bacc, bmom, bvel, z, mva,
+           ut, vt, rv, xr, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk,
+           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, big, fin, acc_, bw, bacc, bmom, bvel, mva,
            val, recd, dec, hbase, B.hcol, hist)
     for l in range(L):
         s = grp[l]
@@ -344,9 +394,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
             status[s] = STATUS_FALLBACK
             continue
         status[s] = 0
-        for c in range(nch):
+        for m in range(nch):
             for e in range(4):
-                stats[s, c, e] = st[e, c, l]
+                stats[s, m, e] = st[e, m, l]
 
 
 # The time loop apart from the set-up, compiled with noalias (core/jit.py: every array it
@@ -358,7 +408,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch):
 # against 222 ns per scenario-step); the set-up's arrays made in numpy and the loop in the
 # same compiled function (more compile, not less: 19.5 s, the wrapper unboxing 150 arrays).
 @kernel_jit(noalias=True, internal=True)
-def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
+def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
@@ -366,11 +416,12 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B,
            smax, smin, stmax, stmin, snow,
-           ut, vt, rv, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk, Gs,
-           live, w, wd, wc, big, fin, bw, bacc, bmom, bvel, z, mva,
+           ut, vt, rv, xr, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk,
+           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, big, fin, acc_, bw, bacc, bmom, bvel, mva,
            val, recd, dec, hbase, hcol, hist):
     """integrate_group's steps 1..kmax: the scenarios of one group side by side."""
     L = LANES
+    nc = len(ncs)
     anyrec = False
     for l in range(L):
         anyrec = anyrec or recd[l]
@@ -386,42 +437,49 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             for m in range(nv):
                 for l in range(L):
                     rv[r, l] -= Cv[r, m, l] * vt[m, l] + Kv[r, m, l] * ut[m, l]
-        # the patch and the road under it; the exact static part of the static residual
+        # each patch and the road under it; the exact static part of the static residual
         # (branches and walks: lane by lane)
-        for l in range(L):
-            xi = x0[l] + vel[l] * (k * h[l])
-            on[l] = xi + 0.5 * clen[l] >= 0.0 and xi - 0.5 * clen[l] <= span[l]
-            _ends_trig(k, xi, clen[l], k1s[l], dlt, tr, l)
-            live[l] = _sine_seed(xi, clen[l], span[l], tr, sL[l], cL[l], sA, cA, spA, cpA,
-                                 c1A, sB, cB, spB, cpB, c1B, l)
-            if pa[l] >= 0:
-                # this step's segments guessed from the last step's advance: a walk of ±1
-                # where the general kernel divides by the sample spacing to jump
-                j0 = jj[l, 0]
-                j1 = jj[l, 1]
-                jj[l, 0] = j0 + jj[l, 2]
-                jj[l, 1] = j1 + jj[l, 3]
-                RB[l], DRB[l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l], xi,
-                                               rlen[l], vel[l], jj, l, False)
-                jj[l, 2] = jj[l, 0] - j0
-                jj[l, 3] = jj[l, 1] - j1
-                _prefetch_road(pxs, pr, pslope, pcum, jj, l)
-            else:
-                RB[l] = 0.0
-                DRB[l] = 0.0
-            if scorr:
-                for p in range(no):
-                    RW[p, l], RM[p, l] = _ss_static_patch_at(xi, clen[l], span[l], flex[l],
-                                                             obs_x[p, l])
+        for c in range(nc):
+            for l in range(L):
+                i = c * L + l
+                xi = x0[c, l] + vel[c, l] * (k * h[l])
+                onc = xi + 0.5 * clen[c, l] >= 0.0 and xi - 0.5 * clen[c, l] <= span[l]
+                on[l] = onc or (c > 0 and on[l])
+                _ends_trig(k, xi, clen[c, l], k1s[l], dlt, tr, i)
+                live[c, l] = _sine_seed(xi, clen[c, l], span[l], tr, sL[l], cL[l], sA, cA,
+                                        spA, cpA, c1A, sB, cB, spB, cpB, c1B, i)
+                if pa[l] >= 0:
+                    # this step's segments guessed from the last step's advance: a walk of
+                    # ±1 where the general kernel divides by the sample spacing to jump
+                    j0 = jj[i, 0]
+                    j1 = jj[i, 1]
+                    jj[i, 0] = j0 + jj[i, 2]
+                    jj[i, 1] = j1 + jj[i, 3]
+                    RB[c, l], DRB[c, l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l],
+                                                         xi, rlen[c, l], vel[c, l], jj, i,
+                                                         False)
+                    jj[i, 2] = jj[i, 0] - j0
+                    jj[i, 3] = jj[i, 1] - j1
+                    _prefetch_road(pxs, pr, pslope, pcum, jj, i)
+                else:
+                    RB[c, l] = 0.0
+                    DRB[c, l] = 0.0
+                if scorr:
+                    for p in range(no):
+                        RW[c, p, l], RM[c, p, l] = _ss_static_patch_at(
+                            xi, clen[c, l], span[l], flex[l], obs_x[p, l])
         # first pass over the modes, the lanes innermost (one SIMD loop each): predictors,
-        # shapes (modes._sine_patch_at by its Chebyshev recurrences), the contact's deck
-        # motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃, G = Vᵀ D⁻¹ φ̄ and h = Vᵀ D⁻¹ r̃_b with
+        # shapes (modes._sine_patch_at by its Chebyshev recurrences), each contact's deck
+        # motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃, h = Vᵀ D⁻¹ r̃_b and G_ci = V_cᵀ D⁻¹ φ̄_i with
         # V = α φ̄ + βΔt² c φ̄′, the static residual R
-        for l in range(L):
-            w[l] = 0.0
-            wd[l] = 0.0
-            hk[l] = 0.0
-            Gs[l] = 0.0
+        for c in range(nc):
+            for l in range(L):
+                w[c, l] = 0.0
+                wd[c, l] = 0.0
+                hk[c, l] = 0.0
+            for i2 in range(nc):
+                for l in range(L):
+                    Gs[c, i2, l] = 0.0
         for n in range(nb):
             for l in range(L):
                 qt_ = q[n, l] + h[l] * qd[n, l] + c1[l] * qdd[n, l]
@@ -430,64 +488,76 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
                 qt[n, l] = qt_
                 qdt[n, l] = qdt_
                 rb[n, l] = rb_
-            if patch:
+            for c in range(nc):
+                o = c * L
+                if patchc[c]:
+                    for l in range(L):
+                        kn = k1s[l] * (n + 1)
+                        ph = (cA[o + l] - cB[o + l]) * inv_a[c, l] / kn * live[c, l]
+                        PH[c, n, l] = ph
+                        DPH[c, n, l] = vel[c, l] * (sB[o + l] - sA[o + l]) * inv_a[c, l] * live[c, l]
+                        _next_mode(sB, cB, spB, cpB, c1B, o + l)  # the upper end
+                else:
+                    for l in range(L):
+                        kn = k1s[l] * (n + 1)
+                        PH[c, n, l] = sA[o + l] * live[c, l]
+                        DPH[c, n, l] = vel[c, l] * kn * cA[o + l] * live[c, l]
                 for l in range(L):
-                    kn = k1s[l] * (n + 1)
-                    ph = (cA[l] - cB[l]) * inv_a[l] / kn * live[l]
-                    PH[n, l] = ph
-                    DPH[n, l] = vel[l] * (sB[l] - sA[l]) * inv_a[l] * live[l]
-                    _next_mode(sB, cB, spB, cpB, c1B, l)  # the upper end
-            else:
-                for l in range(L):
-                    kn = k1s[l] * (n + 1)
-                    PH[n, l] = sA[l] * live[l]
-                    DPH[n, l] = vel[l] * kn * cA[l] * live[l]
-            for l in range(L):
-                _next_mode(sA, cA, spA, cpA, c1A, l)  # the lower end (or the point)
-                ph = PH[n, l]
-                dph = DPH[n, l]
-                w[l] += ph * qt[n, l]
-                wd[l] += ph * qdt[n, l] + dph * qt[n, l]
-                vn = alpha[l] * ph + bhc[l] * dph
-                hk[l] += vn * Dinv[n, l] * rb[n, l]
-                Gs[l] += vn * Dinv[n, l] * ph
+                    _next_mode(sA, cA, spA, cpA, c1A, o + l)  # the lower end (or the point)
+                    ph = PH[c, n, l]
+                    dph = DPH[c, n, l]
+                    w[c, l] += ph * qt[n, l]
+                    wd[c, l] += ph * qdt[n, l] + dph * qt[n, l]
+                    vn = alpha[c, l] * ph + bhc[c, l] * dph
+                    VN[c, l] = vn
+                    hk[c, l] += vn * Dinv[n, l] * rb[n, l]
+                    Gs[c, c, l] += vn * Dinv[n, l] * ph
+                # the couplings with the contacts before this one (their φ̄ and V are this
+                # mode's already): each G_ci still sums over the modes in order
+                for i2 in range(c):
+                    for l in range(L):
+                        Gs[c, i2, l] += VN[c, l] * Dinv[n, l] * PH[i2, n, l]
+                        Gs[i2, c, l] += VN[i2, l] * Dinv[n, l] * PH[c, n, l]
             if scorr:
-                for p in range(no):
-                    for l in range(L):
-                        f = PH[n, l] / Kb[n, l]
-                        RW[p, l] -= obs[0, p, n, l] * f
-                        RM[p, l] -= obs[2, p, n, l] * f
+                for c in range(nc):
+                    for p in range(no):
+                        for l in range(L):
+                            f = PH[c, n, l] / Kb[n, l]
+                            RW[c, p, l] -= obs[0, p, n, l] * f
+                            RM[c, p, l] -= obs[2, p, n, l] * f
         # the step's accelerations: the small system by the constant inverse
-        for l in range(L):
-            Ft[l] = kk[l] * (ut[j, l] - w[l] + RB[l]) + cd[l] * (vt[j, l] - wd[l] + DRB[l])
-        for r in range(nv):
+        # (newmark._solve_fixed_set, in its order): y = S_vv⁻¹ (r̃_v − E F̃), then
+        # (I + G − G α W) z = h + G F̃ + G α Eᵀ y with W = Eᵀ S_vv⁻¹ E, ü_v = y + S_vv⁻¹ E z
+        for c in range(nc):
+            j = jc[c]
             for l in range(L):
-                y[r, l] = 0.0
-            for m in range(nv):
-                if m == j:
-                    for l in range(L):
-                        y[r, l] += Si[r, m, l] * (rv[m, l] - Ft[l])
-                else:
-                    for l in range(L):
-                        y[r, l] += Si[r, m, l] * rv[m, l]
-        for l in range(L):
-            z[l] = ((hk[l] + Gs[l] * Ft[l] + Gs[l] * alpha[l] * y[j, l])
-                    / (1.0 + Gs[l] - Gs[l] * alpha[l] * Si[j, j, l]))
-        for r in range(nv):
+                Ft[c, l] = (kk[c, l] * (ut[j, l] - w[c, l] + RB[c, l])
+                            + cd[c, l] * (vt[j, l] - wd[c, l] + DRB[c, l]))
+        if nc == 1:
+            _solve_one(nv, jc[0], rv, Ft, hk, Gs, alpha, Si, y, z, a)
+        else:
+            _solve_many(nv, nc, jc, rv, Ft, hk, Gs, alpha, Si, xr, y, z, a, Mz, Az, bz, bad,
+                        nst, k)
+        for c in range(nc):
+            j = jc[c]
             for l in range(L):
-                a[r, l] = y[r, l] + Si[r, j, l] * z[l]
-        for l in range(L):
-            F[l] = Ft[l] - z[l] + alpha[l] * a[j, l]
-        if uni and ja != -2:  # (-2: nothing can leave the road, a mass on the pavement)
-            # the tyre would leave the road: the general kernel takes the lane
-            for l in range(L):
-                if ja == -1:
-                    f = F[l]
-                else:
-                    f = (tk_[l] * (ut[ja, l] - ut[j, l]) + tc_[l] * (vt[ja, l] - vt[j, l])
-                         + at_[l] * (a[ja, l] - a[j, l]))
-                if f < 0.0 and k <= nst[l]:
-                    bad[l] = True
+                F[c, l] = Ft[c, l] - z[c, l] + alpha[c, l] * a[j, l]
+        if uni:
+            # a tyre would leave the road: the general kernel takes the lane
+            for c in range(nc):
+                ja = jac[c]
+                if ja == -2:  # nothing can leave the road (a mass on the pavement)
+                    continue
+                j = jc[c]
+                for l in range(L):
+                    if ja == -1:
+                        f = F[c, l]
+                    else:
+                        f = (tk_[c, l] * (ut[ja, l] - ut[j, l])
+                             + tc_[c, l] * (vt[ja, l] - vt[j, l])
+                             + at_[c, l] * (a[ja, l] - a[j, l]))
+                    if f < 0.0 and k <= nst[l]:
+                        bad[l] = True
         # generalized-α carried load on the vehicle (Newmark: c_a = c_b = 0) and correctors
         for r in range(nv):
             for l in range(L):
@@ -501,12 +571,15 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             for l in range(L):
                 u[r, l] = ut[r, l] + bh2[l] * a[r, l]
                 v[r, l] = vt[r, l] + gh[l] * a[r, l]
-        # second pass over the modes, the lanes innermost: q̈ = D⁻¹ (r̃_b + φ̄ F), the carried
-        # load, correctors, Σ|q| and Σq̈ (breakdown checks), φ̄·q, the deck outputs' sums
+        # second pass over the modes, the lanes innermost: q̈ = D⁻¹ (r̃_b + Σ φ̄ F), the
+        # carried load, correctors, Σ|q| and Σq̈ (breakdown checks), φ̄·q, the deck outputs'
+        # sums
         for l in range(L):
             big[l] = 0.0
             fin[l] = 0.0
-            wc[l] = 0.0
+        for c in range(nc):
+            for l in range(L):
+                wc[c, l] = 0.0
         for p in range(no):
             for l in range(L):
                 bw[p, l] = 0.0
@@ -514,8 +587,16 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
                 bmom[p, l] = 0.0
                 bvel[p, l] = 0.0
         for n in range(nb):
+            # r̃_b + Σ_c φ̄_c F_c, summed in the contacts' order (one contact: in the
+            # loop below)
+            if nc > 1:
+                for l in range(L):
+                    acc_[l] = rb[n, l] + PH[0, n, l] * F[0, l]
+                for c in range(1, nc):
+                    for l in range(L):
+                        acc_[l] += PH[c, n, l] * F[c, l]
             for l in range(L):
-                qdd_ = Dinv[n, l] * (rb[n, l] + PH[n, l] * F[l])
+                qdd_ = Dinv[n, l] * (acc_[l] if nc > 1 else rb[n, l] + PH[0, n, l] * F[0, l])
                 Bb[n, l] = cb[l] * Bb[n, l] + ca[l] * MbA[n, l] * qdd_
                 q_ = qt[n, l] + bh2[l] * qdd_
                 qdd[n, l] = qdd_
@@ -523,7 +604,10 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
                 qd[n, l] = qdt[n, l] + gh[l] * qdd_
                 big[l] += abs(q_)
                 fin[l] += qdd_
-                wc[l] += PH[n, l] * q_
+                wc[0, l] += PH[0, n, l] * q_
+            for c in range(1, nc):
+                for l in range(L):
+                    wc[c, l] += PH[c, n, l] * q[n, l]
             for p in range(no):
                 for l in range(L):
                     bw[p, l] += obs[0, p, n, l] * q[n, l]
@@ -534,21 +618,136 @@ def _steps(kmax, nv, nb, no, nl, j, ja, uni, scorr, patch, NO, NL, NC,
             for l in range(L):
                 big[l] += abs(u[r, l])
                 fin[l] += a[r, l]
+        for c in range(nc):
+            j = jc[c]
+            for l in range(L):
+                fin[l] += F[c, l]
+                d[c, l] = u[j, l] - wc[c, l] + RB[c, l]
+                dd[c, l] = a[j, l]
         for l in range(L):
-            fin[l] += F[l]
-            d[l] = u[j, l] - wc[l] + RB[l]
-            dd[l] = a[j, l]
             act[l] = k <= nst[l]  # an ended lane's peaks stay
             onl[l] = act[l] and on[l]
             tk[l] = k * h[l]
             ok = np.isfinite(big[l]) and np.isfinite(fin[l]) and big[l] <= BLOWUP_LIMIT
             bad[l] = bad[l] or (act[l] and not ok)
-        _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
-                      NO, NL, NC, smax, smin, stmax, stmin, snow, tk, act, onl, val)
+        _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo,
+                      terms, NO, NL, NC, smax, smin, stmax, stmin, snow, tk, act, onl, val)
         if anyrec:
             for l in range(L):
                 if recd[l] and act[l] and k % dec[l] == 0:
                     _history_row(snow, l, hist, hcol, hbase[l] + k // dec[l])
+
+
+@njit(cache=True, inline="always")
+def _solve_one(nv, j, rv, Ft, hk, Gs, alpha, Si, y, z, a):
+    """_steps' small system with one contact (on DOF j), in closed form, every lane:
+    z = (h + G F̃ + G α y_j) / (1 + G − G α (S_vv⁻¹)_jj), ü_v = y + S_vv⁻¹ e_j z."""
+    L = LANES
+    for r in range(nv):
+        for l in range(L):
+            y[r, l] = 0.0
+        for m in range(nv):
+            if m == j:
+                for l in range(L):
+                    y[r, l] += Si[r, m, l] * (rv[m, l] - Ft[0, l])
+            else:
+                for l in range(L):
+                    y[r, l] += Si[r, m, l] * rv[m, l]
+    for l in range(L):
+        z[0, l] = ((hk[0, l] + Gs[0, 0, l] * Ft[0, l] + Gs[0, 0, l] * alpha[0, l] * y[j, l])
+                   / (Gs[0, 0, l] + 1.0 - Gs[0, 0, l] * alpha[0, l] * Si[j, j, l]))
+    for r in range(nv):
+        for l in range(L):
+            a[r, l] = y[r, l] + Si[r, j, l] * z[0, l]
+
+
+@njit(cache=True, inline="always")
+def _solve_many(nv, nc, jc, rv, Ft, hk, Gs, alpha, Si, xr, y, z, a, Mz, Az, bz, bad, nst,
+                k):
+    """_steps' small system with nc > 1 contacts (on DOFs jc), every lane: the right-hand
+    sides, y and the system's matrix lanes innermost, then each lane's nc × nc system as
+    newmark._solve_small solves it (two contacts: _solve_two, every lane at once; more: lane
+    by lane, its pivots differ by lane); a lane whose system is singular is handed back
+    (bad)."""
+    L = LANES
+    for r in range(nv):
+        for l in range(L):
+            xr[r, l] = rv[r, l]
+    for c in range(nc):
+        j = jc[c]
+        for l in range(L):
+            xr[j, l] -= Ft[c, l]
+    for r in range(nv):
+        for l in range(L):
+            y[r, l] = 0.0
+        for m in range(nv):
+            for l in range(L):
+                y[r, l] += Si[r, m, l] * xr[m, l]
+    for c in range(nc):
+        for l in range(L):
+            z[c, l] = hk[c, l]
+        for i2 in range(nc):
+            j = jc[i2]
+            for l in range(L):
+                z[c, l] += Gs[c, i2, l] * Ft[i2, l]
+                z[c, l] += Gs[c, i2, l] * alpha[i2, l] * y[j, l]
+    # the system's matrix, lanes innermost
+    for c in range(nc):
+        for m in range(nc):
+            for l in range(L):
+                Mz[c, m, l] = Gs[c, m, l] + (1.0 if c == m else 0.0)
+            for i2 in range(nc):
+                j = jc[i2]
+                jm = jc[m]
+                for l in range(L):
+                    Mz[c, m, l] -= Gs[c, i2, l] * alpha[i2, l] * Si[j, jm, l]
+    if nc == 2:
+        _solve_two(Mz, z, bad, nst, k)
+    else:
+        for l in range(L):
+            for c in range(nc):
+                for m in range(nc):
+                    Az[c, m] = Mz[c, m, l]
+                bz[c] = z[c, l]
+            if not _solve_small(Az, bz, nc) and k <= nst[l]:
+                bad[l] = True  # singular: the general kernel reports it
+            for c in range(nc):
+                z[c, l] = bz[c]
+    for r in range(nv):
+        for l in range(L):
+            a[r, l] = y[r, l]
+        for m in range(nc):
+            j = jc[m]
+            for l in range(L):
+                a[r, l] += Si[r, j, l] * z[m, l]
+
+
+@njit(cache=True, inline="always")
+def _solve_two(Mz, z, bad, nst, k):
+    """newmark._solve_small on each lane's 2 × 2 system Mz[:, :, l] z = z[:, l] (z in place),
+    written without branches so that the lanes share vector instructions: the same pivot
+    (the second row where its first entry is larger in magnitude), the same operations in
+    the same order, the same skipped update where the multiplier is 0, so the same bits; a
+    lane with a zero or non-finite pivot is bad (singular) before its last step."""
+    for l in range(LANES):
+        sw = abs(Mz[1, 0, l]) > abs(Mz[0, 0, l])
+        p00 = Mz[1, 0, l] if sw else Mz[0, 0, l]
+        p01 = Mz[1, 1, l] if sw else Mz[0, 1, l]
+        p10 = Mz[0, 0, l] if sw else Mz[1, 0, l]
+        p11 = Mz[0, 1, l] if sw else Mz[1, 1, l]
+        b0 = z[1, l] if sw else z[0, l]
+        b1 = z[0, l] if sw else z[1, l]
+        fac = p10 * (1.0 / p00)
+        keep = fac == 0.0
+        p11 = p11 if keep else p11 - fac * p01
+        b1 = b1 if keep else b1 - fac * b0
+        z1 = b1 / p11
+        z[1, l] = z1
+        z[0, l] = (b0 - p01 * z1) / p00
+        a0 = abs(p00)
+        a1 = abs(p11)
+        sing = a0 == 0.0 or not np.isfinite(a0) or a1 == 0.0 or not np.isfinite(a1)
+        bad[l] = bad[l] or (sing and k <= nst[l])
 
 
 PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
@@ -635,21 +834,28 @@ def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
 # and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
 @kernel_jit(noalias=True, internal=True)
-def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
+def _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
                   NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
     bacc, bmom, bvel at the output points: peaks of the bridge channels where the lane runs
-    (act), of the vehicle and contact channels where its patch is also on the deck (onl);
+    (act), of the vehicle and contact channels where a patch is also on the deck (onl);
     vehicle rows use only their nonzero terms (_row_terms). History rows are written after
     (_history_row). Every array argument is its own memory (noalias, core/jit.py)."""
     L = LANES
+    nc = len(ncs)
     for p in range(no):
         for l in range(L):
-            val[l] = bw[p, l] + RW[p, l] * F[l]
+            val[l] = bw[p, l] + RW[0, p, l] * F[0, l]
+        for c in range(1, nc):
+            for l in range(L):
+                val[l] += RW[c, p, l] * F[c, l]
         _stat_lanes(smax, smin, stmax, stmin, snow, p, val, t, act)
         _stat_lanes(smax, smin, stmax, stmin, snow, NO + p, bacc[p], t, act)
         for l in range(L):
-            val[l] = bmom[p, l] + RM[p, l] * F[l]
+            val[l] = bmom[p, l] + RM[0, p, l] * F[0, l]
+        for c in range(1, nc):
+            for l in range(L):
+                val[l] += RM[c, p, l] * F[c, l]
         _stat_lanes(smax, smin, stmax, stmin, snow, 2 * NO + p, val, t, act)
         _stat_lanes(smax, smin, stmax, stmin, snow, 3 * NO + p, bvel[p], t, act)
     base = 4 * NO
@@ -657,29 +863,30 @@ def _record_lanes(nv, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, L
         for l in range(L):
             val[l] = 0.0
         for e in range(terms[r], terms[r + 1]):
-            c = terms[e]
-            if c < nv:
+            m = terms[e]
+            if m < nv:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * u[c, l]
-            elif c < 2 * nv:
+                    val[l] += Lo[r, m, l] * u[m, l]
+            elif m < 2 * nv:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * v[c - nv, l]
-            elif c < 3 * nv:
+                    val[l] += Lo[r, m, l] * v[m - nv, l]
+            elif m < 3 * nv:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * a[c - 2 * nv, l]
-            elif c == 3 * nv:
+                    val[l] += Lo[r, m, l] * a[m - 2 * nv, l]
+            elif m < 3 * nv + nc:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * F[l]
-            elif c == 3 * nv + 1:
+                    val[l] += Lo[r, m, l] * F[m - 3 * nv, l]
+            elif m < 3 * nv + 2 * nc:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * d[l]
+                    val[l] += Lo[r, m, l] * d[m - 3 * nv - nc, l]
             else:
                 for l in range(L):
-                    val[l] += Lo[r, c, l] * dd[l]
+                    val[l] += Lo[r, m, l] * dd[m - 3 * nv - 2 * nc, l]
         _stat_lanes(smax, smin, stmax, stmin, snow, base + r, val, t, onl)
     base += NL
-    _stat_lanes(smax, smin, stmax, stmin, snow, base, F, t, onl)
-    _stat_lanes(smax, smin, stmax, stmin, snow, base + NC, d, t, onl)
+    for c in range(nc):
+        _stat_lanes(smax, smin, stmax, stmin, snow, base + c, F[c], t, onl)
+        _stat_lanes(smax, smin, stmax, stmin, snow, base + NC + c, d[c], t, onl)
 
 
 @njit(cache=True, inline="always")

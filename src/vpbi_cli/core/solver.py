@@ -30,15 +30,20 @@ compile_notice = None
 KERNELS = (lanes.integrate_group, nm.integrate_scenarios)
 
 
-def _uncompiled(kernel) -> bool:
+def _uncompiled(kernel, last=None) -> bool:
     """True where this process has not loaded the numba kernel and its on-disk cache holds
     nothing for the current sources (none yet, or stamped with other sources: core/
-    _cache_stamp.py), so the first call compiles; False where unsure."""
-    if kernel.signatures:
+    _cache_stamp.py), so the first call compiles; False where unsure. last: the numba type
+    of the last argument the call needs (the lane kernel is compiled per contact count,
+    core/lanes.py), None for any."""
+    def fits(sig) -> bool:
+        return last is None or (len(sig) > 0 and sig[-1] == last)
+
+    if any(fits(sig) for sig in kernel.signatures):
         return False
     try:
-        return not kernel._cache._cache_file._load_index()
-    except AttributeError:  # a numba without this layout
+        return not any(fits(key[0]) for key in kernel._cache._cache_file._load_index())
+    except (AttributeError, IndexError, TypeError):  # a numba without this layout
         return False
 
 
@@ -73,8 +78,8 @@ def _sharing_vehicles(scenarios: list) -> list:
     return out
 
 
-def _announce(kernel, what: str) -> None:
-    if compile_notice is not None and _uncompiled(kernel):
+def _announce(kernel, what: str, lasts=(None,)) -> None:
+    if compile_notice is not None and any(_uncompiled(kernel, last) for last in lasts):
         compile_notice(what)
 
 
@@ -466,9 +471,11 @@ def solve(scenarios, metrics=None, on_progress=None):
     inverse, invertible = vehicle_inverse(batch, np.ones(S, dtype=np.bool_))
     if family.any():
         family &= invertible
-        _announce(lanes.integrate_group, "lane kernel (about 15 s)")
-        lanes.lane_kernel(batch, lanes.lane_groups(batch, family), inverse, out.stats,
-                          out.hist, out.status, _share(on_progress, told, family.sum() / S))
+        groups = lanes.lane_groups(batch, family)
+        _announce(lanes.integrate_group, "lane kernel (about 15 s)",
+                  lanes.compiled_for(batch, groups))
+        lanes.lane_kernel(batch, groups, inverse, out.stats, out.hist, out.status,
+                          _share(on_progress, told, family.sum() / S))
     todo = np.flatnonzero(~family | (out.status == lanes.STATUS_FALLBACK))
     if todo.size:  # (a run of the lane family alone never compiles the general kernel)
         _announce(nm.integrate_scenarios, "general kernel (about half a minute)")
