@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from conftest import EI, MBAR, qcar
+from conftest import EI, MBAR, MV, qcar
 from vpbi_cli.core.modes import SimplySupportedBeam
 from vpbi_cli.core.reference import integrate_dense
 from vpbi_cli.core.roughness import smooth_profile
@@ -78,8 +78,8 @@ def test_equal_vehicles_built_apart_are_worked_out_once(monkeypatch):
     from vpbi_cli.core import solver as solver_mod
 
     br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
-    q = qcar()
-    scen = [traffic_scenario(br, [TrafficVehicle(q, v, 1), TrafficVehicle(q, v, -1)],
+    # equal quarter cars built apart (as a case file's grid points build theirs)
+    scen = [traffic_scenario(br, [TrafficVehicle(qcar(), v, 1), TrafficVehicle(qcar(), v, -1)],
                              dt=1e-3, record_history=False) for v in (12.0, 18.0, 24.0)]
     assert len({id(sc.vehicle) for sc in scen}) == 3
     calls = []
@@ -93,3 +93,29 @@ def test_equal_vehicles_built_apart_are_worked_out_once(monkeypatch):
         assert res.ok and res.peaks.keys() == alone.peaks.keys()
         for k, v in alone.peaks.items():
             assert res.peaks[k] == v or (np.isnan(v) and np.isnan(res.peaks[k])), k
+
+
+def test_the_same_vehicles_are_combined_once():
+    """A sweep over speeds builds each traffic scenario from the same vehicle objects: they
+    are combined once (core/traffic._combined), and what comes back is what combining
+    them afresh gives; other vehicles, or the same in another order, are combined anew."""
+    from vpbi_cli.core import traffic
+
+    br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
+    q, r = qcar(), qcar(body_mass=2.0 * MV)
+    scen = [traffic_scenario(br, [TrafficVehicle(q, v, 1), TrafficVehicle(r, 0.5 * v, -1)],
+                             dt=1e-3, record_history=False) for v in (12.0, 18.0, 24.0)]
+    assert len({id(sc.vehicle) for sc in scen}) == 1
+    fresh = traffic._combine_vehicles((q, r))
+    got = scen[0].vehicle
+    for name in ("mass", "damping", "stiffness", "gravity_load"):
+        assert np.array_equal(getattr(got, name), getattr(fresh, name)), name
+    assert got.contacts == fresh.contacts and got.groups == fresh.groups
+    assert got.outputs.keys() == fresh.outputs.keys()
+    assert all(np.array_equal(got.outputs[k], fresh.outputs[k]) for k in fresh.outputs)
+    # the kinematics are each scenario's own: the second vehicle enters at x = L, in -x
+    assert [sc.contact_speed for sc in scen] == [(v, -0.5 * v) for v in (12.0, 18.0, 24.0)]
+    swapped = traffic_scenario(br, [TrafficVehicle(r, 6.0, 1), TrafficVehicle(q, 12.0, -1)],
+                               dt=1e-3, record_history=False)
+    assert swapped.vehicle is not got
+    assert np.array_equal(swapped.vehicle.mass, traffic._combine_vehicles((r, q)).mass)

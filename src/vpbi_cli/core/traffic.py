@@ -43,24 +43,52 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
     """(Vehicle, contact_x0 tuple, contact_speed tuple) for a list of TrafficVehicle."""
     if not items:
         raise ValueError("traffic needs at least one vehicle")
-    Ms, Cs, Ks, fs, contacts, outputs, groups, x0s, vs = [], [], [], [], [], {}, [], [], []
-    nv_tot = sum(it.vehicle.n_dof for it in items)
-    nc_tot = sum(it.vehicle.n_contacts for it in items)
+    veh = _combined(tuple(it.vehicle for it in items))
+    x0s, vs = [], []
+    for it in items:
+        a0 = it.vehicle.contacts[0].length
+        run_up = approach_length + it.entry_offset + it.speed * it.entry_time
+        lead = (-run_up - 0.5 * a0 if it.direction > 0
+                else bridge_length + run_up + 0.5 * a0)
+        for c in it.vehicle.contacts:
+            x0s.append(lead - it.direction * c.offset)
+            vs.append(it.direction * it.speed)
+    return veh, tuple(x0s), tuple(vs)
+
+
+# the last few combined vehicles, by the identity of their parts: a sweep builds one
+# traffic scenario per speed from the same vehicles, and combining them anew took 85 µs
+# a scenario (more than solving a short crossing), and gave solve() a new vehicle each
+# time to compare (solver._sharing_vehicles). Vehicles are immutable: the same parts give
+# the same combined vehicle.
+_RECENT: list = []
+_RECENT_SIZE = 8
+
+
+def _combined(vehicles: tuple) -> Vehicle:
+    """The vehicles as one (block-diagonal matrices, contacts and outputs renumbered)."""
+    for parts, veh in _RECENT:
+        if len(parts) == len(vehicles) and all(a is b for a, b in zip(parts, vehicles)):
+            return veh
+    veh = _combine_vehicles(vehicles)
+    _RECENT.insert(0, (vehicles, veh))
+    del _RECENT[_RECENT_SIZE:]
+    return veh
+
+
+def _combine_vehicles(vehicles: tuple) -> Vehicle:
+    Ms, Cs, Ks, fs, contacts, outputs, groups = [], [], [], [], [], {}, []
+    nv_tot = sum(veh.n_dof for veh in vehicles)
+    nc_tot = sum(veh.n_contacts for veh in vehicles)
     dof0 = c0 = 0
-    for k, it in enumerate(items):
-        veh = it.vehicle
+    for k, veh in enumerate(vehicles):
         nv, nc = veh.n_dof, veh.n_contacts
         Ms.append(veh.mass)
         Cs.append(veh.damping)
         Ks.append(veh.stiffness)
         fs.append(veh.gravity_load)
-        a0 = veh.contacts[0].length
-        run_up = approach_length + it.entry_offset + it.speed * it.entry_time
-        lead = -run_up - 0.5 * a0 if it.direction > 0 else bridge_length + run_up + 0.5 * a0
         for c in veh.contacts:
             contacts.append(replace(c, dof=c.dof + dof0 if c.dof >= 0 else -1))
-            x0s.append(lead - it.direction * c.offset)
-            vs.append(it.direction * it.speed)
         for name, row in veh.outputs.items():
             new = np.zeros(3 * nv_tot + 3 * nc_tot)
             for blk in range(3):  # u, u̇, ü blocks
@@ -73,9 +101,8 @@ def combine(items, bridge_length: float, approach_length: float = 0.0):
         dof0 += nv
         c0 += nc
     mats = [_block_diag(m, nv_tot) for m in (Ms, Cs, Ks)]
-    veh = Vehicle("traffic", mats[0], mats[1], mats[2], np.concatenate(fs), tuple(contacts),
-                  outputs, items[0].vehicle.pavement, tuple(groups))
-    return veh, tuple(x0s), tuple(vs)
+    return Vehicle("traffic", mats[0], mats[1], mats[2], np.concatenate(fs), tuple(contacts),
+                   outputs, vehicles[0].pavement, tuple(groups))
 
 
 def _block_diag(blocks, n: int) -> np.ndarray:
