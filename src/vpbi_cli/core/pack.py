@@ -117,11 +117,16 @@ def _road_arrays(scenarios):
 _LAST_ROADS: dict = {}
 
 
-def _rows_key(sc, steps):
-    """What a scenario's packed rows other than its road and start state depend on."""
-    return (id(sc.vehicle), id(sc.bridge), steps, sc.dt, sc.gamma, sc.beta, sc.alpha_m,
-            sc.alpha_f, sc.x0s.tobytes(), sc.speeds.tobytes(), sc.output_points,
-            sc.static_correction, sc.profile is None)
+def _kinematics_key(sc):
+    """What a scenario's packed contact positions and speeds depend on."""
+    return (sc.x0s.tobytes(), sc.speeds.tobytes())
+
+
+def _matrix_key(sc):
+    """What a scenario's packed matrices, contacts, output-point and vehicle-output rows
+    depend on: not its speed or road, so a speed sweep packs them once."""
+    return (id(sc.vehicle), id(sc.bridge), sc.dt, sc.gamma, sc.beta, sc.alpha_m, sc.alpha_f,
+            sc.output_points)
 
 
 Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
@@ -229,27 +234,33 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     # only), moment
     obs = np.zeros((S, 3, NO, NB))
     Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
-    # scenarios equal but for their road (realisations of one grid point) take the rows of
-    # the first of them: the loops below run once per grid point
+    # contact positions and speeds: scenarios of equal kinematics (roughness realisations
+    # of one grid point) take the first one's
     owner = np.arange(S)
     first = {}
     for s, sc in enumerate(scenarios):
-        owner[s] = first.setdefault(_rows_key(sc, steps[s]), s)
-    owners = list(first.values())
+        owner[s] = first.setdefault(_kinematics_key(sc), s)
     copies = np.flatnonzero(owner != np.arange(S))
-    # the road under each patch at t = 0, for the start states: one compiled call
-    for s in owners:
+    for s in first.values():
         sc = scenarios[s]
         cx0[s, :nc[s]] = sc.x0s
         cvel[s, :nc[s]] = sc.speeds
     cx0[copies], cvel[copies] = cx0[owner[copies]], cvel[owner[copies]]
+    # the road under each patch at t = 0, for the start states
     for s, sc in enumerate(scenarios):
         if sc.profile is not None:
             rlen[s, :nc[s]] = [sc.profile.road_length(c.length) for c in sc.vehicle.contacts]
     RB0, DRB0 = _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, cx0, rlen, cvel, nc)
     u0[:], v0[:], a0[:], act0[:] = _start_states(scenarios, RB0, DRB0, NV, NC)
 
-    for s in owners:
+    # the matrices and rows depend on less than the kinematics (_matrix_key): once per
+    # vehicle, bridge and step, whatever the speeds
+    mowner = np.arange(S)
+    mfirst = {}
+    for s, sc in enumerate(scenarios):
+        mowner[s] = mfirst.setdefault(_matrix_key(sc), s)
+    mcopies = np.flatnonzero(mowner != np.arange(S))
+    for s in mfirst.values():
         sc = scenarios[s]
         veh, br = sc.vehicle, sc.bridge
         v_, b_, c_ = nv[s], nb[s], nc[s]
@@ -265,9 +276,6 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         Mb[s, :b_] = mn
         Cb[s, :b_] = 2.0 * br.damping_ratios * om * mn
         Kb[s, :b_] = om**2 * mn
-        sl = slice(tab_off[s], tab_off[s] + steps[s] + 1)
-        fill = tab_owner[s] == s  # this scenario evaluates its group's table rows
-        xs = sc.contact_positions(np.arange(steps[s] + 1) * h) if fill else None
         for i, con in enumerate(veh.contacts):
             clen[s, i] = con.length
             ckind[s, i] = con.kind
@@ -280,14 +288,6 @@ def pack(scenarios, record, decim, hcol) -> Batch:
                 alpha = g * h * con.damping + be * h * h * con.stiffness
                 S_vv = S_vv.copy()
                 S_vv[con.dof, con.dof] += alpha
-            if fill:
-                d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
-                vi = sc.speeds[i]
-                br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
-                                      DPHI[sl, i, :b_], d2_view, vi, vi * vi)
-                if sc.static_correction:
-                    br.static_patch_into(xs[:, i], con.length, pts[s][0],
-                                         WS[sl, i, :no[s]], MS[sl, i, :no[s]])
         Svv[s, :v_, :v_] = S_vv
         xp, _ = pts[s]
         obs_x[s, :no[s]] = xp
@@ -303,12 +303,26 @@ def pack(scenarios, record, decim, hcol) -> Batch:
             for blk in range(3):
                 Lout[s, r, 3 * v_ + blk * c_:3 * v_ + (blk + 1) * c_] = \
                     row[base + blk * c_: base + (blk + 1) * c_]
+    # tabled shapes: each table group's rows, evaluated by its first scenario
+    for s in np.flatnonzero(tab_owner == np.arange(S)):
+        sc = scenarios[s]
+        br, b_ = sc.bridge, nb[s]
+        sl = slice(tab_off[s], tab_off[s] + steps[s] + 1)
+        xs = sc.contact_positions(np.arange(steps[s] + 1) * sc.dt)
+        for i, con in enumerate(sc.vehicle.contacts):
+            d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
+            vi = sc.speeds[i]
+            br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_], DPHI[sl, i, :b_],
+                                  d2_view, vi, vi * vi)
+            if sc.static_correction:
+                br.static_patch_into(xs[:, i], con.length, pts[s][0], WS[sl, i, :no[s]],
+                                     MS[sl, i, :no[s]])
     uni = np.array([sc.unilateral for sc in scenarios], dtype=np.bool_)
     tyre_a = np.full((S, NC), -2, dtype=np.int64)
     tyre_k = np.zeros((S, NC))
     tyre_c = np.zeros((S, NC))
     tout = np.full((S, NL), -1, dtype=np.int64)
-    for s in owners:
+    for s in mfirst.values():
         sc = scenarios[s]
         for i, (a_, k_, c_) in enumerate(tyre_elements(sc.vehicle)):
             tyre_a[s, i], tyre_k[s, i], tyre_c[s, i] = a_, k_, c_
@@ -317,7 +331,7 @@ def pack(scenarios, record, decim, hcol) -> Batch:
                 tout[s, r] = int(name.rsplit("_", 1)[1])
     for arr in (Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb, clen, ckind, cdof, ck, cc, cm, cw, obs_x,
                 obs, Lout, tyre_a, tyre_k, tyre_c, tout):
-        arr[copies] = arr[owner[copies]]
+        arr[mcopies] = arr[mowner[mcopies]]
     return Batch(**{name: np.ascontiguousarray(val) for name, val in locals().items()
                     if name in Batch._fields})
 
