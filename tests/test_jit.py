@@ -1,5 +1,8 @@
 """core/jit.py: the kernels' compiler pass (array copies forwarded) and their thread pool."""
 
+import threading
+import time
+
 import numba
 import numpy as np
 import pytest
@@ -148,8 +151,56 @@ def test_map_threads_runs_every_task_once_and_raises_the_first_error(threads):
         with pytest.raises(ValueError, match="task 3"):
             map_threads(fail, list(range(6)))
         assert chunks(np.arange(0), 4) == []
+        # the threads are kept and serve the next call, after an error too; two callers
+        # at once (batches in flight) each get all of their tasks done
+        names = []
+
+        def who(task):
+            names.append(threading.current_thread().name)
+            time.sleep(0.002)
+
+        map_threads(who, list(range(8)))
+        first = set(names)
+        names.clear()
+        callers = [threading.Thread(target=map_threads, args=(mark, parts)) for _ in range(2)]
+        for c in callers:
+            c.start()
+        for c in callers:
+            c.join()
+        assert np.all(seen == 3)
+        map_threads(who, list(range(8)))
+        assert set(names) <= first and len(first) <= threads
     finally:
         numba.set_num_threads(old)
+
+
+def test_map_threads_runs_in_a_forked_process():
+    """A process forked after the pool was made has the pool but not its threads: it
+    makes its own (core/jit._pool, keyed by the process)."""
+    import multiprocessing
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here")
+    old = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        map_threads(lambda t: None, [0, 1, 2])  # the parent's pool exists
+        ctx = multiprocessing.get_context("fork")
+        with ctx.Pool(1) as child:
+            assert child.apply_async(_squares_on_threads).get(timeout=60) == [0, 1, 4, 9]
+    finally:
+        numba.set_num_threads(old)
+
+
+def _squares_on_threads():
+    numba.set_num_threads(2)
+    out = [None] * 4
+
+    def put(i):
+        out[i] = i * i
+
+    map_threads(put, list(range(4)))
+    return out
 
 
 def test_kernel_caches_are_stamped_with_the_whole_core_package(tmp_path):

@@ -47,9 +47,10 @@ is a few milliseconds of compiled work against some 30 µs of call overhead.
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 import numpy as np
@@ -183,15 +184,33 @@ def map_threads(call, tasks, on_done=None) -> None:
             if on_done is not None:
                 on_done(k + 1, len(tasks))
         return
-    pool = ThreadPoolExecutor(n)
+    futures = [_pool(n).submit(_unless_stopped, call, task) for task in tasks]
     try:
-        futures = [pool.submit(_unless_stopped, call, task) for task in tasks]
         for k, done in enumerate(futures):
             done.result()
             if on_done is not None:
                 on_done(k + 1, len(tasks))
-    finally:  # on an error (or Ctrl-C) the tasks not started are dropped
-        pool.shutdown(wait=True, cancel_futures=True)
+    finally:  # on an error (or Ctrl-C) the tasks not started are dropped, the running finish
+        for f in futures:
+            f.cancel()
+        wait(futures)
+
+
+# One pool of threads per thread count, kept for the process: starting two threads for
+# each call cost 1.3 ms, a tenth of solving a 100-scenario traffic sweep. Keyed by the
+# process too: a process forked from this one has the pool but not its threads. Two
+# callers at once (run/executor's batches in flight) share the threads; a kernel task
+# never calls map_threads itself, so none waits for a thread its own caller holds.
+_POOLS: dict = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    key = (os.getpid(), n)
+    with _POOLS_LOCK:
+        if key not in _POOLS:
+            _POOLS[key] = ThreadPoolExecutor(n, thread_name_prefix="vpbi-kernel")
+        return _POOLS[key]
 
 
 def _unless_stopped(call, task):
