@@ -79,25 +79,35 @@ class StaticAndDaf:
     def compute(self, ctx):
         return one_of_many(self, ctx)
 
-    def _static(self, ctx) -> float:
-        """The static reference of the context's scenario (shared over the batch)."""
-        _, x0 = ctx.points[0]
-        sc = ctx.sc
+    def _statics(self, ctxs) -> list:
+        """The static reference of each context's scenario (shared over the batch)."""
         # the same loads on the same bridge along the same path: the same number (by the
         # loads, not the vehicle: vehicles of equal static loads share it; and by
         # the distance each load travels, not its speed: the grid's speeds of one vehicle
         # cross the same configurations, and static_reference samples them at the same
-        # fractions of the run, so it differs between them by rounding only)
-        loads = np.array([c.static_load for c in sc.vehicle.contacts])
-        travel = np.round(sc.speeds * sc.exit_time, 9)  # [m], signed
-        key = ("static", id(sc.bridge), loads.tobytes(), sc.x0s.tobytes(), travel.tobytes(),
-               x0)
-        if key not in ctx.shared:
-            ctx.shared[key] = static_reference(sc, x0)
-        return ctx.shared[key]
+        # fractions of the run, so it differs between them by rounding only). The keys'
+        # parts are made for all the contexts at once (one rounding, loads per vehicle).
+        scs = [ctx.sc for ctx in ctxs]
+        if len({sc.speeds.size for sc in scs}) == 1:
+            travels = np.round(np.array([sc.speeds * sc.exit_time for sc in scs]), 9)
+        else:
+            travels = [np.round(sc.speeds * sc.exit_time, 9) for sc in scs]  # [m], signed
+        loads = {}
+        out = []
+        for ctx, sc, travel in zip(ctxs, scs, travels):
+            if id(sc.vehicle) not in loads:
+                loads[id(sc.vehicle)] = np.array(
+                    [c.static_load for c in sc.vehicle.contacts]).tobytes()
+            _, x0 = ctx.points[0]
+            key = ("static", id(sc.bridge), loads[id(sc.vehicle)], sc.x0s.tobytes(),
+                   travel.tobytes(), x0)
+            if key not in ctx.shared:
+                ctx.shared[key] = static_reference(sc, x0)
+            out.append(ctx.shared[key])
+        return out
 
     def compute_many(self, ctxs):
-        stat = np.array([self._static(ctx) for ctx in ctxs])
+        stat = np.array(self._statics(ctxs))
         peak = stacked_stats(ctxs, [f"{ctxs[0].points[0][0]}_displacement"])[0][0]
         with np.errstate(all="ignore"):
             daf = np.where(stat > 0, peak / np.where(stat > 0, stat, 1.0), math.nan)
