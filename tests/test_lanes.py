@@ -311,3 +311,40 @@ def test_a_truck_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
                            if k.startswith("contact_loss_time")) > 0
     general_only(monkeypatch)
     assert_same(fast, solve([sc])[0])
+
+
+def test_branch_free_static_patch_equals_the_closed_form():
+    """The lane kernel's static correction (lanes._ss_static_patch_lane, _point_lane: every
+    branch computed, one selected, so that the lanes vectorise) against the closed form it
+    copies (modes._ss_static_patch_at), bit for bit: patches and points on the deck, partly
+    off either support, wholly off, at and around the output point; output points on the
+    deck, at the supports and off it."""
+    from numba import njit
+
+    from vpbi_cli.core.modes import _ss_static_patch_at
+
+    @njit
+    def both(x, a, L, EI, xp, out):
+        for i in range(x.size):
+            out[i, 0], out[i, 1] = _ss_static_patch_at(x[i], a[i], L[i], EI[i], xp[i])
+            if a[i] > 0.0:
+                out[i, 2], out[i, 3] = lanes._ss_static_patch_lane(x[i], a[i], L[i], EI[i],
+                                                                   xp[i])
+            else:
+                out[i, 2], out[i, 3] = lanes._ss_static_point_lane(x[i], L[i], EI[i], xp[i])
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    L = rng.uniform(5.0, 60.0, n)
+    x = rng.uniform(-0.2, 1.2, n) * L
+    xp = np.where(rng.random(n) < 0.9, rng.uniform(0.0, 1.0, n) * L,
+                  rng.choice([-1.0, 0.0, 1.0, 2.0], n) * L)
+    a = np.where(rng.random(n) < 0.7, rng.uniform(0.05, 3.0, n), 0.0)
+    x[:200] = xp[:200]  # the load at the output point
+    x[200:400] = xp[200:400] + 0.25 * a[200:400]
+    x[400:600] = np.where(rng.random(200) < 0.5, 0.0, L[400:600])  # at a support
+    EI = rng.uniform(1e9, 1e11, n)
+    out = np.empty((n, 4))
+    both(x, a, L, EI, xp, out)
+    assert np.array_equal(out[:, :2], out[:, 2:])
+    assert (out[:, 0] != 0.0).sum() > n // 2  # most are loads on the deck
