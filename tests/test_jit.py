@@ -170,6 +170,22 @@ def test_map_threads_runs_every_task_once_and_raises_the_first_error(threads):
         assert np.all(seen == 3)
         map_threads(who, list(range(8)))
         assert set(names) <= first and len(first) <= threads
+        # one pool per thread count, whatever the number of tasks
+        before = threading.active_count()
+        for k in range(2, 6):
+            map_threads(mark, parts[:k])
+        assert threading.active_count() == before
+        # a task that maps tasks itself runs them on its own thread (the pool's threads
+        # could all be waiting for it)
+        inner = []
+
+        def outer(task):
+            map_threads(lambda t: inner.append((task, t)), [0, 1])
+
+        done = threading.Thread(target=map_threads, args=(outer, list(range(2 * threads))))
+        done.start()
+        done.join(timeout=30)
+        assert not done.is_alive() and len(inner) == 4 * threads
     finally:
         numba.set_num_threads(old)
 

@@ -176,16 +176,21 @@ def map_threads(call, tasks, on_done=None) -> None:
     """call(task) for every task, on up to numba.get_num_threads() threads in the order
     given (each takes the next task when it is done); the first exception is raised, and
     Cancelled once STOP is set (the tasks not started are dropped). on_done(k, n), on the
-    calling thread, as the first k of the n tasks have finished (a progress bar)."""
+    calling thread, as the first k of the n tasks have finished (a progress bar). Called
+    from inside a task, it runs the tasks on that task's thread (the pool's threads may
+    all be waiting for it)."""
     n = min(numba.get_num_threads(), len(tasks))
-    if n <= 1:
+    if n <= 1 or getattr(_IN_POOL, "on", False):
         for k, task in enumerate(tasks):
             _unless_stopped(call, task)
             if on_done is not None:
                 on_done(k + 1, len(tasks))
         return
-    futures = [_pool(n).submit(_unless_stopped, call, task) for task in tasks]
+    pool = _pool(numba.get_num_threads())
+    futures = []
     try:
+        for task in tasks:
+            futures.append(pool.submit(_in_pool, call, task))
         for k, done in enumerate(futures):
             done.result()
             if on_done is not None:
@@ -199,10 +204,10 @@ def map_threads(call, tasks, on_done=None) -> None:
 # One pool of threads per thread count, kept for the process: starting two threads for
 # each call cost 1.3 ms, a tenth of solving a 100-scenario traffic sweep. Keyed by the
 # process too: a process forked from this one has the pool but not its threads. Two
-# callers at once (run/executor's batches in flight) share the threads; a kernel task
-# never calls map_threads itself, so none waits for a thread its own caller holds.
+# callers at once (run/executor's batches in flight) share the threads.
 _POOLS: dict = {}
 _POOLS_LOCK = threading.Lock()
+_IN_POOL = threading.local()  # .on: this thread is running a task of a pool
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
@@ -211,6 +216,14 @@ def _pool(n: int) -> ThreadPoolExecutor:
         if key not in _POOLS:
             _POOLS[key] = ThreadPoolExecutor(n, thread_name_prefix="vpbi-kernel")
         return _POOLS[key]
+
+
+def _in_pool(call, task):
+    _IN_POOL.on = True
+    try:
+        _unless_stopped(call, task)
+    finally:
+        _IN_POOL.on = False
 
 
 def _unless_stopped(call, task):

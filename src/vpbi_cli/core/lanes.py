@@ -14,7 +14,8 @@ z = Vᵀq̈ the nc coupling unknowns,
     (I + G − G α W) z = h + G F̃ + G α Eᵀ y,   W = Eᵀ S_vv⁻¹ E
 
 (newmark._solve_fixed_set: one contact in closed form, z = (h + G F̃ + G α y_j) / (1 + G −
-G α W), several by that elimination lane by lane) in place of the Gaussian elimination of
+G α W); two by a branch-free copy of its elimination, every lane at once (_solve_two);
+more by that elimination lane by lane) in place of the Gaussian elimination of
 the general kernel's whole small system; everything else is the same arithmetic in the same
 order, and the results are the general kernel's bit for bit (tests/test_lanes.py). A lane
 whose tyre would leave the road (the one-way contact's active set changes), whose response
