@@ -50,7 +50,7 @@ import numpy as np
 from numba import njit
 
 from .jit import kernel_jit, map_threads
-from .modes import _ends_trig
+from .modes import _ends_trig, _ss_static_patch_at
 from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms, _solve_small
 
 LANES = 16  # scenarios per group (module docstring: why 16)
@@ -360,7 +360,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
     wc = np.empty((nc, L))
     z = np.empty((nc, L))
     Mz = np.empty((nc, nc, L))  # the nc × nc system's matrix (nc > 1)
-    XI = np.empty((nc, L))  # the patch centres at this step [m]
     Az = np.empty((nc, nc))  # ... of one lane
     bz = np.empty(nc)
     big = np.empty(L)
@@ -386,7 +385,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
            rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8], rec[9],
            st[0], st[1], st[2], st[3], st[4],
            ut, vt, rv, xr, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk,
-           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, XI, big, fin, acc_, bw, bacc, bmom, bvel, mva,
+           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, big, fin, acc_, bw, bacc, bmom, bvel, mva,
            val, recd, dec, hbase, B.hcol, hist)
     for l in range(L):
         s = grp[l]
@@ -419,7 +418,7 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B,
            smax, smin, stmax, stmin, snow,
            ut, vt, rv, xr, y, q, qd, qdd, qt, qdt, rb, Bb, PH, DPH, RW, RM, RB, DRB, Ft, hk,
-           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, XI, big, fin, acc_, bw, bacc, bmom, bvel, mva,
+           VN, Gs, live, w, wd, wc, z, Mz, Az, bz, big, fin, acc_, bw, bacc, bmom, bvel, mva,
            val, recd, dec, hbase, hcol, hist):
     """integrate_group's steps 1..kmax: the scenarios of one group side by side."""
     L = LANES
@@ -466,20 +465,10 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
                 else:
                     RB[c, l] = 0.0
                     DRB[c, l] = 0.0
-                XI[c, l] = xi
-        if scorr:
-            # the exact static part: modes._ss_static_patch_at without its branches, so
-            # that the lanes share vector instructions
-            for c in range(nc):
-                for p in range(no):
-                    if patchc[c]:
-                        for l in range(L):
-                            RW[c, p, l], RM[c, p, l] = _ss_static_patch_lane(
-                                XI[c, l], clen[c, l], span[l], flex[l], obs_x[p, l])
-                    else:
-                        for l in range(L):
-                            RW[c, p, l], RM[c, p, l] = _ss_static_point_lane(
-                                XI[c, l], span[l], flex[l], obs_x[p, l])
+                if scorr:
+                    for p in range(no):
+                        RW[c, p, l], RM[c, p, l] = _ss_static_patch_at(
+                            xi, clen[c, l], span[l], flex[l], obs_x[p, l])
         # first pass over the modes, the lanes innermost (one SIMD loop each): predictors,
         # shapes (modes._sine_patch_at by its Chebyshev recurrences), each contact's deck
         # motion w = φ̄·q̃, ẇ = φ̄·q̇̃ + φ̄′·q̃, h = Vᵀ D⁻¹ r̃_b and G_ci = V_cᵀ D⁻¹ φ̄_i with
@@ -760,51 +749,6 @@ def _solve_two(Mz, z, bad, nst, k):
         a1 = abs(p11)
         sing = a0 == 0.0 or not np.isfinite(a0) or a1 == 0.0 or not np.isfinite(a1)
         bad[l] = bad[l] or (sing and k <= nst[l])
-
-
-# modes._ss_static_patch_at for one lane with every branch computed and the answer selected
-# (LLVM then makes vector code of a loop over the lanes): the same expressions in the same
-# order, so the same bits (x**3 and x**4 as numba computes them: x (x x), (x x)(x x));
-# tests/test_lanes.py checks them against it
-@njit(cache=True, inline="always")
-def _ss_static_patch_lane(x, a, Lb, EI, xp):
-    """(w, m) of modes._ss_static_patch_at for a patch of length a > 0."""
-    lo = max(x - 0.5 * a, 0.0)
-    hi = min(x + 0.5 * a, Lb)
-    w1, m1 = _ss_antiderivatives_lane(lo, xp, Lb, EI)
-    w2, m2 = _ss_antiderivatives_lane(hi, xp, Lb, EI)
-    zero = xp < 0.0 or xp > Lb or lo >= hi
-    return (0.0 if zero else (w2 - w1) / a), (0.0 if zero else (m2 - m1) / a)
-
-
-@njit(cache=True, inline="always")
-def _ss_static_point_lane(x, Lb, EI, xp):
-    """(w, m) of modes._ss_static_patch_at for a point load (a = 0)."""
-    lo, hi = min(x, xp), max(x, xp)
-    w = lo * (Lb - hi) * (2.0 * Lb * hi - hi * hi - lo * lo) / (6.0 * EI * Lb)
-    m = lo * (Lb - hi) / Lb
-    zero = xp < 0.0 or xp > Lb or x < 0.0 or x > Lb
-    return (0.0 if zero else w), (0.0 if zero else m)
-
-
-@njit(cache=True, inline="always")
-def _ss_antiderivatives_lane(xi, xp, L, EI):
-    """modes._ss_antiderivatives, both sides of x_p computed, one taken."""
-    c = 1.0 / (6.0 * EI * L)
-    xi2 = xi * xi
-    xp2 = xp * xp
-    iw_b = c * (L - xp) * ((2.0 * L * xp - xp * xp) * 0.5 * xi * xi - 0.25 * (xi2 * xi2))
-    im_b = (L - xp) * xi * xi / (2.0 * L)
-    iw_a = c * (L - xp) * ((2.0 * L * xp - xp * xp) * 0.5 * xp * xp - 0.25 * (xp2 * xp2))
-    im_a = (L - xp) * xp * xp / (2.0 * L)
-    g_xi = (L * L * xi * xi - L * (xi * xi2) + 0.25 * (xi2 * xi2) - L * xp * xp * xi
-            + 0.5 * xp * xp * xi * xi)
-    g_xp = (L * L * xp * xp - L * (xp * xp2) + 0.25 * (xp2 * xp2) - L * xp * xp * xp
-            + 0.5 * xp * xp * xp * xp)
-    iw_a += c * xp * (g_xi - g_xp)
-    im_a += xp / L * (L * (xi - xp) - 0.5 * (xi * xi - xp * xp))
-    below = xi <= xp
-    return (iw_b if below else iw_a), (im_b if below else im_a)
 
 
 PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
