@@ -123,7 +123,10 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
     """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side.
     Per-contact arrays are (nc, LANES); the patch-end recurrences, trig and road segments
     of contact c in lane l are slot c·LANES + l of their arrays."""
-    L = LANES
+    # the lane count as a run-time number here (grp has LANES entries): LLVM then leaves
+    # the set-up's loops as loops, where with the constant it unrolled and vectorised them
+    # for 1.1 s of a first run's compile; the set-up runs once per group
+    L = grp.shape[0]
     s0 = grp[0]
     lane_s = np.empty(L, dtype=np.int64)
     for l in range(L):
