@@ -513,15 +513,17 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
                     w[c, l] += ph * qt[n, l]
                     wd[c, l] += ph * qdt[n, l] + dph * qt[n, l]
                     vn = alpha[c, l] * ph + bhc[c, l] * dph
-                    VN[c, l] = vn
+                    if nc > 1:  # (one contact: no such code, numba prunes it)
+                        VN[c, l] = vn
                     hk[c, l] += vn * Dinv[n, l] * rb[n, l]
                     Gs[c, c, l] += vn * Dinv[n, l] * ph
                 # the couplings with the contacts before this one (their φ̄ and V are this
                 # mode's already): each G_ci still sums over the modes in order
-                for i2 in range(c):
-                    for l in range(L):
-                        Gs[c, i2, l] += VN[c, l] * Dinv[n, l] * PH[i2, n, l]
-                        Gs[i2, c, l] += VN[i2, l] * Dinv[n, l] * PH[c, n, l]
+                if nc > 1:
+                    for i2 in range(c):
+                        for l in range(L):
+                            Gs[c, i2, l] += VN[c, l] * Dinv[n, l] * PH[i2, n, l]
+                            Gs[i2, c, l] += VN[i2, l] * Dinv[n, l] * PH[c, n, l]
             if scorr:
                 for c in range(nc):
                     for p in range(no):
@@ -609,9 +611,10 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
                 big[l] += abs(q_)
                 fin[l] += qdd_
                 wc[0, l] += PH[0, n, l] * q_
-            for c in range(1, nc):
-                for l in range(L):
-                    wc[c, l] += PH[c, n, l] * q[n, l]
+            if nc > 1:
+                for c in range(1, nc):
+                    for l in range(L):
+                        wc[c, l] += PH[c, n, l] * q[n, l]
             for p in range(no):
                 for l in range(L):
                     bw[p, l] += obs[0, p, n, l] * q[n, l]
@@ -850,16 +853,18 @@ def _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, 
     for p in range(no):
         for l in range(L):
             val[l] = bw[p, l] + RW[0, p, l] * F[0, l]
-        for c in range(1, nc):
-            for l in range(L):
-                val[l] += RW[c, p, l] * F[c, l]
+        if nc > 1:
+            for c in range(1, nc):
+                for l in range(L):
+                    val[l] += RW[c, p, l] * F[c, l]
         _stat_lanes(smax, smin, stmax, stmin, snow, p, val, t, act)
         _stat_lanes(smax, smin, stmax, stmin, snow, NO + p, bacc[p], t, act)
         for l in range(L):
             val[l] = bmom[p, l] + RM[0, p, l] * F[0, l]
-        for c in range(1, nc):
-            for l in range(L):
-                val[l] += RM[c, p, l] * F[c, l]
+        if nc > 1:
+            for c in range(1, nc):
+                for l in range(L):
+                    val[l] += RM[c, p, l] * F[c, l]
         _stat_lanes(smax, smin, stmax, stmin, snow, 2 * NO + p, val, t, act)
         _stat_lanes(smax, smin, stmax, stmin, snow, 3 * NO + p, bvel[p], t, act)
     base = 4 * NO
