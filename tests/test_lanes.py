@@ -54,6 +54,19 @@ def general_only(monkeypatch):
     monkeypatch.setattr(lanes, "eligible", lambda B: np.zeros(B.nv.size, dtype=bool))
 
 
+def lanes_alone(batch, n_ch=12, record=False):
+    """(B, stats, status): the lane kernel alone on the packed batch, every scenario's status
+    (99 where it wrote none)."""
+    S = len(batch)
+    B = pack(batch, [record] * S, [1] * S, np.full(n_ch, -1))
+    family = lanes.eligible(B)
+    stats = np.full((S, n_ch, 4), np.nan)
+    status = np.full(S, 99, dtype=np.int64)
+    lanes.lane_kernel(B, lanes.lane_groups(B, family), vehicle_inverse(B, family)[0], stats,
+                      np.zeros((max(int(B.hist_off[-1]), 1), n_ch)), status)
+    return B, stats, status
+
+
 def assert_same(a, b, rtol=1e-10):
     assert a.status == b.status and a.channels == b.channels
     assert np.array_equal(np.isfinite(a.stats), np.isfinite(b.stats))
@@ -72,10 +85,7 @@ def test_every_member_of_the_lane_family_is_in_it():
     assert sorted(int(s) for s in groups.ravel() if s >= 0) == list(range(len(batch)))
     # and the lane kernel finishes every one itself (none handed back: no tyre leaves these
     # roads; the moving mass on the pavement has no tyre to check)
-    stats = np.full((len(batch), 12, 4), np.nan)
-    status = np.full(len(batch), 99, dtype=np.int64)
-    lanes.lane_kernel(B, groups, vehicle_inverse(B, lanes.eligible(B))[0], stats,
-                      np.zeros((1, 1)), status)
+    _, _, status = lanes_alone(batch)
     assert (status == 0).all(), status
 
 
@@ -95,12 +105,7 @@ def test_a_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
     br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
     prof = iso8608_profile("E", 3, -10.0, 60.0)
     sc = Scenario(br, qcar(), 33.3, prof, dt=5e-4, unilateral=True, record_history=False)
-    B = pack([sc], [False], [1], np.full(12, -1))
-    stats = np.full((1, 12, 4), np.nan)
-    status = np.zeros(1, dtype=np.int64)
-    lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
-                      vehicle_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
-                      status)
+    _, _, status = lanes_alone([sc])
     assert status[0] == lanes.STATUS_FALLBACK
     fast = solve([sc])[0]
     assert fast.ok and fast.peaks["contact_loss_time"] > 0
@@ -265,17 +270,13 @@ def several_contacts_batch():
 
 def test_several_contacts_in_lanes_equal_the_general_kernel_bit_for_bit(monkeypatch):
     batch = several_contacts_batch()
-    B = pack(batch, [True] * len(batch), [1] * len(batch), np.full(40, -1))
-    family = lanes.eligible(B)
-    assert family.all() and sorted(set(B.nc.tolist())) == [2, 3]
     # the lane kernel finishes them itself (no tyre leaves these roads), one compiled
     # contact count per group
+    B, _, status = lanes_alone(batch, n_ch=40, record=True)
+    family = lanes.eligible(B)
+    assert family.all() and sorted(set(B.nc.tolist())) == [2, 3]
     groups = lanes.lane_groups(B, family)
     assert {len(lanes._contacts(B, g)) for g in groups} == {2, 3}
-    stats = np.full((len(batch), 40, 4), np.nan)
-    status = np.full(len(batch), 99, dtype=np.int64)
-    lanes.lane_kernel(B, groups, vehicle_inverse(B, family)[0], stats,
-                      np.zeros((int(B.hist_off[-1]), 40)), status)
     assert (status == 0).all(), status
     fast = solve(batch)
     general_only(monkeypatch)
@@ -298,13 +299,8 @@ def test_a_truck_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
     veh = planar_vehicle(*PRESETS["hs20"](), pavement="rigid")
     sc = Scenario(br, veh, 30.0, prof, dt=5e-4, approach_length=5.0, unilateral=True,
                   record_history=False)
-    B = pack([sc], [False], [1], np.full(40, -1))
+    B, _, status = lanes_alone([sc], n_ch=40)
     assert lanes.eligible(B).all()
-    stats = np.full((1, 40, 4), np.nan)
-    status = np.zeros(1, dtype=np.int64)
-    lanes.lane_kernel(B, lanes.lane_groups(B, lanes.eligible(B)),
-                      vehicle_inverse(B, lanes.eligible(B))[0], stats, np.zeros((1, 1)),
-                      status)
     assert status[0] == lanes.STATUS_FALLBACK
     fast = solve([sc])[0]
     assert fast.ok and max(v for k, v in fast.peaks.items()

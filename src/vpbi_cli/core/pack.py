@@ -117,11 +117,6 @@ def _road_arrays(scenarios):
 _LAST_ROADS: dict = {}
 
 
-def _kinematics_key(sc):
-    """What a scenario's packed contact positions and speeds depend on."""
-    return (sc.x0s.tobytes(), sc.speeds.tobytes())
-
-
 def _matrix_key(sc):
     """What a scenario's packed matrices, contacts, output-point and vehicle-output rows
     depend on: not its speed or road, so a speed sweep packs them once."""
@@ -234,18 +229,9 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     # only), moment
     obs = np.zeros((S, 3, NO, NB))
     Lout = np.zeros((S, NL, 3 * NV + 3 * NC))
-    # contact positions and speeds: scenarios of equal kinematics (roughness realisations
-    # of one grid point) take the first one's
-    owner = np.arange(S)
-    first = {}
     for s, sc in enumerate(scenarios):
-        owner[s] = first.setdefault(_kinematics_key(sc), s)
-    copies = np.flatnonzero(owner != np.arange(S))
-    for s in first.values():
-        sc = scenarios[s]
         cx0[s, :nc[s]] = sc.x0s
         cvel[s, :nc[s]] = sc.speeds
-    cx0[copies], cvel[copies] = cx0[owner[copies]], cvel[owner[copies]]
     # the road under each patch at t = 0, for the start states
     for s, sc in enumerate(scenarios):
         if sc.profile is not None:
