@@ -175,18 +175,20 @@ class Scenario:
     def on_road(self, profile) -> Scenario:
         """This scenario on another road: a copy whose kinematics, computed once, carry
         over (they do not depend on the road)."""
-        out = object.__new__(type(self))  # copy.copy, without its protocol's cost
-        out.__dict__.update(self.__dict__)
-        object.__setattr__(out, "profile", profile)
-        return out
+        return self._copy_with("profile", profile)
 
     def with_vehicle(self, vehicle) -> Scenario:
         """This scenario with an equal vehicle (vehicles.vehicle_key: the same matrices,
         contacts and outputs) as another object: a copy whose kinematics, computed once,
         carry over as in on_road (dataclasses.replace would work them out again)."""
+        return self._copy_with("vehicle", vehicle)
+
+    def _copy_with(self, name: str, value) -> Scenario:
+        """A copy with one field changed and the cached properties kept (copy.copy,
+        without its protocol's cost); only for fields they do not depend on."""
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
-        object.__setattr__(out, "vehicle", vehicle)
+        object.__setattr__(out, name, value)
         return out
 
     def points(self):
