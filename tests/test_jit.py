@@ -120,6 +120,37 @@ def test_kernel_jit_noalias_reaches_llvm_and_keeps_the_numbers():
     assert noalias_args(fast) == noalias_args(plain) + 6
 
 
+def test_kernel_jit_opt_lowers_llvms_level_for_its_compile_only(monkeypatch):
+    """kernel_jit(opt=2): numba builds every LLVM pass pipeline of that compile at level 2
+    (what made the lane kernel 10 % faster, core/jit.py); before and after, and for a
+    kernel without opt, the level is numba's own; a lower level set by the user
+    (NUMBA_OPT=1) is kept; the numbers are the same, y + 2x = [0, 3, 6, 9]."""
+    from numba.core import codegen, config
+
+    kernel_jit(_inverse, cache=False)(1.0)  # numba's own first-use set-up, at its level
+    seen = []
+    builder = codegen.CPUCodegen._pass_builder
+
+    def spy(self, **kwargs):
+        if "opt" not in kwargs:  # (numba's cheap pre-pass names a level of its own)
+            seen.append(int(config.OPT))
+        return builder(self, **kwargs)
+
+    monkeypatch.setattr(codegen.CPUCodegen, "_pass_builder", spy)
+    before = config.OPT
+    y = np.arange(4.0)
+    kernel_jit(_axpy, cache=False, opt=2)(y, 2.0, np.arange(4.0))
+    assert np.array_equal(y, [0.0, 3.0, 6.0, 9.0])
+    assert set(seen) == {2} and config.OPT is before
+    seen.clear()
+    kernel_jit(_axpy, cache=False)(y, 2.0, np.arange(4.0))
+    assert set(seen) == {int(before)}
+    monkeypatch.setattr(config, "OPT", type(before)(1))
+    seen.clear()
+    kernel_jit(_axpy, cache=False, opt=2)(y, 2.0, np.arange(4.0))
+    assert set(seen) == {1}
+
+
 def test_kernel_jit_divides_by_zero_like_numpy():
     """numpy's error model (the one of a prange body, where the kernels ran before): 1/0 is
     inf, not ZeroDivisionError."""

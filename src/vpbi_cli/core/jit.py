@@ -38,6 +38,14 @@ Arrays passed to a function compiled with numba's ``noalias`` flag carry LLVM's
 ``noalias`` attribute, and the checks go (342 -> 201 ns per scenario-step of the lane
 kernel; which loops then become vector code: core/lanes.py).
 
+Why ``opt``: the lane kernel (core/lanes.py) runs 10-12 % faster with LLVM's passes at
+level 2 than at numba's 3 (`benchmarks/bench_kernels.py`, alternately: 117-122 against
+130-134 ns per scenario-step on 1 thread) and compiles in the same time; the general
+kernel runs the same at either. Level 2 changes no value: without fast-math neither level
+reorders floating-point arithmetic, and the outputs are the same bits. numba has one level
+per process (``NUMBA_OPT``), read each time it builds a pass pipeline, so ``kernel_jit``
+lowers it while its own compile runs (one that holds numba's compiler lock).
+
 Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
 is compiled as a function of its own into which LLVM inlines the callee and optimises the
 whole body once more (about 30 s for the general kernel's). The kernels release the GIL, so
@@ -50,12 +58,13 @@ from __future__ import annotations
 import os
 import threading
 from collections import Counter
+from contextlib import contextmanager
 from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 import numpy as np
 from numba import njit
-from numba.core import ir, ir_utils, types
+from numba.core import config, ir, ir_utils, types
 from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numba.core.compiler_machinery import FunctionPass, register_pass
 from numba.core.typed_passes import NopythonTypeInference
@@ -136,8 +145,35 @@ class _NoAliasKernelCompiler(_KernelCompiler):
         return super().define_pipelines()
 
 
+@contextmanager
+def _llvm_opt_at_most(level: int):
+    """numba's LLVM optimisation level (NUMBA_OPT, 3 unless set) lowered to ``level`` for
+    what is compiled inside; numba reads it each time it builds its pass pipelines. Only
+    called inside a compile, which holds numba's compiler lock, so no other compile sees
+    the change."""
+    old = config.OPT
+    config.OPT = type(old)(min(int(old), level))
+    try:
+        yield
+    finally:
+        config.OPT = old
+
+
+def _at_opt(base, level: int):
+    """The compiler class ``base`` with LLVM's passes run at optimisation level ``level``
+    at most (module docstring: why the lane kernel asks for 2)."""
+
+    class AtOpt(base):
+        def compile_extra(self, func):
+            with _llvm_opt_at_most(level):
+                return super().compile_extra(func)
+
+    AtOpt.__name__ = f"{base.__name__}AtO{level}"
+    return AtOpt
+
+
 def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False,
-               internal: bool = False):
+               internal: bool = False, opt: int | None = None):
     """Compile a kernel: numpy error model, array copies forwarded, GIL released, cached
     on disk unless cache is False (stamped with the whole core package's sources, so a
     change to any of them, an inlined helper's module included, compiles it afresh:
@@ -147,12 +183,17 @@ def kernel_jit(func=None, *, cache: bool = True, noalias: bool = False,
     written (module docstring: what it buys); a caller that breaks it gets wrong numbers.
     internal=True: called only from other compiled code, so numba makes none of the
     wrappers through which Python (and C) would call it; for a loop of 130 arguments those
-    cost a second of a first run's compile."""
+    cost a second of a first run's compile. opt: LLVM's optimisation level at most (None:
+    numba's, 3), for this function and what is compiled as part of it."""
     if func is None:
-        return lambda f: kernel_jit(f, cache=cache, noalias=noalias, internal=internal)
+        return lambda f: kernel_jit(f, cache=cache, noalias=noalias, internal=internal,
+                                    opt=opt)
+    pipeline = _NoAliasKernelCompiler if noalias else _KernelCompiler
+    if opt is not None:
+        pipeline = _at_opt(pipeline, opt)
     return njit(cache=cache, nogil=True, error_model="numpy",
                 no_cpython_wrapper=internal, no_cfunc_wrapper=internal,
-                pipeline_class=_NoAliasKernelCompiler if noalias else _KernelCompiler)(func)
+                pipeline_class=pipeline)(func)
 
 
 def chunks(items: np.ndarray, per_thread: int) -> list:

@@ -40,7 +40,8 @@ modes and the output points are swapped against the general kernel, not the sums
 lane adds its terms in the order the general kernel does. (A vehicle output row skips the
 terms that are zero in every lane of its group, so a peak of exactly zero may take the other
 sign of zero with other group-mates; nothing else depends on them.) Why 16: four vectors of
-four doubles per loop.
+four doubles per loop. The three compiled functions are optimised at LLVM's level 2, not
+numba's 3: 10-12 % faster, the same bits (core/jit.py: why).
 """
 
 from __future__ import annotations
@@ -118,7 +119,7 @@ def compiled_for(B, groups) -> set:
     return {numba.typeof(_contacts(B, grp)) for grp in groups}
 
 
-@kernel_jit
+@kernel_jit(opt=2)
 def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
     """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side.
     Per-contact arrays are (nc, LANES); the patch-end recurrences, trig and road segments
@@ -411,7 +412,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
 # numpy with only this compiled (16 against 22 s of compile, but 10 % slower to run: 246
 # against 222 ns per scenario-step); the set-up's arrays made in numpy and the loop in the
 # same compiled function (more compile, not less: 19.5 s, the wrapper unboxing 150 arrays).
-@kernel_jit(noalias=True, internal=True)
+@kernel_jit(noalias=True, internal=True, opt=2)
 def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
            flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
@@ -840,7 +841,7 @@ def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
 # inlined copies took the lane kernel's compile from 19 to 31 s of CPU; one call per group
 # and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
-@kernel_jit(noalias=True, internal=True)
+@kernel_jit(noalias=True, internal=True, opt=2)
 def _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
                   NO, NL, NC, smax, smin, stmax, stmin, snow, t, act, onl, val):
     """newmark's _record for every lane at once, channel by channel, from the modal sums bw,
