@@ -30,7 +30,7 @@ scenario (the lane kernel hands such a lane back to the general kernel), instead
 raising inside a worker thread and taking the batch down. (The lane kernel's group body
 was compiled with Python's error model before; its results are the same bits as well.)
 
-Why ``noalias``: a loop over the lanes of core/lanes.py (16 scenarios side by side) is one
+Why ``noalias``: a loop over the lanes of core/lanes.py (32 scenarios side by side) is one
 vector loop only if LLVM knows that the arrays it reads and writes do not overlap. numba
 cannot say so of arrays it allocated (each comes from a call into its runtime), so LLVM
 guarded every such loop with run-time overlap checks and kept a scalar copy beside it.

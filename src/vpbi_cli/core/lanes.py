@@ -39,9 +39,12 @@ which every loop stays a vector loop, measured the same. The loops over the lane
 modes and the output points are swapped against the general kernel, not the sums: each
 lane adds its terms in the order the general kernel does. (A vehicle output row skips the
 terms that are zero in every lane of its group, so a peak of exactly zero may take the other
-sign of zero with other group-mates; nothing else depends on them.) Why 16: four vectors of
-four doubles per loop. The three compiled functions are optimised at LLVM's level 2, not
-numba's 3: 10-12 % faster, the same bits (core/jit.py: why).
+sign of zero with other group-mates; nothing else depends on them.) The three compiled
+functions are optimised at LLVM's level 2, not numba's 3: 10-12 % faster, the same bits
+(core/jit.py: why). Why 32 lanes (eight vectors of four doubles per loop): at level 2 they
+ran 108-114 ns per scenario-step on the benchmark grid against 117-123 with 16, 130-135
+with 8 and 127-129 with 64 (`benchmarks/bench_kernels.py`, 1 thread, alternately), the
+same bits and the same compile time; 16 was the best at level 3.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ from .jit import kernel_jit, map_threads
 from .modes import _ends_trig, _ss_static_patch_at
 from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms, _solve_small
 
-LANES = 16  # scenarios per group (module docstring: why 16)
+LANES = 32  # scenarios per group (module docstring: why 32)
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
 
 
@@ -764,8 +767,8 @@ PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
 @njit(cache=True, inline="always")
 def _prefetch_road(pxs, pr, pslope, pcum, jj, l):
     """Ask for the road samples lane l's patch ends will read PREFETCH_STEPS steps on, from
-    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the 16 lanes of a group
-    ride 16 road realisations, 32 patch ends moving 5 to 22 samples a step through four
+    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the lanes of a group ride
+    as many road realisations, two patch ends each moving 5 to 22 samples a step through four
     arrays each, more streams than the CPU's own prefetcher follows, and the road look-up
     waited for memory (benchmarks/README.md). A prefetch changes no value."""
     for e in range(2):
@@ -839,7 +842,7 @@ def _stat_lanes(smax, smin, stmax, stmin, snow, c, val, t, use):
 
 # compiled on its own, not inlined: it is called at step 0 and in the step loop, and two
 # inlined copies took the lane kernel's compile from 19 to 31 s of CPU; one call per group
-# and step (16 scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
+# and step (LANES scenarios) costs 1-3 % (benchmarks/README.md). The general kernel keeps its
 # _record inlined: called per scenario and step, the call cost it 8 %.
 @kernel_jit(noalias=True, internal=True, opt=2)
 def _record_lanes(nv, ncs, no, nl, u, v, a, F, d, dd, bw, bacc, bmom, bvel, RW, RM, Lo, terms,
