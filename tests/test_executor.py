@@ -347,6 +347,37 @@ def test_no_batch_starts_after_one_in_flight_fails(tmp_path, monkeypatch):
     assert man["batches_done"] == [0]
 
 
+@pytest.mark.parametrize("compiled", [(), ("lane",), ("lane", "general")])
+def test_the_first_batch_runs_alone_only_before_any_kernel_is_compiled(monkeypatch, compiled):
+    # no kernel compiled (a fresh install): batch 0 alone, where Ctrl-C stops its compile;
+    # one compiled (a quarter-car user never compiles the general kernel): batches overlap
+    # from the start
+    import time
+    import types
+
+    from vpbi_cli.core import solver
+    from vpbi_cli.run import executor
+
+    spans = {}
+
+    def fake(task, report=None):
+        t0 = time.perf_counter()
+        time.sleep(0.3)
+        spans[task.batch] = (t0, time.perf_counter())
+        return {"batch": task.batch, "rows": 2, "failed": 0}
+
+    names = {solver.KERNELS[0]: "lane", solver.KERNELS[1]: "general"}
+    monkeypatch.setattr(executor, "run_batch", fake)
+    monkeypatch.setattr(solver, "_uncompiled", lambda kernel, last=None:
+                        names[kernel] not in compiled)
+    recorded = []
+    tasks = [types.SimpleNamespace(batch=b) for b in range(3)]
+    executor._overlapped(tasks, lambda meta: recorded.append(meta["batch"]), None, 2)
+    assert recorded == [0, 1, 2]
+    overlap = spans[1][0] < spans[0][1]
+    assert overlap == bool(compiled)
+
+
 def test_one_batch_at_a_time_where_two_would_pass_the_memory_limit(tmp_path, monkeypatch):
     # the batch size is chosen so that one batch fits LIMITS["batch_memory_bytes"]; where two
     # would not, the process keeps one in flight

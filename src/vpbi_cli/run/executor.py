@@ -136,9 +136,13 @@ def _overlapped(tasks, record, partial, in_flight):
     results are the same. On an error or Ctrl-C (which only this thread hears) core/jit.STOP
     is set: the batches in flight stop at their next kernel task, before writing anything
     (one already past its kernels finishes, writes and is recorded), and the error is raised
-    once they have; no batch is started after a failed one. A first run's first batch runs
-    alone on this thread, where Ctrl-C stops its compile. The progress callback hears the
-    oldest batch in flight (the one recorded next)."""
+    once they have; no batch is started after a failed one. A first run's first batch (no
+    kernel compiled yet) runs alone on this thread, where Ctrl-C stops its compile; once
+    one kernel is, the batches overlap from the start (a kernel that a later batch is the
+    first to need compiles on its thread: with "any kernel uncompiled", every run of a
+    quarter-car grid, which never compiles the general kernel, solved its first batch
+    alone: 0.03 s of issue 14's 0.5 s). The progress callback hears the oldest batch in
+    flight (the one recorded next)."""
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
 
@@ -146,7 +150,7 @@ def _overlapped(tasks, record, partial, in_flight):
 
     from ..core import jit, solver
 
-    if any(solver._uncompiled(k) for k in solver.KERNELS):
+    if all(solver._uncompiled(k) for k in solver.KERNELS):
         record(run_batch(tasks[0], partial))
         tasks = tasks[1:]
     threads = numba.get_num_threads()  # this thread's setting; each thread has its own
