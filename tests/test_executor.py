@@ -264,10 +264,14 @@ def test_dask_executor_without_dask_installed_says_how_to_get_it(tmp_path, monke
 
 
 def test_progress_moves_within_a_batch(tmp_path):
-    # issue 14: one batch of 18 scenarios, the progress callback hears the kernel's parts
-    # (two lane groups: a fraction of the batch each) before the batch is done; the summary
-    # equals the one of a run without a progress callback
-    p = write(tmp_path, CASE.format(histories="false"))
+    # issue 14: one batch of 45 scenarios, the progress callback hears the kernel's parts
+    # (two lane groups of 32 lanes: a fraction of the batch each) before the batch is done;
+    # the summary equals the one of a run without a progress callback
+    from vpbi_cli.core import lanes
+
+    p = write(tmp_path, CASE.format(histories="false").replace("realizations = 2",
+                                                              "realizations = 5"))
+    assert 9 * 5 > lanes.LANES
     calls = []
     run_plan(make_plan(load_case(p)), tmp_path / "o",
              progress=lambda done, total: calls.append((done, total)))

@@ -216,31 +216,6 @@ def test_progress_rises_to_one_across_both_kernels():
         assert all(0.0 < f <= 1.0 for f in seen)
 
 
-def test_a_road_prefetch_is_only_a_hint():
-    """The lane kernel asks the CPU for the road samples its patch ends will read two steps
-    on (lanes._prefetch_road through newmark._prefetch), at an index guessed from the last
-    step's, which may fall past either end of the road arrays or far off where a walk
-    starts: any index never faults and changes no value. (That the kernel's numbers are
-    untouched: test_lane_kernel_equals_the_general_kernel, rough and smooth roads.)"""
-    from numba import njit
-
-    from vpbi_cli.core.newmark import _prefetch
-
-    @njit
-    def touch(a, idx):
-        for i in idx:
-            _prefetch(a, i)
-        return a.sum()
-
-    a = np.arange(10.0)
-    before = a.copy()
-    idx = np.array([-1, 0, 9, 10, -2**40, 2**40, 2**62, -2**62], dtype=np.int64)
-    assert touch(a, idx) == before.sum()
-    assert np.array_equal(a, before)
-    # the hint is there (a prefetch LLVM dropped would pass the above as well)
-    assert "llvm.prefetch" in touch.inspect_llvm(touch.signatures[0])
-
-
 def several_contacts_batch():
     """Lane-family scenarios with several contacts: two quarter trucks meeting (one in -x,
     entering at x = L), an HS20 planar truck (three axles on pavement plates, internal

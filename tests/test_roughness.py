@@ -168,16 +168,16 @@ def test_start_roads_are_the_kernels_patch_average():
                 continue
             jj = np.full((NC, 2), -1, dtype=np.int64)
             want = newmark._profile_at(pxs, pr, pslope, pcum, starts[s], ends[s], x0[s, i],
-                                       rlen[s, i], vel[s, i], jj, i, True)
+                                       rlen[s, i], vel[s, i], jj, i)
             assert (rb0[s, i], drb0[s, i]) == want[:2], (s, i)
     assert not rb0[2].any() and rb0[0].all()
 
 
 def test_a_road_segment_is_found_from_any_start():
-    """newmark._pl_at (the kernels' road look-up) gives the same numbers whether it jumps by
-    the sample spacing from the last step's segment (the general kernel), walks from a guess
-    (the lane kernel: last segment plus last advance, possibly far off or out of range), or
-    bisects (no guess, -1): every route ends on the one segment holding x."""
+    """newmark._pl_at (the kernels' road look-up, and that of the lane kernel's road
+    tables, core/lane_roads.py) gives the same numbers whether it jumps by the sample
+    spacing from the last step's segment, from one far off or out of range, or bisects (no
+    start, -1): every route ends on the one segment holding x."""
     from vpbi_cli.core import newmark
 
     rng = np.random.default_rng(5)
@@ -185,10 +185,9 @@ def test_a_road_segment_is_found_from_any_start():
     xs, r, slope, cum = p.kernel_arrays()
     p0, p1 = 0, xs.size
     for x in np.concatenate([rng.uniform(xs[0] - 1, xs[-1] + 1, 200), xs[::37], [xs[-1]]]):
-        want = newmark._pl_at(xs, r, slope, cum, p0, p1, x, -1, True)
+        want = newmark._pl_at(xs, r, slope, cum, p0, p1, x, -1)
         for start in (-1, 0, 5, 200, p1 - 2, p1 + 30, int(rng.integers(0, p1 - 1))):
-            for jump in (True, False):
-                assert newmark._pl_at(xs, r, slope, cum, p0, p1, x, start, jump) == want
+            assert newmark._pl_at(xs, r, slope, cum, p0, p1, x, start) == want
         assert want[0] == p.value(np.array([x]))[0]
 
 

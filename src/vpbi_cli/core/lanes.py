@@ -20,7 +20,8 @@ the general kernel's whole small system; everything else is the same arithmetic 
 order, and the results are the general kernel's bit for bit (tests/test_lanes.py). A lane
 whose tyre would leave the road (the one-way contact's active set changes), whose response
 breaks down or blows up is handed back (STATUS_FALLBACK) and integrated again by the
-general kernel, which reports what happened.
+general kernel, which reports what happened. The road under each contact, step by step,
+is read from tables made before the time loop (core/lane_roads.py: why).
 
 The contact count is part of the compiled code: integrate_group gets it as the length of a
 tuple (a type to numba), so each count is compiled on its first use and its loops over the
@@ -54,8 +55,9 @@ import numpy as np
 from numba import njit
 
 from .jit import kernel_jit, map_threads
+from .lane_roads import lane_road_tables
 from .modes import _ends_trig, _ss_static_patch_at
-from .newmark import BLOWUP_LIMIT, _prefetch, _profile_at, _row_terms, _solve_small
+from .newmark import BLOWUP_LIMIT, _row_terms, _solve_small
 
 LANES = 32  # scenarios per group (module docstring: why 32)
 STATUS_FALLBACK = -1  # lane handed back to the general kernel
@@ -105,8 +107,9 @@ def lane_kernel(B, groups, Sinv, stats, hist, status, on_done=None):
     NL = B.Lout.shape[1]
     NC = B.ckind.shape[1]
     nch = stats.shape[1]
+    rtab, roff = lane_road_tables(B, groups)
     map_threads(lambda grp: integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch,
-                                            _contacts(B, grp)),
+                                            rtab, roff, _contacts(B, grp)),
                 list(groups), on_done)
 
 
@@ -117,16 +120,19 @@ def _contacts(B, grp) -> tuple:
 
 
 def compiled_for(B, groups) -> set:
-    """The numba types of integrate_group's last argument that the groups need, one per
-    contact count (which is compiled on its first use)."""
+    """The numba types of integrate_group's last argument (the contact count, last so that
+    solver._uncompiled finds it) that the groups need, one per contact count (which is
+    compiled on its first use)."""
     return {numba.typeof(_contacts(B, grp)) for grp in groups}
 
 
 @kernel_jit(opt=2)
-def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
+def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, rtab, roff, ncs):
     """One group of lane_kernel: the scenarios grp (row of lane_groups) side by side.
-    Per-contact arrays are (nc, LANES); the patch-end recurrences, trig and road segments
-    of contact c in lane l are slot c·LANES + l of their arrays."""
+    Per-contact arrays are (nc, LANES); the patch-end recurrences and trig
+    of contact c in lane l are slot c·LANES + l of their arrays. The road under contact c
+    of scenario s at step k is rtab[roff[s, c] + 2k] (r̄) and the next (v dr̄/dx); roff -1:
+    a smooth road (core/lane_roads.py)."""
     # the lane count as a run-time number here (grp has LANES entries): LLVM then leaves
     # the set-up's loops as loops, where with the constant it unrolled and vectorised them
     # for 1.1 s of a first run's compile; the set-up runs once per group
@@ -164,8 +170,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
     span = np.empty(L)
     flex = np.empty(L)
     nst = np.empty(L, dtype=np.int64)
-    pa = np.empty(L, dtype=np.int64)
-    pb = np.empty(L, dtype=np.int64)
     # per contact and lane
     kk = np.empty((nc, L))
     cd = np.empty((nc, L))
@@ -218,8 +222,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
         span[l] = B.span[s]
         flex[l] = B.flex[s]
         nst[l] = B.step_off[s + 1] - B.step_off[s] - 1
-        pa[l] = B.prof_start[s]
-        pb[l] = B.prof_end[s]
         for r in range(nv):
             fv[r, l] = B.fv[s, r]
             for m in range(nv):
@@ -246,9 +248,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
     v = np.empty((nv, L))
     a = np.empty((nv, L))
     Bv = np.zeros((nv, L))
-    # road segments of the patch ends (walked from; -1: none yet) and how far each moved
-    # in the last step (this step's guess, _prefetch_road), per slot
-    jj = np.empty((nc * L, 4), dtype=np.int64)
+    ro = np.empty(nc * L, dtype=np.int64)  # each slot's road table in rtab (-1: smooth)
     st = np.empty((5, nch, L))  # max, min, t_max, t_min, value now
     d = np.empty((nc, L))
     dd = np.empty((nc, L))
@@ -269,12 +269,10 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
         on[l] = False
         for c in range(nc):
             i = c * L + l
-            jj[i, 0] = -1
-            jj[i, 1] = -1
-            rr, dr, _ = _profile_at(B.pxs, B.pr, B.pslope, B.pcum, pa[l], pb[l], x0[c, l],
-                                    rlen[c, l], vel[c, l], jj, i, True)
-            jj[i, 2] = 0
-            jj[i, 3] = 0
+            o = roff[s, c]
+            ro[i] = o
+            rr = rtab[o] if o >= 0 else 0.0
+            dr = rtab[o + 1] if o >= 0 else 0.0
             j = jc[c]
             d[c, l] = u[j, l] + rr
             dd[c, l] = a[j, l]
@@ -385,9 +383,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
         kmax = max(kmax, nst[l])
     _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
-           flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
+           flex, ca, cb, nst, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
-           B.pxs, B.pr, B.pslope, B.pcum, jj, tr,
+           rtab, ro, tr,
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8], rec[9],
            st[0], st[1], st[2], st[3], st[4],
@@ -418,9 +416,9 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, ncs):
 @kernel_jit(noalias=True, internal=True, opt=2)
 def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
            h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
-           flex, ca, cb, nst, pa, pb, k1s, inv_a, dlt, sL, cL, obs_x,
+           flex, ca, cb, nst, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
-           pxs, pr, pslope, pcum, jj, tr,
+           rtab, ro, tr,
            u, v, a, Bv, F, d, dd, on, act, onl, tk, bad,
            sA, cA, spA, cpA, c1A, sB, cB, spB, cpB, c1B,
            smax, smin, stmax, stmin, snow,
@@ -456,19 +454,10 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
                 _ends_trig(k, xi, clen[c, l], k1s[l], dlt, tr, i)
                 live[c, l] = _sine_seed(xi, clen[c, l], span[l], tr, sL[l], cL[l], sA, cA,
                                         spA, cpA, c1A, sB, cB, spB, cpB, c1B, i)
-                if pa[l] >= 0:
-                    # this step's segments guessed from the last step's advance: a walk of
-                    # ±1 where the general kernel divides by the sample spacing to jump
-                    j0 = jj[i, 0]
-                    j1 = jj[i, 1]
-                    jj[i, 0] = j0 + jj[i, 2]
-                    jj[i, 1] = j1 + jj[i, 3]
-                    RB[c, l], DRB[c, l], _ = _profile_at(pxs, pr, pslope, pcum, pa[l], pb[l],
-                                                         xi, rlen[c, l], vel[c, l], jj, i,
-                                                         False)
-                    jj[i, 2] = jj[i, 0] - j0
-                    jj[i, 3] = jj[i, 1] - j1
-                    _prefetch_road(pxs, pr, pslope, pcum, jj, i)
+                o = ro[i]
+                if o >= 0:  # the road under the patch, from its table (core/lane_roads.py)
+                    RB[c, l] = rtab[o + 2 * k]
+                    DRB[c, l] = rtab[o + 2 * k + 1]
                 else:
                     RB[c, l] = 0.0
                     DRB[c, l] = 0.0
@@ -759,24 +748,6 @@ def _solve_two(Mz, z, bad, nst, k):
         a1 = abs(p11)
         sing = a0 == 0.0 or not np.isfinite(a0) or a1 == 0.0 or not np.isfinite(a1)
         bad[l] = bad[l] or (sing and k <= nst[l])
-
-
-PREFETCH_STEPS = 2  # how many steps ahead _prefetch_road asks for the road
-
-
-@njit(cache=True, inline="always")
-def _prefetch_road(pxs, pr, pslope, pcum, jj, l):
-    """Ask for the road samples lane l's patch ends will read PREFETCH_STEPS steps on, from
-    their segments jj[l, 0:2] and last advance jj[l, 2:4]. Why: the lanes of a group ride
-    as many road realisations, two patch ends each moving 5 to 22 samples a step through four
-    arrays each, more streams than the CPU's own prefetcher follows, and the road look-up
-    waited for memory (benchmarks/README.md). A prefetch changes no value."""
-    for e in range(2):
-        ahead = jj[l, e] + PREFETCH_STEPS * jj[l, 2 + e]
-        _prefetch(pxs, ahead)
-        _prefetch(pr, ahead)
-        _prefetch(pslope, ahead)
-        _prefetch(pcum, ahead)
 
 
 @njit(cache=True, inline="always")

@@ -29,10 +29,7 @@ Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along th
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir as llir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import njit
 
 from .jit import chunks, kernel_jit, map_threads
 from .modes import _ends_trig, _sine_patch_ends, _ss_static_patch_at
@@ -88,11 +85,11 @@ def _solve_small(A, b, n):
 
 
 @njit(cache=True, inline="always")
-def _pl_at(xs, r, slope, cum, p0, p1, x, j, jump):
+def _pl_at(xs, r, slope, cum, p0, p1, x, j):
     """(value, slope, integral, segment) of the piecewise-linear profile xs[p0:p1] at x, with
-    held ends; j is the previous segment, or with jump False a guess of this one (queries
-    move along the road, so walk from it). Any start gives the same segment, the one the
-    walk ends on, so the same numbers."""
+    held ends; j is the previous query's segment (queries move along the road, so jump and
+    walk from it; -1: none). Any start gives the same segment, the one the walk ends on, so
+    the same numbers."""
     if x <= xs[p0]:
         return r[p0], 0.0, (x - xs[p0]) * r[p0], p0
     if x >= xs[p1 - 1]:
@@ -108,7 +105,7 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j, jump):
             else:
                 hi = mid - 1
         j = lo
-    elif jump:
+    else:
         # jump by the local spacing (on a uniform road this lands on the segment, ±1), then
         # walk: a step at highway speed passes ~20 samples of a fine road
         jf = j + (x - xs[j]) / (xs[j + 1] - xs[j])
@@ -122,36 +119,15 @@ def _pl_at(xs, r, slope, cum, p0, p1, x, j, jump):
     return r[j] + slope[j] * sx, slope[j], cum[j] + r[j] * sx + 0.5 * slope[j] * sx * sx, j
 
 
-@intrinsic
-def _prefetch(typingctx, arr, idx):
-    """Ask the CPU to bring arr[idx] of a 1-D contiguous array into cache (LLVM's prefetch:
-    a hint, never a fault, whatever idx is; no effect on any value)."""
-    if not (isinstance(arr, types.Array) and arr.ndim == 1 and arr.layout == "C"
-            and isinstance(idx, types.Integer)):
-        return None
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), llir.IntType(8).as_pointer())
-        i32 = llir.IntType(32)
-        fnty = llir.FunctionType(llir.VoidType(), [ptr.type, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        # read, keep in every cache level, data
-        builder.call(fn, [ptr, llir.Constant(i32, 0), llir.Constant(i32, 3), llir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return types.void(arr, idx), codegen
-
-
 @njit(cache=True, inline="always")
-def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i, jump):
+def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
     """(r̄, v dr̄/dx, v² d²r̄/dx²) of the road under a patch at x averaged over a > 0 (a point
-    contact averages over one sample spacing: Profile.road_length); jj[i, 0:2] hold walking
-    segment indices (_pl_at: the last step's, or with jump False a guess of this step's)."""
+    contact averages over one sample spacing: Profile.road_length); jj[i, 0:2] hold the
+    patch ends' segments of the last query (_pl_at; -1: none)."""
     if p0 < 0:
         return 0.0, 0.0, 0.0
-    va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0], jump)
-    vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1], jump)
+    va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0])
+    vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1])
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
 
 
@@ -578,7 +554,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
             rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
-                                      rlen[s, i], cvel[s, i], jj, i, True)
+                                      rlen[s, i], cvel[s, i], jj, i)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
                 d[i] = u_v[j] + rr
@@ -651,7 +627,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                             DPH[i, n] = DPHI[row, i, n]
                             D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
                     RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
-                                                            rlen[s, i], vel, jj, i, True)
+                                                            rlen[s, i], vel, jj, i)
                     if scorr[s]:
                         _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
                                          obs_x, tab_off, WS, MS, obs, Kb, PH, RW, RM)

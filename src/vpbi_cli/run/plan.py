@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.lane_roads import table_bytes as road_table_bytes
 from ..core.solver import Scenario
 from ..core.vehicles import RIGID
 from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
@@ -33,7 +34,7 @@ class Plan:
     history_rows: int = 0  # of histories.parquet, all scenarios
     max_history_rows: int = 0  # of one scenario
     history_bytes: int = 0  # uncompressed size of histories.parquet [B] (the file is smaller)
-    max_scenario_memory: int = 0  # [B] one scenario's histories and metric signals in memory
+    max_scenario_memory: int = 0  # [B] one scenario's histories, metric signals, road tables
     data_files: dict = field(default_factory=dict)  # path -> SHA-256 of files the case reads
     resolved: dict = field(default_factory=dict)  # "auto" dt / modes: their range over the grid
     max_table_bytes: int = 0  # per-step shape tables of one scenario (FE bridges)
@@ -156,6 +157,8 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
         plan.max_steps = max(plan.max_steps, sc.n_steps)
         signals = signal_bytes(sc)
         mem = signals
+        if pc.roughness.class_ != "smooth" or pc.roughness.profile_file is not None:
+            mem += road_table_bytes(sc.n_steps, sc.vehicle.n_contacts)  # core/lane_roads
         if pc.output.histories:
             rows = -(-sc.n_steps // pc.output.decimate) + 1
             size = 8 * rows * history_width(sc)
