@@ -352,21 +352,27 @@ def test_no_batch_starts_after_one_in_flight_fails(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("compiled", [(), ("lane",), ("lane", "general")])
-def test_the_first_batch_runs_alone_only_before_any_kernel_is_compiled(monkeypatch, compiled):
+def test_a_batch_starts_once_the_one_before_runs_its_kernels(monkeypatch, compiled):
     # no kernel compiled (a fresh install): batch 0 alone, where Ctrl-C stops its compile;
-    # one compiled (a quarter-car user never compiles the general kernel): batches overlap
-    # from the start
+    # one compiled (a quarter-car user never compiles the general kernel): batch 1 starts
+    # as batch 0's kernels report their first part (not before: two batches setting up at
+    # once share the GIL), while batch 0 still runs; a batch that never reports (no kernel
+    # ran) lets the next start when it ends
     import time
     import types
 
     from vpbi_cli.core import solver
     from vpbi_cli.run import executor
 
-    spans = {}
+    spans, reported = {}, {}
 
     def fake(task, report=None):
         t0 = time.perf_counter()
-        time.sleep(0.3)
+        time.sleep(0.15)
+        if task.batch != 1 and report is not None:  # (batch 0 alone: no progress shown)
+            reported[task.batch] = time.perf_counter()
+            report(0.5)
+        time.sleep(0.15)
         spans[task.batch] = (t0, time.perf_counter())
         return {"batch": task.batch, "rows": 2, "failed": 0}
 
@@ -378,8 +384,11 @@ def test_the_first_batch_runs_alone_only_before_any_kernel_is_compiled(monkeypat
     tasks = [types.SimpleNamespace(batch=b) for b in range(3)]
     executor._overlapped(tasks, lambda meta: recorded.append(meta["batch"]), None, 2)
     assert recorded == [0, 1, 2]
-    overlap = spans[1][0] < spans[0][1]
-    assert overlap == bool(compiled)
+    if compiled:
+        assert reported[0] <= spans[1][0] < spans[0][1]
+    else:
+        assert spans[1][0] >= spans[0][1]
+    assert spans[2][0] >= spans[1][1]  # batch 1 never reported: batch 2 waited for its end
 
 
 def test_one_batch_at_a_time_where_two_would_pass_the_memory_limit(tmp_path, monkeypatch):

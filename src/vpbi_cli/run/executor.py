@@ -141,7 +141,9 @@ def _overlapped(tasks, record, partial, in_flight):
     one kernel is, the batches overlap from the start (a kernel that a later batch is the
     first to need compiles on its thread: with "any kernel uncompiled", every run of a
     quarter-car grid, which never compiles the general kernel, solved its first batch
-    alone: 0.03 s of issue 14's 0.5 s). The progress callback hears the oldest batch in
+    alone: 0.03 s of issue 14's 0.5 s). A batch is started once the one before it has its
+    kernels running (or is done): two batches setting up at once share the GIL, and the
+    first kernel started twice as late. The progress callback hears the oldest batch in
     flight (the one recorded next)."""
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
@@ -156,22 +158,30 @@ def _overlapped(tasks, record, partial, in_flight):
     threads = numba.get_num_threads()  # this thread's setting; each thread has its own
     oldest = [None]
 
-    def solve(task):
+    def solve(task, running):
         numba.set_num_threads(threads)
-        report = None
-        if partial is not None:
-            def report(fraction):
-                if task.batch == oldest[0]:
-                    partial(fraction)
-        return run_batch(task, report)
+
+        def report(fraction):
+            running.set()  # its kernels have started: the next batch may set up
+            if partial is not None and task.batch == oldest[0]:
+                partial(fraction)
+
+        try:
+            return run_batch(task, report)
+        finally:
+            running.set()
 
     pool = ThreadPoolExecutor(in_flight)
     todo, flying = iter(tasks), deque()
+    running = threading.Event()
+    running.set()
     try:
         for task in todo:
+            running.wait()
             if any(f.done() and f.exception() is not None for _, f in flying):
                 break  # raised below, before another batch starts
-            flying.append((task.batch, pool.submit(solve, task)))
+            running = threading.Event()
+            flying.append((task.batch, pool.submit(solve, task, running)))
             if len(flying) == in_flight:
                 _record_oldest(flying, oldest, record)
         while flying:
