@@ -13,6 +13,7 @@ speeds x 10 spans x 10 K_p x 5 C_p x 10 realisations; about 2.5 min with one wor
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import shutil
 import sys
@@ -111,6 +112,7 @@ def main():
     case = tmp / "case.toml"
     case.write_text(E2E if args.e2e else BIG if args.big else SMALL)
     plan = make_plan(load_case(case))
+    gc.freeze()  # as `vpbi run` does before it runs the plan (cli.run)
     n = plan.n_scenarios
     print(f"grid: {plan.grid.size} points x {plan.realizations} realisations = {n} scenarios, "
           f"{plan.total_steps:,} steps, batch {args.batch}, cores {os.cpu_count()}")

@@ -299,6 +299,22 @@ def test_a_first_run_says_it_is_compiling(tmp_path, monkeypatch):
     assert r.exit_code == 0 and "compiling" not in r.stderr
 
 
+def test_run_freezes_the_start_up_objects_before_solving(tmp_path, monkeypatch):
+    """vpbi run calls gc.freeze() once, after the plan is made and before the first batch
+    (the garbage collector then no longer walks the imported modules in every full
+    collection, which held the GIL for 27 of issue 14's 450 ms), and the run completes."""
+    import vpbi_cli.cli as cli
+    from vpbi_cli.run import executor
+
+    order = []
+    real_run = executor.run_plan
+    monkeypatch.setattr(cli.gc, "freeze", lambda: order.append("freeze"))
+    monkeypatch.setattr(executor, "run_plan",
+                        lambda *a, **k: order.append("run") or real_run(*a, **k))
+    r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "o", "-q")
+    assert r.exit_code == 0 and order == ["freeze", "run"]
+
+
 def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch):
     """With a kernel cached (not a fresh install) but not the one this case needs, the
     solver announces that kernel as it compiles it (not with --quiet); the hook is gone

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import gc
 import json
 import os
 import sys
@@ -200,6 +201,10 @@ def run(
                    err=True)
     elif not quiet:  # a kernel first needed by this case says so when it compiles
         solver.compile_notice = _compile_notice
+    # the objects made so far (imported modules, the case, the plan) live as long as the
+    # process: gc.freeze() keeps the garbage collector from walking them again in every
+    # full collection, each of which holds the GIL (issue 14's grid: 27 -> 10 ms a run)
+    gc.freeze()
     try:
         outcome = run_plan(plan, out_dir, overwrite, resume, workers, batch_size,
                            _run_progress(quiet), executor, scheduler, force)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import gc
 import math
 import os
 import threading
@@ -98,7 +99,14 @@ def _check_data_files(task: BatchTask) -> None:
 
 def _run_batch_in_process(task: BatchTask) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    global _FROZEN
+    if not _FROZEN:  # the worker's modules, once (as cli.run does; later, a batch's
+        gc.freeze()  # garbage would be kept too)
+        _FROZEN = True
     return run_batch(task)
+
+
+_FROZEN = False  # this worker process has frozen its start-up objects (gc.freeze)
 
 
 # ------------------------------------------------------------------------- executors
