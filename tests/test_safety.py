@@ -201,6 +201,53 @@ def test_crash_inside_the_merge_then_resume_is_complete(tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet"), ref)
 
 
+def test_the_merge_takes_the_parts_this_process_wrote_from_memory(tmp_path, monkeypatch):
+    # run/store keeps the summary parts it wrote for the merge: the summary is the same
+    # file, byte for byte, as one merged from the parts read back from disk (nothing kept)
+    import pyarrow.parquet as pq
+
+    from vpbi_cli.run import store as store_mod
+
+    p = write(tmp_path, case_text("false", SWEEP))
+    read = []
+    real = store_mod.read_parquet
+    monkeypatch.setattr(store_mod, "read_parquet",
+                        lambda path, columns=None: read.append(columns) or real(path, columns))
+    run_plan(_plan(p), tmp_path / "kept", batch_size=2)
+    merged_reads = [c for c in read if c is None]  # the merge reads whole parts
+    assert merged_reads == []
+    monkeypatch.setattr(store_mod, "KEPT_PART_BYTES", 0)
+    read.clear()
+    run_plan(_plan(p), tmp_path / "disk", batch_size=2)
+    assert len([c for c in read if c is None]) == 5
+    a, b = (tmp_path / k / "summary.parquet" for k in ("kept", "disk"))
+    assert pq.read_table(a).equals(pq.read_table(b), check_metadata=True)
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_kept_part_is_used_only_while_its_file_is_the_one_written(tmp_path):
+    # a part rewritten after it was kept (by another process, a rerun, a hand: same size
+    # or not) is read from disk; a kept part is used once
+    import pyarrow as pa
+
+    from vpbi_cli.run import store as store_mod
+
+    path = tmp_path / "part-000000.parquet"
+    t1 = pa.table({"case_id": [0, 1], "x": [1.0, 2.0]})
+    t2 = pa.table({"case_id": [0, 1], "x": [3.0, 4.0]})  # the same size on disk
+    store_mod.atomic_write_table(path, t1)
+    store_mod._remember_part(path, t1)
+    assert store_mod._kept_part(path) is t1
+    assert store_mod._kept_part(path) is None  # taken
+    store_mod._remember_part(path, t1)
+    time.sleep(0.01)
+    store_mod.atomic_write_table(path, t2)
+    assert store_mod._kept_part(path) is None
+    store_mod._remember_part(path, t2)
+    path.unlink()
+    assert store_mod._kept_part(path) is None
+
+
 def test_part_copied_over_another_or_truncated_is_solved_again(tmp_path):
     # 7. a part copied over another batch's part merged with duplicated and missing ids
     p = write(tmp_path, case_text("false", SWEEP))

@@ -24,7 +24,9 @@ import os
 import re
 import stat
 import tempfile
+import threading
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 import pyarrow as pa
@@ -351,10 +353,13 @@ class ResultStore:
 
     def write_part(self, kind: str, batch: int, table: pa.Table) -> None:
         """Atomic: a batch solved twice (a worker lost and its task rerun) replaces its part
-        with identical rows, so no row is ever duplicated."""
+        with identical rows, so no row is ever duplicated. A summary part is also kept in
+        memory for the merge (_remember_part)."""
         path = self.part_path(kind, batch)
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_table(path, table)
+        if kind == "summary":
+            _remember_part(path, table)
 
     def batch_complete(self, batch: int, start: int, stop: int, histories: bool,
                        stamp: str) -> bool:
@@ -410,16 +415,17 @@ class ResultStore:
         try:
             # union of the parts' columns (a batch whose scenarios all failed may lack some)
             fields = {}
-            for f in files:
-                for fld in pq.read_schema(f):
+            kept = {f: _kept_part(f) for f in files}
+            schemas = [pq.read_schema(f) if kept[f] is None else kept[f].schema for f in files]
+            for sch in schemas:
+                for fld in sch:
                     if fld.name not in fields or pa.types.is_null(fields[fld.name].type):
                         fields[fld.name] = fld
-            schema = pa.schema(list(fields.values()),
-                               metadata=pq.read_schema(files[0]).metadata)
+            schema = pa.schema(list(fields.values()), metadata=schemas[0].metadata)
             writer = pq.ParquetWriter(tmp, schema)
             next_id = 0
             for f in files:
-                t = read_parquet(f)
+                t = read_parquet(f) if kept[f] is None else kept[f]
                 for fld in schema:
                     if fld.name not in t.column_names:
                         t = t.append_column(fld, pa.nulls(t.num_rows, fld.type))
@@ -453,6 +459,39 @@ class ResultStore:
 
 
 STAMP_KEY = b"vpbi.stamp"
+
+
+# The summary parts this process wrote, kept for the merge: reading them back took about
+# 1.2 ms a part at the end of a run, when nothing else is left to do (issue 14's grid: 10 of
+# its 40 ms). A part is taken from here only while its file is the one written (the same
+# size, modification time and inode): a part rewritten since, by another process or a
+# rerun, is read from disk. At most KEPT_PART_BYTES; the oldest go first.
+KEPT_PART_BYTES = 64 * 2**20
+_KEPT: OrderedDict = OrderedDict()  # path -> (file identity, table)
+_KEPT_LOCK = threading.Lock()
+
+
+def _file_identity(path: Path) -> tuple:
+    st = os.stat(path)
+    return st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def _remember_part(path: Path, table: pa.Table) -> None:
+    with _KEPT_LOCK:
+        _KEPT[str(path)] = (_file_identity(path), table)
+        _KEPT.move_to_end(str(path))
+        while sum(t.nbytes for _, t in _KEPT.values()) > KEPT_PART_BYTES:
+            _KEPT.popitem(last=False)
+
+
+def _kept_part(path: Path) -> pa.Table | None:
+    """The table written to path by this process, if path still holds it; forgotten."""
+    with _KEPT_LOCK:
+        hit = _KEPT.pop(str(path), None)
+    try:
+        return hit[1] if hit is not None and hit[0] == _file_identity(path) else None
+    except OSError:
+        return None
 
 
 def read_parquet(path: Path, columns=None) -> pa.Table:
