@@ -40,7 +40,8 @@ from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
                    items_range)
 from .columns import summary_units
 from .solve import solve_items
-from .store import IntegrityError, ResultStore, run_stamp, stamped, with_units
+from .store import (IntegrityError, ResultStore, read_parquet, run_stamp, stamped,
+                    with_units)
 
 EXECUTORS = ("local", "dask")
 
@@ -445,11 +446,12 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
 
 
 def _outcome(out_dir, n, n_batches, skipped, t0, counts) -> RunOutcome:
-    summary = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
-    failed = summary[summary["status"] != "ok"]
-    return RunOutcome(out_dir, n, int(len(failed)),
-                      [{"case_id": int(c), "reason": s} for c, s in
-                       zip(failed["case_id"][:50], failed["status"][:50])],
+    # (pyarrow, not pandas: a third of the time, at the end of a run)
+    summary = read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
+    failed = [(c, s) for c, s in zip(summary.column("case_id").to_pylist(),
+                                     summary.column("status").to_pylist()) if s != "ok"]
+    return RunOutcome(out_dir, n, len(failed),
+                      [{"case_id": int(c), "reason": s} for c, s in failed[:50]],
                       time.time() - t0, n_batches, skipped, counts)
 
 
