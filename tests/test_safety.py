@@ -225,6 +225,32 @@ def test_the_merge_takes_the_parts_this_process_wrote_from_memory(tmp_path, monk
     assert a.read_bytes() == b.read_bytes()
 
 
+def test_a_part_found_wrong_as_its_batch_is_recorded_is_solved_again(tmp_path, monkeypatch):
+    # a batch's parts are read back as it is recorded: a summary part truncated after it
+    # was written is removed, the batch is not listed as done, and it is solved again;
+    # the summary equals a clean run's
+    from vpbi_cli.run import executor
+
+    p = write(tmp_path, case_text("false", SWEEP))
+    ref = _reference(tmp_path, p)
+    real, runs = executor.run_batch, []
+
+    def spoil_batch_1_once(task, on_solved=None):
+        meta = real(task, on_solved)
+        runs.append(task.batch)
+        if task.batch == 1 and runs.count(1) == 1:
+            part = ResultStore(Path(task.out_dir)).part_path("summary", 1)
+            part.write_bytes(part.read_bytes()[:100])
+        return meta
+
+    monkeypatch.setattr(executor, "run_batch", spoil_batch_1_once)
+    out = tmp_path / "o"
+    run_plan(_plan(p), out, batch_size=2)
+    assert runs.count(1) == 2 and sorted(set(runs)) == [0, 1, 2, 3, 4]
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet"), ref)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+
+
 def test_a_kept_part_is_used_only_while_its_file_is_the_one_written(tmp_path):
     # a part rewritten after it was kept (by another process, a rerun, a hand: same size
     # or not) is read from disk; a kept part is used once

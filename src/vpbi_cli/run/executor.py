@@ -387,8 +387,17 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     shown = [0.0]  # the furthest the progress callback was told (it never goes back)
     told = threading.Lock()  # partial is called from the threads of batches in flight
 
+    verified = set()  # batches whose parts were read back as they were recorded
+
     def record(meta):
-        done.add(meta["batch"])
+        # its parts read back against the plan now, while other batches run, not all at
+        # the end (8 of the 30 ms after issue 14's last kernel); below, a batch not
+        # verified here (solved by an earlier run, or wrong and removed) is checked again
+        b = meta["batch"]
+        if not store.batch_complete(b, *bounds(b), histories, stamp):
+            return  # its parts were wrong and are removed: solved again below
+        verified.add(b)
+        done.add(b)
         manifest["batches_done"] = sorted(done)
         store.write_manifest(manifest)
         if progress:
@@ -421,11 +430,12 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
             _local(tasks, min(workers, len(tasks)), record, partial if progress else None,
                    in_flight)
         # every part read back against the plan; a missing or wrong one is solved again
-        todo = [b for b in range(n_batches)
-                if not store.batch_complete(b, *bounds(b), histories, stamp)]
+        todo = [b for b in range(n_batches) if b not in verified
+                and not store.batch_complete(b, *bounds(b), histories, stamp)]
         if not todo:
             break
         done -= set(todo)
+        verified -= set(todo)
         shown[0] = len(done)  # those batches are solved again: the bar goes back to them
     if todo:
         raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
