@@ -111,6 +111,27 @@ def test_a_later_batch_reuses_the_tables_and_other_roads_get_their_own(monkeypat
     assert not np.array_equal(other[0][:10], first[0][:10])
 
 
+def test_the_kept_tables_do_not_keep_their_road_arrays_alive():
+    """A kept table refers to its road arrays weakly: once the batch and pack's last-roads
+    cache let them go, they are freed (the cache held 25 times its counted bytes in dead
+    road arrays with a strong reference)."""
+    import gc
+    import weakref
+
+    from vpbi_cli.core import pack as pack_mod
+
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4)
+    prof = iso8608_profile("B", 9, -10.0, 60.0)
+    B, groups = packed([Scenario(br, qcar(), 20.0, prof, dt=1e-3)])
+    lane_roads.lane_road_tables(B, groups)
+    assert len(lane_roads._TABLES) == 1
+    road = weakref.ref(B.pxs)
+    del B
+    pack_mod._LAST_ROADS.clear()
+    gc.collect()
+    assert road() is None
+
+
 def test_the_kept_tables_stay_under_their_limit(monkeypatch):
     monkeypatch.setattr(lane_roads, "TABLE_CACHE_BYTES", 50_000)
     br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4)

@@ -168,7 +168,7 @@ def test_lane_histories_equal_the_general_kernel(monkeypatch):
         assert_same(a, b)
         # and bit for bit (== : a zero may take either sign, module docstring): the lane
         # kernel does each lane's arithmetic in the general kernel's order, and its road
-        # look-up's guessed segment and prefetch change no number
+        # tables hold the general kernel's own road look-up (core/lane_roads.py)
         assert np.array_equal(a.stats, b.stats, equal_nan=True)
         for k, v in b.history.items():
             assert np.array_equal(a.history[k], v, equal_nan=True), k
@@ -201,7 +201,7 @@ def test_progress_rises_to_one_across_both_kernels():
     br = SimplySupportedBeam(25.0, EI, MBAR, n_modes=6)
     rough = iso8608_profile("E", 3, -10.0, 60.0)
     back = [Scenario(br, qcar(), v, rough, dt=5e-4, unilateral=True, record_history=False)
-            for v in np.linspace(32.0, 34.0, 16)]
+            for v in np.linspace(32.0, 34.0, lanes.LANES // 2 + 4)]
     stay = [replace(sc, profile=None) for sc in back]
     truck = planar_vehicle(*PRESETS["hs20"](), pavement="spring_damper",
                            pavement_stiffness=1.27e10, pavement_damping=5e7,

@@ -44,7 +44,10 @@ level 2 than at numba's 3 (`benchmarks/bench_kernels.py`, alternately: 117-122 a
 kernel runs the same at either. Level 2 changes no value: without fast-math neither level
 reorders floating-point arithmetic, and the outputs are the same bits. numba has one level
 per process (``NUMBA_OPT``), read each time it builds a pass pipeline, so ``kernel_jit``
-lowers it while its own compile runs (one that holds numba's compiler lock).
+lowers it while its own compile runs (one that holds numba's compiler lock); a helper it
+calls that is compiled on its own (not inlined) and first compiled there gets that level
+too, and is cached so: the speed of the other kernel that calls it may then depend on which
+compiled first, never its numbers.
 
 Why threads from Python and not ``prange``: a ``prange`` loop that calls a compiled function
 is compiled as a function of its own into which LLVM inlines the callee and optimises the

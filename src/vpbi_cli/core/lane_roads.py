@@ -10,9 +10,12 @@ parameters. The scenarios of a sweep over spans, K_p or C_p ride the same few ro
 same few speeds (issue 14's grid: 2000 scenarios, 100 distinct tables; its 100 000-scenario
 grid: 200), so each table is made once, here, and the time loop reads two numbers a
 step where it walked the road's samples (22 of 110 ns per scenario-step). Tables are kept
-for the process (``_TABLES``, at most TABLE_CACHE_BYTES) and made as long as the road
-window the contact rides (``_steps_to_window_end``), so the batches that follow, with
-longer spans on the same window, find theirs made.
+for the process (``_TABLES``, at most TABLE_CACHE_BYTES, not counted in a batch's memory,
+like the road periods of core/roughness) and made as long as the road window the contact
+rides (``_steps_to_window_end``), at most twice the steps the batch needs, so the batches
+that follow, with longer spans on the same window, mostly find theirs made. A kept table
+is matched to its road arrays by a weak reference (never kept alive by the cache, never
+mistaken for another array at the same address).
 
 The values are newmark._profile_at's, computed by it with the same arguments in the same
 order, so the lane kernel's results stay the general kernel's bit for bit
@@ -21,6 +24,7 @@ order, so the lane kernel's results stay the general kernel's bit for bit
 from __future__ import annotations
 
 import threading
+import weakref
 from collections import OrderedDict
 
 import numpy as np
@@ -52,12 +56,13 @@ def _fill(pxs, pr, pslope, pcum, p0, p1, x0, vel, rlen, h, n, off, out):
 
 
 def table_bytes(n_steps: int, n_contacts: int) -> int:
-    """Bytes of a scenario's road tables in its batch at most (none shared): two numbers a
-    step and contact."""
-    return 16 * (n_steps + 1) * n_contacts
+    """Bytes a scenario's road tables may take in its batch (none shared), for a scenario
+    of a group whose longest lane runs n_steps: two numbers a step and contact in the
+    batch's tables, and twice as many steps in a table made for it (before it is copied)."""
+    return 16 * (3 * n_steps + 2) * n_contacts
 
 
-_TABLES: OrderedDict = OrderedDict()  # key -> (road arrays, steps, table)
+_TABLES: OrderedDict = OrderedDict()  # key -> (weakref to the road arrays, steps, table)
 _TABLES_LOCK = threading.Lock()
 
 
@@ -123,7 +128,7 @@ def _tables(B, need: dict) -> dict:
     with _TABLES_LOCK:
         for key, (n, s, c) in need.items():
             hit = _TABLES.get((id(B.pxs),) + key)
-            if hit is not None and hit[0] is B.pxs and hit[1] >= n:
+            if hit is not None and hit[0]() is B.pxs and hit[1] >= n:
                 _TABLES.move_to_end((id(B.pxs),) + key)
                 out[key] = hit[2]
             else:
@@ -137,12 +142,19 @@ def _tables(B, need: dict) -> dict:
     off = np.concatenate([[0], np.cumsum(2 * (n + 1))])
     flat = np.empty(off[-1])
     _fill(B.pxs, B.pr, B.pslope, B.pcum, p0, p1, x0, vel, rlen, h, n, off[:-1], flat)
+    road = weakref.ref(B.pxs)
     with _TABLES_LOCK:
+        for dead in [k for k, (ref, _, _) in _TABLES.items() if ref() is None]:
+            del _TABLES[dead]  # of road arrays gone: never matched again
+        kept = sum(t.nbytes for _, _, t in _TABLES.values())
         for q, (key, m) in enumerate(todo):
             table = flat[off[q]:off[q + 1]]
             out[key] = table
+            if table.nbytes > TABLE_CACHE_BYTES:
+                continue
+            while _TABLES and kept + table.nbytes > TABLE_CACHE_BYTES:
+                kept -= _TABLES.popitem(last=False)[1][2].nbytes
             # a copy: a view would keep the whole flat array alive past its own eviction
-            _TABLES[(id(B.pxs),) + key] = (B.pxs, m, table.copy())
-        while sum(t.nbytes for _, _, t in _TABLES.values()) > TABLE_CACHE_BYTES and _TABLES:
-            _TABLES.popitem(last=False)
+            _TABLES[(id(B.pxs),) + key] = (road, m, table.copy())
+            kept += table.nbytes
     return out

@@ -443,8 +443,8 @@ def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
             for m in range(nv):
                 for l in range(L):
                     rv[r, l] -= Cv[r, m, l] * vt[m, l] + Kv[r, m, l] * ut[m, l]
-        # each patch and the road under it; the exact static part of the static residual
-        # (branches and walks: lane by lane)
+        # each patch and the road under it (its table); the exact static part of the
+        # static residual (branches: lane by lane)
         for c in range(nc):
             for l in range(L):
                 i = c * L + l

@@ -168,17 +168,13 @@ def _overlapped(tasks, record, partial, in_flight):
     oldest = [None]
 
     def solve(task, running):
-        numba.set_num_threads(threads)
-
         def report(fraction):
             running.set()  # its kernels have started: the next batch may set up
             if partial is not None and task.batch == oldest[0]:
                 partial(fraction)
 
-        try:
-            return run_batch(task, report)
-        finally:
-            running.set()
+        numba.set_num_threads(threads)
+        return run_batch(task, report)
 
     pool = ThreadPoolExecutor(in_flight)
     todo, flying = iter(tasks), deque()
@@ -190,7 +186,11 @@ def _overlapped(tasks, record, partial, in_flight):
             if any(f.done() and f.exception() is not None for _, f in flying):
                 break  # raised below, before another batch starts
             running = threading.Event()
-            flying.append((task.batch, pool.submit(solve, task, running)))
+            fut = pool.submit(solve, task, running)
+            # set once the batch is done too (one that never reports), and only after its
+            # future holds the result or error, which the check above then sees
+            fut.add_done_callback(lambda _f, ev=running: ev.set())
+            flying.append((task.batch, fut))
             if len(flying) == in_flight:
                 _record_oldest(flying, oldest, record)
         while flying:

@@ -34,10 +34,11 @@ class Plan:
     history_rows: int = 0  # of histories.parquet, all scenarios
     max_history_rows: int = 0  # of one scenario
     history_bytes: int = 0  # uncompressed size of histories.parquet [B] (the file is smaller)
-    max_scenario_memory: int = 0  # [B] one scenario's histories, metric signals, road tables
+    max_scenario_memory: int = 0  # [B] one scenario's histories and metric signals in memory
     data_files: dict = field(default_factory=dict)  # path -> SHA-256 of files the case reads
     resolved: dict = field(default_factory=dict)  # "auto" dt / modes: their range over the grid
     max_table_bytes: int = 0  # per-step shape tables of one scenario (FE bridges)
+    max_road_contacts: int = 0  # contacts of a scenario on a rough road (core/lane_roads)
     offsets: np.ndarray | None = None  # first case_id per grid point (realisations swept)
     min_realizations: int = 1
 
@@ -158,7 +159,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
         signals = signal_bytes(sc)
         mem = signals
         if pc.roughness.class_ != "smooth" or pc.roughness.profile_file is not None:
-            mem += road_table_bytes(sc.n_steps, sc.vehicle.n_contacts)  # core/lane_roads
+            plan.max_road_contacts = max(plan.max_road_contacts, sc.vehicle.n_contacts)
         if pc.output.histories:
             rows = -(-sc.n_steps // pc.output.decimate) + 1
             size = 8 * rows * history_width(sc)
@@ -210,9 +211,11 @@ def signal_bytes(sc: Scenario) -> int:
 
 def batch_memory(plan: "Plan", n: int) -> float:
     """Bytes a batch of n scenarios may hold [B]: its histories, kept until its part is
-    written, and an FE bridge's per-step shape tables while it is solved."""
+    written, an FE bridge's per-step shape tables while it is solved, and the lane
+    kernel's road tables (none shared, every lane as long as the longest scenario)."""
     tables = -(-n // plan.min_realizations) + 1  # realisations of a point share theirs
-    return n * plan.max_scenario_memory + tables * plan.max_table_bytes
+    roads = n * road_table_bytes(plan.max_steps, plan.max_road_contacts)
+    return n * plan.max_scenario_memory + tables * plan.max_table_bytes + roads
 
 
 def fitting_batch_size(plan: "Plan", default: int) -> int:

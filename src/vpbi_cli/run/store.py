@@ -464,8 +464,10 @@ STAMP_KEY = b"vpbi.stamp"
 # The summary parts this process wrote, kept for the merge: reading them back took about
 # 1.2 ms a part at the end of a run, when nothing else is left to do (issue 14's grid: 10 of
 # its 40 ms). A part is taken from here only while its file is the one written (the same
-# size, modification time and inode): a part rewritten since, by another process or a
-# rerun, is read from disk. At most KEPT_PART_BYTES; the oldest go first.
+# size, modification and change times and inode): a part rewritten since, by another
+# process or a rerun, is read from disk; a kept part is used once. At most
+# KEPT_PART_BYTES per process (not counted in a batch's memory, like the road periods of
+# core/roughness); the oldest go first.
 KEPT_PART_BYTES = 64 * 2**20
 _KEPT: OrderedDict = OrderedDict()  # path -> (file identity, table)
 _KEPT_LOCK = threading.Lock()
@@ -473,7 +475,7 @@ _KEPT_LOCK = threading.Lock()
 
 def _file_identity(path: Path) -> tuple:
     st = os.stat(path)
-    return st.st_size, st.st_mtime_ns, st.st_ino
+    return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
 
 
 def _remember_part(path: Path, table: pa.Table) -> None:
