@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -521,6 +522,7 @@ def test_internal_error_is_exit_3_with_a_log(tmp_path, monkeypatch):
         raise RuntimeError("kernel exploded")
 
     monkeypatch.setattr(runner_mod, "make_plan", broken)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # the log: not in the machine's
     r = invoke("run", write(tmp_path, case_text()), "--out", tmp_path / "o", "--json")
     assert r.exit_code == 3 and no_traceback(r)
     err = json.loads(r.stdout)
@@ -838,8 +840,13 @@ def test_a_fault_in_vpbi_is_exit_3_not_a_failed_row(tmp_path, monkeypatch):
         raise TypeError("a bug")
 
     monkeypatch.setattr(runner_mod, "solve", broken)  # inside a batch, after the checks
+    # the crash log goes to the temporary folder: this test's, not the machine's
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     r = invoke("run", write(tmp_path, case_text()), "--out", tmp_path / "o")
     assert r.exit_code == 3 and "TypeError" in r.stderr
+    logs = list(tmp_path.glob("vpbi-crash-*.log"))
+    assert len(logs) == 1 and "TypeError: a bug" in logs[0].read_text()
+    assert str(logs[0]) in r.stderr
 
 
 def test_huge_road_band_is_exit_2(tmp_path):
