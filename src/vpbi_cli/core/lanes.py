@@ -179,7 +179,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, rtab, ro
     tc_ = np.empty((nc, L))
     at_ = np.empty((nc, L))
     clen = np.empty((nc, L))
-    rlen = np.empty((nc, L))
     x0 = np.empty((nc, L))
     vel = np.empty((nc, L))
     Mv = np.empty((nv, nv, L))
@@ -216,7 +215,6 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, rtab, ro
             tc_[c, l] = B.tyre_c[s, c]
             at_[c, l] = g[l] * h[l] * tc_[c, l] + b[l] * h[l] * h[l] * tk_[c, l]
             clen[c, l] = B.clen[s, c]
-            rlen[c, l] = B.rlen[s, c]
             x0[c, l] = B.cx0[s, c]
             vel[c, l] = B.cvel[s, c]
         span[l] = B.span[s]
@@ -382,7 +380,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, rtab, ro
     for l in range(1, L):
         kmax = max(kmax, nst[l])
     _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
-           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
+           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, x0, vel, span,
            flex, ca, cb, nst, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
            rtab, ro, tr,
@@ -415,7 +413,7 @@ def integrate_group(B, grp, Sinv, stats, hist, status, NO, NL, NC, nch, rtab, ro
 # same compiled function (more compile, not less: 19.5 s, the wrapper unboxing 150 arrays).
 @kernel_jit(noalias=True, internal=True, opt=2)
 def _steps(kmax, nv, nb, no, nl, ncs, jc, jac, patchc, uni, scorr, NO, NL, NC,
-           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, rlen, x0, vel, span,
+           h, c1, c2, bh2, gh, kk, cd, alpha, bhc, tk_, tc_, at_, clen, x0, vel, span,
            flex, ca, cb, nst, k1s, inv_a, dlt, sL, cL, obs_x,
            fv, Mv, Cv, Kv, Si, Cb, Kb, MbA, Dinv, obs, Lo, terms,
            rtab, ro, tr,

@@ -435,7 +435,6 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         if not todo:
             break
         done -= set(todo)
-        verified -= set(todo)
         shown[0] = len(done)  # those batches are solved again: the bar goes back to them
     if todo:
         raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
