@@ -234,3 +234,37 @@ def test_bad_list_sweep_value(tmp_path):
     r = invoke("validate", p)
     assert r.exit_code == 2 and "sweep.bridge.spans[0]: expected a non-empty list of positive" \
         in r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------ one vehicle per batch
+
+def test_grid_points_share_a_vehicle_only_where_it_is_the_same(tmp_path):
+    """build_scenario hands the grid points of a batch one vehicle object where only the
+    speed, the bridge or the road differ (study/build.vehicle_cached); a point whose vehicle
+    or pavement keys differ gets its own. Shared or not, each point's vehicle equals the one
+    built afresh from its own case (core/vehicles.vehicle_key: matrices, contacts, outputs)."""
+    from vpbi_cli.core.vehicles import vehicle_key
+    from vpbi_cli.study.build import point_case
+    p = write(tmp_path, """
+[vehicle]
+model = "quarter_car"
+[pavement]
+model = "spring_damper"
+[sweep]
+speed = [10.0, 20.0]
+span = [20.0, 30.0]
+"pavement.stiffness" = [1e8, 2e8]
+"vehicle.body_mass" = [4000.0, 4500.0]
+""")
+    loaded = load_case(p)
+    plan = make_plan(loaded)
+    cache, seen = {}, {}
+    for _, sets in plan.grid.points():
+        case = point_case(plan.base_raw, sets, str(p))
+        veh = build_scenario(case, 0, tmp_path, cache, with_profile=False).vehicle
+        assert vehicle_key(veh) == vehicle_key(vehicle_from(case, None, tmp_path))
+        own = (sets["pavement.stiffness"], sets["vehicle.body_mass"])
+        seen.setdefault(own, set()).add(id(veh))
+    # 16 points, 4 distinct vehicles (K_p x body mass), each one object for its 4 points
+    assert len(seen) == 4 and all(len(ids) == 1 for ids in seen.values())
+    assert len({i for ids in seen.values() for i in ids}) == 4

@@ -207,6 +207,21 @@ def vehicle_from(case: Case, v=None, base_dir: Path = Path(".")):
     return VEHICLE_MODELS[model](v, **pav)
 
 
+def vehicle_cached(case: Case, base_dir: Path, cache: dict):
+    """vehicle_from(case) shared between the grid points of a batch that differ only in what
+    the vehicle does not depend on (its speed, the bridge, the road): one object, built once
+    (about 0.1 ms a point), whose solve()-side work (core/solver._sharing_vehicles) is then
+    done once too. The key is what the vehicle is built from: the [vehicle] and [pavement]
+    keys as given (exclude_unset: a preset's part keeps its own value unless a key is set,
+    so the keys set are part of what a vehicle is), and the folder its DMA files are in."""
+    key = ("vehicle", str(base_dir),
+           case.vehicle.model_dump_json(exclude_unset=True, exclude={"speed", "speed_kmh"}),
+           case.pavement.model_dump_json(exclude_unset=True))
+    if key not in cache:
+        cache[key] = vehicle_from(case, None, base_dir)
+    return cache[key]
+
+
 def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                    with_profile: bool = True) -> Scenario:
     case = resolve_auto(case, base_dir, cache)  # a no-op on a resolved case
@@ -221,7 +236,7 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                               metrics=tuple(o.metrics), decimate=o.decimate,
                               output_points=pts, output_labels=labels)
     else:
-        sc = Scenario(bridge, vehicle_from(case, None, base_dir), case.vehicle.speed_ms(),
+        sc = Scenario(bridge, vehicle_cached(case, base_dir, cache), case.vehicle.speed_ms(),
                       None, s.dt, approach_length=s.approach_length,
                       unilateral=s.contact == "unilateral",
                       free_vibration=s.free_vibration, output_points=pts,
