@@ -397,9 +397,9 @@ def test_fixed_set_solve_equals_the_full_elimination():
 def test_a_batch_shares_static_references_only_along_the_same_path():
     """The static reference is worked out once per batch for scenarios whose loads travel
     the same path (one vehicle at several speeds, or on several roads): each scenario's
-    static_midspan_displacement equals static_reference of that scenario alone (rounding:
-    the samples are the same fractions of the path); a vehicle that starts further back
-    or a heavier one gets its own."""
+    static_midspan_displacement equals static_reference of that scenario alone, to the
+    last bit (it samples the path by its fraction, not by time, so the speed does not
+    enter); a vehicle that starts further back or a heavier one gets its own."""
     from vpbi_cli.core.metrics.indices import static_reference
 
     br = SimplySupportedBeam(24.0, EI, MBAR, n_modes=4)
@@ -412,6 +412,6 @@ def test_a_batch_shares_static_references_only_along_the_same_path():
     res = solve(scen)
     for sc, r in zip(scen, res):
         alone = static_reference(sc, 12.0)
-        assert abs(r.peaks["static_midspan_displacement"] - alone) <= 1e-14 * alone
+        assert r.peaks["static_midspan_displacement"] == alone
     stat = [r.peaks["static_midspan_displacement"] for r in res]
     assert stat[4] > 1.5 * stat[0]  # the heavy one has its own

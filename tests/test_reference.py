@@ -10,7 +10,14 @@ the three equal FE spans have near-equal modes, whose eigenvectors LAPACK return
 differently. Where the libraries change, record the set again from that commit (a worktree
 of 7e46b74's parent code: `git worktree add /tmp/ref 7e46b74`, then the command above with
 PYTHONPATH=/tmp/ref/src) and check the current code against it; never from the current
-code."""
+code.
+
+The HS20 rows also depend on the machine: the same code and libraries on an AMD EPYC (Zen 3,
+AVX2) give them up to 2.8e-9 (max_span3_mid_velocity; 4.5e-10 the mid-span deflection)
+from the set recorded on the machine of 2026-12-14, where the pre-speed code and today's
+agree to 5e-14 on the EPYC itself (2026-12-23, both run there). LAPACK's kernels differ by
+CPU, and near-equal modes amplify their rounding. So the HS20 rows are held to
+HS20_RTOL = 1e-8, every other row to 1e-10."""
 
 import os
 from pathlib import Path
@@ -22,6 +29,7 @@ import pytest
 from conftest import invoke, write
 
 DATA = Path(__file__).resolve().parent / "data" / "reference.csv"
+HS20_RTOL = 1e-8  # the HS20 rows: near-equal FE modes, machine-dependent (module docstring)
 
 CASES = {
     "quarter_car_grid": """
@@ -123,8 +131,9 @@ def test_results_equal_the_recorded_reference(tmp_path):
     assert list(now["case_id"]) == list(ref["case_id"])
     assert (now["status"] == ref["status"]).all()
     numeric = [c for c in ref.columns if pd.api.types.is_float_dtype(ref[c])]
+    rtol = np.where(ref["case"] == "hs20_three_spans", HS20_RTOL, 1e-10)
     for col in numeric:
         a, b = now[col].to_numpy(float), ref[col].to_numpy(float)
         scale = np.nanmax(np.abs(b)) if np.isfinite(b).any() else 1.0
-        bad = ~((np.isnan(a) & np.isnan(b)) | (np.abs(a - b) <= 1e-10 * max(scale, 1e-300)))
+        bad = ~((np.isnan(a) & np.isnan(b)) | (np.abs(a - b) <= rtol * max(scale, 1e-300)))
         assert not bad.any(), (col, a[bad], b[bad])

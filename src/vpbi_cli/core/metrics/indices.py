@@ -26,36 +26,46 @@ def quasi_static_deflection(scenario, x_obs, t) -> np.ndarray:
     return (scenario.bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
 
 
+def path_travel(scenario) -> np.ndarray:
+    """(nc,) signed distance [m] each load travels over the run, v_i T, rounded to 1e-9 m:
+    with the start positions, the loads and the bridge, all that static_reference depends
+    on (it samples the run by its fraction, not by time)."""
+    return np.round(scenario.speeds * scenario.exit_time, 9)
+
+
 def static_reference(scenario, x_obs, n=4001) -> float:
-    """Max over the run of the quasi-static deflection Σ_i P_i δ(x_obs, x_i(t)) [m].
+    """Max over the run of the quasi-static deflection Σ_i P_i δ(x_obs, x_i) [m].
 
-    P_i are the contacts' static loads at their actual positions x_i(t) (so traffic with
-    several vehicles, directions and entry times is covered); δ is the bridge's exact static
-    influence function. The time grid is refined with the instants at which each load is at
-    x_obs and by a bounded scalar maximisation around the best grid point (the deflection
-    influence line is smooth, so under several loads its maximum is in general not with a
-    load at x_obs). For one vehicle at any speed this is the crawl-speed static maximum.
-    """
-    contacts = scenario.vehicle.contacts
-    x0s, vs = scenario.x0s, scenario.speeds
-    T = scenario.exit_time
+    P_i are the contacts' static loads at their positions x_i(f) = x_i(0) + f d_i along the
+    run, f from 0 to 1 and d_i = path_travel (so traffic with several vehicles, directions
+    and entry times is covered); δ is the bridge's exact static influence function. The
+    grid of f is refined with the fractions at which each load is at x_obs and by a bounded
+    scalar maximisation around the best grid point (the deflection influence line is
+    smooth, so under several loads its maximum is in general not with a load at x_obs).
+    For one vehicle at any speed this is the crawl-speed static maximum. Sampled by the
+    fraction of the path, not by time: the same vehicle at another speed (the same start
+    and travel) gives the same number to the last bit, so a batch shares it exactly
+    (StaticAndDaf._statics) and batch size cannot change it."""
+    loads = np.array([c.static_load for c in scenario.vehicle.contacts])
+    x0s, travel, bridge = scenario.x0s, path_travel(scenario), scenario.bridge
 
-    def total(t):
-        return quasi_static_deflection(scenario, x_obs, t)
+    def total(f):
+        pos = x0s[None, :] + np.asarray(f, dtype=float)[:, None] * travel[None, :]
+        return (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
 
-    grid = np.linspace(0.0, T, n)
-    t_at = (x_obs - x0s) / vs
-    ts = np.concatenate([grid, t_at[(t_at >= 0) & (t_at <= T)]])
-    w = total(ts)
+    grid = np.linspace(0.0, 1.0, n)
+    f_at = (x_obs - x0s) / travel
+    fs = np.concatenate([grid, f_at[(f_at >= 0) & (f_at <= 1)]])
+    w = total(fs)
     k = int(np.argmax(w))
     best = float(w[k])
-    if len(contacts) > 1:
+    if loads.size > 1:
         # (scipy.optimize is not imported for one contact: 0.3 s)
         from scipy.optimize import minimize_scalar
 
         h = grid[1] - grid[0]
-        res = minimize_scalar(lambda z: -total(z)[0], bounds=(max(ts[k] - h, 0), ts[k] + h),
-                              method="bounded", options={"xatol": 1e-10 * max(T, 1.0)})
+        res = minimize_scalar(lambda z: -total([z])[0], bounds=(max(fs[k] - h, 0), fs[k] + h),
+                              method="bounded", options={"xatol": 1e-11})
         best = max(best, -float(res.fun))
     return best
 
@@ -81,17 +91,16 @@ class StaticAndDaf:
 
     def _statics(self, ctxs) -> list:
         """The static reference of each context's scenario (shared over the batch)."""
-        # the same loads on the same bridge along the same path: the same number (by the
-        # loads, not the vehicle: vehicles of equal static loads share it; and by
-        # the distance each load travels, not its speed: the grid's speeds of one vehicle
-        # cross the same configurations, and static_reference samples them at the same
-        # fractions of the run, so it differs between them by rounding only). The keys'
-        # parts are made for all the contexts at once (one rounding, loads per vehicle).
+        # the same loads on the same bridge along the same path: the same number, to the
+        # last bit (by the loads, not the vehicle: vehicles of equal static loads share it;
+        # and by the distance each load travels, not its speed: static_reference depends
+        # on the speed only through path_travel). The keys' parts are made for all the
+        # contexts at once (one rounding, path_travel's row by row; loads per vehicle).
         scs = [ctx.sc for ctx in ctxs]
         if len({sc.speeds.size for sc in scs}) == 1:
             travels = np.round(np.array([sc.speeds * sc.exit_time for sc in scs]), 9)
         else:
-            travels = [np.round(sc.speeds * sc.exit_time, 9) for sc in scs]  # [m], signed
+            travels = [path_travel(sc) for sc in scs]  # [m], signed
         loads = {}
         out = []
         for ctx, sc, travel in zip(ctxs, scs, travels):
