@@ -282,3 +282,44 @@ def test_a_truck_lane_whose_tyre_leaves_the_road_is_handed_back(monkeypatch):
                            if k.startswith("contact_loss_time")) > 0
     general_only(monkeypatch)
     assert_same(fast, solve([sc])[0])
+
+
+def _plain_lane_groups(B, which):
+    """lanes.lane_groups as a plain loop: a dict of layouts in first-seen order, each
+    layout's scenarios sorted by steps and cut into rows of LANES, rows longest first."""
+    steps = B.step_off[1:] - B.step_off[:-1]
+    by_layout = {}
+    for s in np.flatnonzero(which):
+        nc = B.nc[s]
+        layout = (B.nv[s], B.nb[s], B.no[s], B.nl[s], nc, tuple(B.cdof[s, :nc]),
+                  tuple(B.tyre_a[s, :nc]), B.uni[s], B.scorr[s], tuple(B.clen[s, :nc] > 0.0))
+        by_layout.setdefault(layout, []).append(int(s))
+    rows = []
+    for members in by_layout.values():
+        members.sort(key=lambda s: steps[s])
+        for start in range(0, len(members), lanes.LANES):
+            row = members[start:start + lanes.LANES]
+            rows.append(row + [-1] * (lanes.LANES - len(row)))
+    rows.sort(key=lambda g: -max(steps[s] for s in g if s >= 0))
+    return np.array(rows, dtype=np.int64).reshape(-1, lanes.LANES)
+
+
+def test_lane_groups_equal_a_plain_loop_over_the_scenarios():
+    """The numpy grouping gives the plain loop's rows, in its order, on random batches of
+    mixed layouts (padded contacts, tyres, one-way contact, patches) and of one layout."""
+    from types import SimpleNamespace
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        S, NC = int(rng.integers(1, 150)), int(rng.integers(1, 4))
+        mixed = trial % 4 != 0  # every fourth batch: one layout throughout
+        pick = (lambda *a: rng.integers(*a)) if mixed else (lambda lo, hi, n: np.full(n, lo))
+        B = SimpleNamespace(
+            step_off=np.r_[0, np.cumsum(rng.integers(5, 12, S))], ckind=np.zeros((S, NC)),
+            nc=pick(1, NC + 1, S), nv=pick(1, 3, S), nb=pick(3, 5, S), no=np.ones(S, int),
+            nl=np.full(S, 5), cdof=rng.integers(0, 2, (S, NC)) if mixed else np.zeros((S, NC), int),
+            tyre_a=rng.integers(-2, 1, (S, NC)) if mixed else np.full((S, NC), -1),
+            uni=rng.random(S) < 0.5 if mixed else np.ones(S, bool),
+            scorr=rng.random(S) < 0.8 if mixed else np.ones(S, bool),
+            clen=rng.choice([0.0, 0.2], (S, NC)) if mixed else np.full((S, NC), 0.2))
+        which = rng.random(S) < 0.9
+        assert np.array_equal(lanes.lane_groups(B, which), _plain_lane_groups(B, which)), trial

@@ -77,24 +77,40 @@ def eligible(B) -> np.ndarray:
 def lane_groups(B, which) -> np.ndarray:
     """(G, LANES) scenario indices: scenarios of equal sizes and contact layout side by
     side, ordered by step count so that the lanes of a group end together; a short last
-    group is padded with -1 (lanes computed, never written)."""
+    group is padded with -1 (lanes computed, never written). Layouts in the order of their
+    first scenario, a layout's scenarios by steps (ties in batch order), the groups longest
+    first; in numpy (a loop over the scenarios cost 2 ms a 256-scenario batch)."""
     steps = B.step_off[1:] - B.step_off[:-1]
-    by_layout = {}
-    for s in np.flatnonzero(which):
-        nc = B.nc[s]
-        layout = (B.nv[s], B.nb[s], B.no[s], B.nl[s], nc, tuple(B.cdof[s, :nc]),
-                  tuple(B.tyre_a[s, :nc]), B.uni[s], B.scorr[s], tuple(B.clen[s, :nc] > 0.0))
-        by_layout.setdefault(layout, []).append(int(s))
-    groups = []
-    for members in by_layout.values():
-        members.sort(key=lambda s: steps[s])
-        for start in range(0, len(members), LANES):
-            row = members[start:start + LANES]
-            groups.append(row + [-1] * (LANES - len(row)))
-    # longest first (the longest lane's steps): the thread pool hands the groups out in
-    # this order as threads come free, so the short ones fill in at the end
-    groups.sort(key=lambda g: -max(steps[s] for s in g if s >= 0))
-    return np.array(groups, dtype=np.int64).reshape(-1, LANES)
+    s = np.flatnonzero(which)
+    if s.size == 0:
+        return np.zeros((0, LANES), dtype=np.int64)
+    # the layout of each scenario as one row of integers (a padded contact's entries -2,
+    # a value no real contact has in these columns)
+    pad = np.arange(B.ckind.shape[1])[None, :] >= B.nc[s][:, None]
+    layout = np.column_stack([
+        B.nv[s], B.nb[s], B.no[s], B.nl[s], B.nc[s], B.uni[s], B.scorr[s],
+        np.where(pad, -2, B.cdof[s]), np.where(pad, -2, B.tyre_a[s]),
+        np.where(pad, -2, B.clen[s] > 0.0)]).astype(np.int64)
+    if (layout == layout[0]).all():  # the common case: one layout (np.unique is slower)
+        lay = np.zeros(s.size, dtype=np.int64)
+    else:
+        _, first, inv = np.unique(layout, axis=0, return_index=True, return_inverse=True)
+        rank = np.empty(first.size, dtype=np.int64)
+        rank[np.argsort(first, kind="stable")] = np.arange(first.size)
+        lay = rank[inv.reshape(-1)]  # a layout's place by its first scenario
+    order = np.lexsort((steps[s], lay))  # stable: ties keep the batch order
+    s, lay = s[order], lay[order]
+    # each layout's run cut into rows of LANES
+    run_start = np.flatnonzero(np.r_[True, lay[1:] != lay[:-1]])
+    pos = np.arange(s.size) - np.repeat(run_start, np.diff(np.r_[run_start, s.size]))
+    new_row = pos % LANES == 0
+    row = np.cumsum(new_row) - 1
+    groups = np.full((int(row[-1]) + 1, LANES), -1, dtype=np.int64)
+    groups[row, pos % LANES] = s
+    # longest first (a row's last scenario is its longest): the thread pool hands the
+    # groups out in this order as threads come free, so the short ones fill in at the end
+    last = np.flatnonzero(np.r_[new_row[1:], True])
+    return groups[np.argsort(-steps[s[last]], kind="stable")]
 
 
 def lane_kernel(B, groups, Sinv, stats, hist, status, on_done=None):

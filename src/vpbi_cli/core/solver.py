@@ -78,6 +78,22 @@ def _sharing_vehicles(scenarios: list) -> list:
     return out
 
 
+def _channel_stats(stats: np.ndarray, layout: list) -> list:
+    """Per scenario s, its channels' rows stats[s, idx_s] (max, min, t_max, t_min), as rows
+    of one array gathered per channel layout (one fancy index for the layout's scenarios,
+    not one a scenario: 0.3 against 1.6 ms a batch of 256). layout[s] = (names, idx), one
+    object per layout (solve's memo)."""
+    members = {}
+    for s, lay in enumerate(layout):
+        members.setdefault(id(lay), (lay[1], []))[1].append(s)
+    out = [None] * len(layout)
+    for idx, rows in members.values():
+        block = stats[np.asarray(rows)[:, None], np.asarray(idx, dtype=np.int64)[None, :]]
+        for k, s in enumerate(rows):
+            out[s] = block[k]
+    return out
+
+
 def _announce(kernel, what: str, lasts=(None,)) -> None:
     if compile_notice is not None and any(_uncompiled(kernel, last) for last in lasts):
         compile_notice(what)
@@ -487,11 +503,12 @@ def solve(scenarios, metrics=None, on_progress=None):
     del batch
     results, shared = [], {}
     index = {}  # channel name -> row of res.stats, once per layout (ScenarioResult._index)
+    stats = _channel_stats(out.stats, layout)
     for s, sc in enumerate(scenarios):
         names, idx = layout[s]
         st = int(out.status[s])
-        res = ScenarioResult(st, nm.STATUS_MESSAGES[st], names, out.stats[s, idx, :].copy(),
-                             sc.n_steps, airborne=out.airborne[s, :sc.vehicle.n_contacts].copy())
+        res = ScenarioResult(st, nm.STATUS_MESSAGES[st], names, stats[s], sc.n_steps,
+                             airborne=out.airborne[s, :sc.vehicle.n_contacts].copy())
         if id(names) not in index:
             index[id(names)] = {c: i for i, c in enumerate(names)}
         res.__dict__["_index"] = index[id(names)]  # (the layouts' lists live in ``memo``)
