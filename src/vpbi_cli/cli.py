@@ -258,18 +258,23 @@ PLAUSIBLE_MIN_DAF = 0.5
 def _result_warnings(out_dir: Path) -> list[str]:
     """Plausibility of the results: a DAF below 0.5 is almost always a unit or model error
     (the dynamic peak is then less than half the static deflection)."""
-    import pandas as pd
+    import numpy as np
 
-    try:
-        s = pd.read_parquet(out_dir / "summary.parquet", columns=["case_id", "daf"])
+    from .run.store import read_parquet
+    from .run.tables import float_column
+
+    try:  # (pyarrow, not pandas: a run never imports pandas, run/tables.py)
+        s = read_parquet(out_dir / "summary.parquet", columns=["case_id", "daf"])
     except (OSError, KeyError, ValueError):
         return []
-    low = s[s["daf"] < PLAUSIBLE_MIN_DAF]
-    if low.empty:
+    daf = float_column(s.column("daf"))  # null -> NaN
+    low = np.flatnonzero(daf < PLAUSIBLE_MIN_DAF)
+    if not low.size:
         return []
-    return [f"{out_dir}: daf below {PLAUSIBLE_MIN_DAF} in {len(low)} scenario(s) (case_id "
-            f"{', '.join(str(int(c)) for c in low['case_id'][:5])}"
-            f"{', ...' if len(low) > 5 else ''}; min {low['daf'].min():.3g}): check the "
+    ids = float_column(s.column("case_id"))[low]
+    return [f"{out_dir}: daf below {PLAUSIBLE_MIN_DAF} in {low.size} scenario(s) (case_id "
+            f"{', '.join(str(int(c)) for c in ids[:5])}"
+            f"{', ...' if low.size > 5 else ''}; min {daf[low].min():.3g}): check the "
             f"bridge and vehicle keys (units: EI in N m², masses in kg, speed in m/s)"]
 
 

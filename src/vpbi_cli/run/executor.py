@@ -27,9 +27,6 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-import pandas as pd
-import pyarrow as pa
-
 from .. import __version__
 from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
@@ -40,6 +37,7 @@ from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
                    items_range)
 from .columns import summary_units
 from .solve import solve_items
+from .tables import rows_table
 from .store import (IntegrityError, ResultStore, read_parquet, run_stamp, stamped,
                     with_units)
 
@@ -78,10 +76,9 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
     rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file, on_solved)
     store = ResultStore(Path(task.out_dir))
     if hist is not None:
-        store.write_part("histories", task.batch, stamped(with_units(
-            pa.Table.from_pandas(hist, preserve_index=False), {}, "history"), task.stamp))
-    table = with_units(pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False),
-                       task.units)
+        store.write_part("histories", task.batch,
+                         stamped(with_units(hist, {}, "history"), task.stamp))
+    table = with_units(rows_table(rows), task.units)
     store.write_part("summary", task.batch, stamped(table, task.stamp))
     failed = sum(1 for r in rows if r["status"] != "ok")
     return {"batch": task.batch, "rows": len(rows), "failed": failed}

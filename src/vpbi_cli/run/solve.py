@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..core.metrics import default_names
 from ..core.metrics.peaks import gives_moments
@@ -24,9 +23,10 @@ from ..study.build import (
 from ..study.material import pavement_coefficients
 from ..study.schema import CaseError
 from . import columns
+from .tables import history_table
 
 
-def _history_frame(case_id: int, sc, res) -> pd.DataFrame:
+def _history_frame(case_id: int, sc, res) -> dict:
     """Every channel of the scenario under its histories.parquet name (run/columns.py:
     output points by label, vehicles k >= 2 with _v{k}, axles j >= 2 with _a{j})."""
     h = res.history
@@ -46,11 +46,12 @@ def _history_frame(case_id: int, sc, res) -> pd.DataFrame:
             sfx = (f"_v{k}" if k > 1 else "") + (f"_a{j + 1}" if j else "")
             for base in ("pavement_deformation", "axle_acceleration"):
                 frame.setdefault(base + sfx, np.full(n, np.nan))
-    return pd.DataFrame(frame)
+    return frame
 
 
 def solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None):
-    """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, hist df).
+    """Solve one batch. items: (case_id, realization, cols, sets). Returns (rows, the
+    histories as an Arrow table or None: run/tables.py).
     A scenario that cannot be built or solved is a failed row with its reason; numpy's
     overflow warnings are silenced because such rows are marked failed instead.
     ``on_solved(fraction)``: told how far the batch's kernels have got (core/solver.solve's
@@ -141,7 +142,7 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
         if res.ok and res.history is not None:
             hist.append(_history_frame(row["case_id"], sc_of[row["case_id"]], res))
     rows.sort(key=lambda r: r["case_id"])
-    return rows, (pd.concat(hist, ignore_index=True) if hist else None)
+    return rows, history_table(hist)
 
 
 def _solve_each_on_error(scen: list, on_solved=None) -> list:

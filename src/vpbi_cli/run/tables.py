@@ -1,0 +1,120 @@
+"""A batch's summary rows and history columns as Arrow tables, built without pandas.
+
+Why not pandas: importing it took 0.28 s of every `vpbi run` (and of every worker process),
+about a seventh of a 2000-scenario run end to end, for two conversions. The tables are the
+ones ``pa.Table.from_pandas(pd.DataFrame(rows))`` and ``pd.concat`` of the per-scenario
+frames made, type for type and value for value (tests/test_run_tables.py checks both
+against pandas):
+
+- columns in the order they first appear (row by row, key by key);
+- a value a row or a scenario lacks, and every NaN, is null (pandas' NaN is Arrow's null);
+- a column of integers is int64, of numbers float64 (integers with a gap: float64, as
+  pandas fills the gap with NaN), of strings large_string (pandas 3's; pandas 2 made it
+  string, which readers take alike), of booleans bool.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+import pyarrow as pa
+
+_MISSING = object()
+
+
+def rows_table(rows: list) -> pa.Table:
+    """The summary rows (dicts: column -> Python or numpy scalar) as one table."""
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    return pa.Table.from_arrays([_column([row.get(name, _MISSING) for row in rows])
+                                 for name in names], names=names)
+
+
+def _column(values: list) -> pa.Array:
+    present = [v for v in values if v is not _MISSING]
+    gap = len(present) < len(values)
+    if all(isinstance(v, (bool, np.bool_)) for v in present):
+        return _bools(values)
+    if not gap and all(isinstance(v, numbers.Integral) for v in present):
+        return _numbers(np.array([int(v) for v in values], dtype=np.int64))
+    if all(isinstance(v, numbers.Real) for v in present):
+        return _numbers(np.array([math.nan if v is _MISSING else float(v) for v in values]))
+    return _strings([None if v is _MISSING or _is_nan(v) else str(v) for v in values])
+
+
+def _is_nan(v) -> bool:
+    return isinstance(v, float) and math.isnan(v)
+
+
+def history_table(frames: list) -> pa.Table | None:
+    """The scenarios' history frames (dicts: column -> 1-D array, one length per frame)
+    stacked, a column a frame lacks filled with null; None for no frames."""
+    if not frames:
+        return None
+    names = list(dict.fromkeys(k for f in frames for k in f))
+    cols = []
+    for name in names:
+        # a gap makes an int column float (NaN), as pandas' concat did
+        parts = [f[name] if name in f else np.full(_length(f), np.nan) for f in frames]
+        cols.append(_numbers(np.concatenate(parts)))
+    return pa.Table.from_arrays(cols, names=names)
+
+
+def _length(frame: dict) -> int:
+    return len(next(iter(frame.values())))
+
+
+# Arrow arrays from their buffers: pa.array() imports pandas where it is installed (to
+# check for its types), whatever it is given.
+
+def _validity(valid: np.ndarray):
+    """(validity bitmap or None where every value is valid, null count)."""
+    nulls = int(valid.size - np.count_nonzero(valid))
+    if nulls == 0:
+        return None, 0
+    return pa.py_buffer(np.packbits(valid, bitorder="little")), nulls
+
+
+def _numbers(x: np.ndarray) -> pa.Array:
+    """int64 or float64 (NaN null) array of a 1-D numpy array."""
+    if x.dtype.kind in "iu":
+        x = np.ascontiguousarray(x, dtype=np.int64)
+        return pa.Array.from_buffers(pa.int64(), x.size, [None, pa.py_buffer(x)], 0)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    mask, nulls = _validity(~np.isnan(x))
+    return pa.Array.from_buffers(pa.float64(), x.size, [mask, pa.py_buffer(x)], nulls)
+
+
+def _bools(values: list) -> pa.Array:
+    valid = np.array([v is not _MISSING for v in values], dtype=bool)
+    bits = np.array([v is not _MISSING and bool(v) for v in values], dtype=bool)
+    mask, nulls = _validity(valid)
+    data = pa.py_buffer(np.packbits(bits, bitorder="little"))
+    return pa.Array.from_buffers(pa.bool_(), len(values), [mask, data], nulls)
+
+
+def _strings(values: list) -> pa.Array:
+    """large_string array (None null) of a list of str."""
+    data = [b"" if v is None else v.encode("utf-8") for v in values]
+    offsets = np.zeros(len(data) + 1, dtype=np.int64)
+    np.cumsum([len(b) for b in data], out=offsets[1:])
+    mask, nulls = _validity(np.array([v is not None for v in values], dtype=bool))
+    return pa.Array.from_buffers(pa.large_string(), len(values),
+                                 [mask, pa.py_buffer(offsets), pa.py_buffer(b"".join(data))],
+                                 nulls)
+
+
+def float_column(col) -> np.ndarray:
+    """A float64 or int64 column (pa.ChunkedArray) as a float64 numpy array, null as NaN:
+    from its buffers (to_numpy, like pa.array, imports pandas)."""
+    parts = []
+    for ch in col.chunks:
+        dtype = np.int64 if pa.types.is_integer(ch.type) else np.float64
+        mask, data = ch.buffers()[:2]
+        x = np.frombuffer(data, dtype=dtype, count=len(ch), offset=ch.offset * 8).astype(float)
+        if mask is not None and ch.null_count:
+            bits = np.unpackbits(np.frombuffer(mask, dtype=np.uint8), bitorder="little")
+            x[~bits[ch.offset:ch.offset + len(ch)].astype(bool)] = np.nan
+        parts.append(x)
+    return np.concatenate(parts) if parts else np.zeros(0)
