@@ -16,12 +16,15 @@ against pandas):
 from __future__ import annotations
 
 import math
-import numbers
 
 import numpy as np
 import pyarrow as pa
 
-_MISSING = object()
+class _Missing:
+    """The value of a column a row lacks."""
+
+
+_MISSING = _Missing()
 
 
 def rows_table(rows: list) -> pa.Table:
@@ -31,14 +34,23 @@ def rows_table(rows: list) -> pa.Table:
                                  for name in names], names=names)
 
 
+_BOOLS = {bool, np.bool_}
+_INTS = {int, np.int64, np.int32, np.int16, np.int8, np.uint64, np.uint32, np.uint16,
+         np.uint8}
+_REALS = _INTS | {float, np.float64, np.float32}
+
+
 def _column(values: list) -> pa.Array:
-    present = [v for v in values if v is not _MISSING]
-    gap = len(present) < len(values)
-    if all(isinstance(v, (bool, np.bool_)) for v in present):
+    # by the set of the values' types (isinstance against numbers.Real, an ABC, took
+    # 4.9 against 1.6 ms for 256 rows of 27 columns)
+    kinds = {type(v) for v in values}
+    gap = _Missing in kinds
+    kinds.discard(_Missing)
+    if kinds <= _BOOLS:
         return _bools(values)
-    if not gap and all(isinstance(v, numbers.Integral) for v in present):
+    if not gap and kinds <= _INTS:
         return _numbers(np.array([int(v) for v in values], dtype=np.int64))
-    if all(isinstance(v, numbers.Real) for v in present):
+    if kinds <= _REALS:
         return _numbers(np.array([math.nan if v is _MISSING else float(v) for v in values]))
     return _strings([None if v is _MISSING or _is_nan(v) else str(v) for v in values])
 
