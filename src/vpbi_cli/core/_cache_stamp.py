@@ -65,11 +65,21 @@ def _in_core(py_file: str) -> bool:
         return False
 
 
+@functools.lru_cache(maxsize=1)
+def process_stamp() -> str:
+    """core_stamp() of the package as this process imported it, worked out once: numba asks
+    for it at every cached function's decoration and cache load and save (listing and
+    stat-ing the files took 0.7 ms a time, some 60 ms of every start), and the machine code
+    this process compiles is built from the sources it imported, so the stamp read at its
+    first use is the one to save it under (sources edited since would be the wrong one)."""
+    return core_stamp()
+
+
 class _CoreStamp:
     """Source stamp of a cached function of vpbi_cli.core: the whole package's."""
 
     def get_source_stamp(self):
-        return core_stamp()
+        return process_stamp()
 
     @classmethod
     def from_function(cls, py_func, py_file):
