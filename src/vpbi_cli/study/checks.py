@@ -15,6 +15,7 @@ from .build import (
     _unconditionally_stable,
     _vehicle_rates,
     bridge_cached,
+    vehicle_cached,
     vehicle_from,
 )
 from .material import dma_warnings
@@ -109,7 +110,11 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
                 else [("vehicle", case.vehicle)])
     for sec, v in sections:
         try:
-            vehs.append(vehicle_from(case, v, base_dir))
+            # one vehicle object for the grid points it is the same on (a speed or span
+            # sweep: built once, not per point); build_scenario takes it from the cache too
+            vehs.append(vehicle_cached(case, base_dir, cache)
+                        if cache is not None and not case.traffic
+                        else vehicle_from(case, v, base_dir))
         except ValueError as exc:
             errors.append(f"{where}: {sec}: {exc}")
     if errors:
