@@ -98,7 +98,8 @@ def test_generated_road_is_its_harmonic_sum():
 
 def test_road_periods_made_once_whoever_asks(monkeypatch):
     """Two threads asking for the same road period (two batches in flight) make it once;
-    prefetch_periods on two threads gives the roads made one at a time, bit for bit."""
+    prefetch_periods on two threads gives the roads made one at a time, bit for bit, and
+    calls its meanwhile() (numba's set-up, run/solve) once on the calling thread."""
     import threading
 
     from vpbi_cli.core import roughness as R
@@ -129,8 +130,11 @@ def test_road_periods_made_once_whoever_asks(monkeypatch):
     one_by_one = [iso8608_profile("B", 11, -2.0, 30.0, 0.02, 5.0, realization=r).r
                   for r in range(4)]
     monkeypatch.setattr(R, "_ROADS", type(R._ROADS)())
-    R.prefetch_periods(roads, 2)
+    calls = []  # meanwhile() runs once on this thread, while the periods are made or not
+    R.prefetch_periods(roads, 2, meanwhile=lambda: calls.append(threading.get_ident()))
     assert len(made) == 8 and len(R._ROADS) == 4
+    R.prefetch_periods(roads, 2, meanwhile=lambda: calls.append(threading.get_ident()))
+    assert len(made) == 8 and calls == [threading.get_ident()] * 2
     for r in range(4):
         np.testing.assert_array_equal(
             iso8608_profile("B", 11, -2.0, 30.0, 0.02, 5.0, realization=r).r, one_by_one[r])
@@ -210,8 +214,8 @@ def test_a_batch_makes_its_road_periods_ahead_and_rides_those(monkeypatch):
         made.append(key)
         return real_period(*key)
 
-    def prefetch(roads, threads):
-        real_prefetch(roads, 2)
+    def prefetch(roads, threads, meanwhile=None):
+        real_prefetch(roads, 2, meanwhile)
         ahead.extend(made)
 
     monkeypatch.setattr(R, "_road_period", counting)

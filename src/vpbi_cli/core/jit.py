@@ -274,3 +274,17 @@ def _unless_stopped(call, task):
     if STOP.is_set():
         raise Cancelled
     call(task)
+
+
+@njit(cache=True)
+def _loaded(x):
+    return x + 1
+
+
+def set_up_numba() -> None:
+    """Numba's first load of a cached function in a process sets up its compiler target
+    (registries of every type and function it knows, importing scipy.linalg among them):
+    0.19 s of Python before the first kernel of a run starts (issue 14's grid). Loading a
+    trivial function does it (later loads find it done); run/solve calls this while the
+    road FFTs run on other threads (numpy's FFT releases the GIL), so the two overlap."""
+    _loaded(1)

@@ -203,21 +203,27 @@ def _periodic_road(*key):
             mine.set()
 
 
-def prefetch_periods(roads, threads: int) -> None:
+def prefetch_periods(roads, threads: int, meanwhile=None) -> None:
     """Make the road periods of ``roads`` ((class, seed, realization, n_min, n_max), ...)
     on up to ``threads`` threads (numpy's FFT releases the GIL), where they all fit the
     cache; otherwise leave them to be made one at a time as they are asked for. A run's
-    first batch asks for every realisation (about 20 ms of FFT each)."""
+    first batch asks for every realisation (about 20 ms of FFT each). ``meanwhile()`` is
+    called on this thread while they are made (or at once where none are)."""
     keys = list(dict.fromkeys(_period_key(*r) for r in roads))
     with _ROADS_LOCK:
         missing = [k for k in keys if k not in _ROADS]
     size = sum(8 * road_samples(k[3], k[4], k[5]) for k in keys)
     if threads <= 1 or len(missing) <= 1 or size > ROAD_CACHE_BYTES:
+        if meanwhile is not None:
+            meanwhile()
         return
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(min(threads, len(missing))) as pool:
-        list(pool.map(_make_quietly, missing))
+        made = pool.map(_make_quietly, missing)
+        if meanwhile is not None:
+            meanwhile()
+        list(made)
 
 
 def _make_quietly(key) -> None:

@@ -80,7 +80,7 @@ def _grid_point(sets: dict, base_raw: dict, base_dir: Path, file: str, cache: di
 def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) -> dict:
     """{sets key: _grid_point(...) or the error it raised} for the batch's items, and the
     road periods their ISO 8608 roads are cut from made beforehand on numba's threads
-    (roughness.prefetch_periods)."""
+    (roughness.prefetch_periods), numba set up for the kernels meanwhile."""
     points, roads = {}, []
     for _, r, _, sets in items:
         key = repr(sorted(sets.items()))
@@ -95,7 +95,11 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
                 roads.append(iso)
     import numba
 
-    prefetch_periods(roads, numba.get_num_threads())
+    from ..core.jit import set_up_numba
+
+    # numba's set-up for the batch's kernels (a run's first batch: 0.19 s of Python) while
+    # the road FFTs run, which release the GIL
+    prefetch_periods(roads, numba.get_num_threads(), meanwhile=set_up_numba)
     return points
 
 
