@@ -8,6 +8,14 @@ speeds x 5 spans x 2 K_p x 2 C_p x 5 realisations = 1000 scenarios. --big: the 1
 speeds x 10 spans x 10 K_p x 5 C_p x 10 realisations; about 2.5 min with one worker).
 
     python benchmarks/bench_run.py [--executors local1,local2,dask2] [--big] [--batch 256]
+
+--cli: the whole `vpbi run CASE --out DIR -q` as a user types it, in a fresh process each
+time (imports, case, plan, numba's set-up, the run, the merge; the kernels' cache warm),
+issue 14's grid with --e2e; ``--against SRC`` times another source tree (a `git worktree`
+or `git archive` of an earlier commit, with its own NUMBA_CACHE_DIR) alternately in the
+same sitting:
+
+    python benchmarks/bench_run.py --e2e --cli --repeat 7 [--against /tmp/old/src]
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import argparse
 import gc
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -107,10 +116,15 @@ def main():
     ap.add_argument("--e2e", action="store_true", help="issue 14's 2000-scenario grid")
     ap.add_argument("--repeat", type=int, default=1, help="runs per executor (min, median)")
     ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--cli", action="store_true", help="time `vpbi run` in fresh processes")
+    ap.add_argument("--against", default=None, help="with --cli: another source tree, "
+                    "timed alternately")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="vpbi-bench-"))
     case = tmp / "case.toml"
     case.write_text(E2E if args.e2e else BIG if args.big else SMALL)
+    if args.cli:
+        return cli_runs(case, tmp, args)
     plan = make_plan(load_case(case))
     gc.freeze()  # as `vpbi run` does before it runs the plan (cli.run)
     n = plan.n_scenarios
@@ -136,6 +150,42 @@ def main():
               f"median {med:.2f} s, incl. start-up and writing), peak memory "
               f"{mem.peak_mib:.0f} MiB (process tree), {n / wall / ref:.0f} x the dense "
               f"reference")
+    shutil.rmtree(tmp)
+
+
+def cli_runs(case: Path, tmp: Path, args) -> None:
+    """`vpbi run` in a fresh process, args.repeat times per source tree (alternately), after
+    one untimed run each (it fills numba's cache where it is empty); min and median."""
+    plan = make_plan(load_case(case))
+    n = plan.n_scenarios
+    trees = {"this": None}
+    if args.against:
+        trees["against"] = args.against
+    walls = {k: [] for k in trees}
+    code = "import sys; from vpbi_cli.cli import main; sys.argv[0] = 'vpbi'; main()"
+    for rep in range(args.repeat + 1):
+        for name, src in trees.items():
+            env = dict(os.environ)
+            if src:
+                env["PYTHONPATH"] = src
+                env["NUMBA_CACHE_DIR"] = str(tmp / "numba-against")
+            out = tmp / f"cli-{name}"
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code, "run", str(case), "--out", str(out),
+                            "-q"], env=env, check=True)
+            if rep:  # the first run of each fills the caches
+                walls[name].append(time.perf_counter() - t0)
+            shutil.rmtree(out)
+    ref = dense_rate(plan)
+    print(f"grid: {n} scenarios; `vpbi run` end to end in a fresh process, caches warm")
+    print(f"dense reference: {ref:.3f} scenarios/s (sample of 3, scaled by steps)")
+    for name, w in walls.items():
+        label = "this tree" if name == "this" else args.against
+        print(f"{label}: {n / min(w):7.1f} scenarios/s (best of {len(w)}: {min(w):.2f} s, "
+              f"median {np.median(w):.2f} s), {n / min(w) / ref:.0f} x the dense reference")
+    if args.against:
+        print(f"ratio (best, median): {min(walls['against']) / min(walls['this']):.2f}, "
+              f"{np.median(walls['against']) / np.median(walls['this']):.2f}")
     shutil.rmtree(tmp)
 
 
