@@ -338,3 +338,27 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     one, seven = (numba.typeof((0,) * n) for n in (1, 7))
     assert not solver._uncompiled(solver.lanes.integrate_group, one)
     assert solver._uncompiled(solver.lanes.integrate_group, seven)
+
+
+def test_the_cli_runs_without_click_installed(tmp_path):
+    """A base install has no click where typer carries its own copy (typer 0.29 does):
+    `vpbi validate` and a bad case (exit 2 through _guarded) in a process where importing
+    click fails. (Skipped where typer itself is built on click.)"""
+    import subprocess
+    import sys
+
+    probe = subprocess.run([sys.executable, "-c", "import sys, typer; "
+                            "print('click' in sys.modules)"], capture_output=True, text=True)
+    if probe.stdout.strip() == "True":
+        pytest.skip("this typer imports click")
+    good = write(tmp_path, MINIMAL_CASE)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(MINIMAL_CASE.replace("span = 20.0", "span = -3.0"))
+    code = ("import sys; sys.modules['click'] = None; from vpbi_cli.cli import main; "
+            "sys.argv = ['vpbi', 'validate', sys.argv[1]]; main()")
+    ok = subprocess.run([sys.executable, "-c", code, str(good)], capture_output=True,
+                        text=True)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    no = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True)
+    assert no.returncode == 2 and "Traceback" not in no.stderr, no.stdout + no.stderr
+    assert "bridge.span" in no.stderr

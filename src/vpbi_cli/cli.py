@@ -17,7 +17,6 @@ import traceback
 from pathlib import Path
 from typing import List, Optional
 
-import click
 import typer
 
 from . import __version__
@@ -73,6 +72,26 @@ def _internal_error(exc: BaseException, as_json: bool):
     raise typer.Exit(EXIT_INTERNAL)
 
 
+def _cli_exceptions() -> tuple:
+    """The CLI library's own exits and errors, which _guarded lets through to it: typer's
+    (typer 0.29 carries its own copy of click, typer._click, and does not install click:
+    importing click broke a fresh install) and click's where typer is built on click (an
+    older typer imports it)."""
+    found = [typer.Exit, typer.Abort]
+    try:
+        from typer._click.exceptions import ClickException
+        found.append(ClickException)
+    except ImportError:
+        pass
+    click = sys.modules.get("click")
+    if click is not None:
+        found += [click.exceptions.Exit, click.exceptions.Abort, click.ClickException]
+    return tuple(found)
+
+
+_PASSED_THROUGH = _cli_exceptions()
+
+
 def _guarded(fn):
     """Exit codes for every command: CaseError -> 2 with its message (and a JSON error
     object with --json), any other exception -> 3 with a log file, never a traceback."""
@@ -81,8 +100,7 @@ def _guarded(fn):
         as_json = bool(kwargs.get("as_json", False))
         try:
             return fn(*args, **kwargs)
-        except (typer.Exit, click.exceptions.Exit, click.exceptions.Abort,
-                click.ClickException):
+        except _PASSED_THROUGH:
             raise
         except CaseError as exc:
             _bad_input(exc, as_json)
