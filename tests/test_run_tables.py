@@ -114,3 +114,26 @@ def test_float_column_reads_nulls_as_nan():
     s = pa.chunked_array([pa.array([None, 2.0, None, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]).slice(3)])
     np.testing.assert_array_equal(float_column(s), [4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
     assert float_column(pa.chunked_array([], pa.float64())).size == 0
+    i32 = pa.chunked_array([pa.array([1, None, 3], pa.int32())])
+    np.testing.assert_array_equal(float_column(i32), [1.0, np.nan, 3.0])
+    np.testing.assert_array_equal(float_column(pa.chunked_array([pa.nulls(2)])), [np.nan] * 2)
+
+
+def test_none_and_nan_are_missing_and_other_values_are_refused():
+    """None is a missing value (a float column's null, as pandas made it); NaN among
+    booleans or strings too (pandas' object column: bool or string with nulls); a value
+    that is neither number nor string, or strings mixed with numbers, is a TypeError, not
+    a column of text."""
+    import pytest
+
+    rows = [{"a": None, "b": True, "c": "ok"}, {"a": 1.5, "b": float("nan"), "c": np.nan},
+            {"a": 2, "b": np.False_, "c": "failed: x"}]
+    t = rows_table(rows)
+    assert t.schema.types == [pa.float64(), pa.bool_(), pa.large_string()]
+    assert t.column("a").to_pylist() == [None, 1.5, 2.0]
+    assert t.column("b").to_pylist() == [True, None, False]
+    assert t.column("c").to_pylist() == ["ok", None, "failed: x"]
+    assert t.equals(_pandas_rows(rows))
+    for bad in ([{"x": "auto"}, {"x": 4.0}], [{"x": object()}], [{"x": True}, {"x": 3}]):
+        with pytest.raises(TypeError):
+            rows_table(bad)

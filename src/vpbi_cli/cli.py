@@ -78,6 +78,8 @@ def _cli_exceptions() -> tuple:
     importing click broke a fresh install) and click's where typer is built on click (an
     older typer imports it)."""
     found = [typer.Exit, typer.Abort]
+    if getattr(typer, "TyperException", None) is not None:  # (public in typer 0.29)
+        found.append(typer.TyperException)
     try:
         from typer._click.exceptions import ClickException
         found.append(ClickException)
@@ -277,19 +279,21 @@ def _result_warnings(out_dir: Path) -> list[str]:
     """Plausibility of the results: a DAF below 0.5 is almost always a unit or model error
     (the dynamic peak is then less than half the static deflection)."""
     import numpy as np
+    import pyarrow as pa
 
     from .run.store import read_parquet
     from .run.tables import float_column
 
     try:  # (pyarrow, not pandas: a run never imports pandas, run/tables.py)
         s = read_parquet(out_dir / "summary.parquet", columns=["case_id", "daf"])
-    except (OSError, KeyError, ValueError):
+        daf = float_column(s.column("daf"))  # null -> NaN
+        ids = float_column(s.column("case_id"))
+    except (OSError, KeyError, ValueError, TypeError, pa.ArrowException):
         return []
-    daf = float_column(s.column("daf"))  # null -> NaN
     low = np.flatnonzero(daf < PLAUSIBLE_MIN_DAF)
     if not low.size:
         return []
-    ids = float_column(s.column("case_id"))[low]
+    ids = ids[low]
     return [f"{out_dir}: daf below {PLAUSIBLE_MIN_DAF} in {low.size} scenario(s) (case_id "
             f"{', '.join(str(int(c)) for c in ids[:5])}"
             f"{', ...' if low.size > 5 else ''}; min {daf[low].min():.3g}): check the "

@@ -286,5 +286,10 @@ def set_up_numba() -> None:
     (registries of every type and function it knows, importing scipy.linalg among them):
     0.19 s of Python before the first kernel of a run starts (issue 14's grid). Loading a
     trivial function does it (later loads find it done); run/solve calls this while the
-    road FFTs run on other threads (numpy's FFT releases the GIL), so the two overlap."""
-    _loaded(1)
+    road FFTs run on other threads (numpy's FFT releases the GIL), so the two overlap.
+    Only a head start: what it raises is left to the kernels' own loads, which meet it
+    where a failure is a scenario's (run/solve), not outside them."""
+    try:
+        _loaded(1)
+    except Exception:  # noqa: BLE001 (met again, and reported, by the kernels' load)
+        pass

@@ -7,10 +7,13 @@ frames made, type for type and value for value (tests/test_run_tables.py checks 
 against pandas):
 
 - columns in the order they first appear (row by row, key by key);
-- a value a row or a scenario lacks, and every NaN, is null (pandas' NaN is Arrow's null);
+- a value a row or a scenario lacks, None, and every NaN is null (pandas' NaN is Arrow's
+  null);
 - a column of integers is int64, of numbers float64 (integers with a gap: float64, as
   pandas fills the gap with NaN), of strings large_string (pandas 3's; pandas 2 made it
-  string, which readers take alike), of booleans bool.
+  string, which readers take alike), of booleans bool; a value of another type, or
+  strings mixed with numbers, is a TypeError (pandas made such columns in ways not
+  copied here: an error, not a column of text).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import math
 
 import numpy as np
 import pyarrow as pa
+
 
 class _Missing:
     """The value of a column a row lacks."""
@@ -34,25 +38,46 @@ def rows_table(rows: list) -> pa.Table:
                                  for name in names], names=names)
 
 
-_BOOLS = {bool, np.bool_}
-_INTS = {int, np.int64, np.int32, np.int16, np.int8, np.uint64, np.uint32, np.uint16,
-         np.uint8}
-_REALS = _INTS | {float, np.float64, np.float32}
+def _kind(t: type) -> str:
+    """'bool', 'int', 'float' or 'str' of a summary value's type; TypeError for another (a
+    value pandas took in a way this module does not copy: better an error than a column
+    of text)."""
+    if issubclass(t, (bool, np.bool_)):
+        return "bool"
+    if issubclass(t, (int, np.integer)):
+        return "int"
+    if issubclass(t, (float, np.floating)):
+        return "float"
+    if issubclass(t, str):
+        return "str"
+    raise TypeError(f"a summary value of type {t.__name__}: not a number or a string")
 
 
 def _column(values: list) -> pa.Array:
-    # by the set of the values' types (isinstance against numbers.Real, an ABC, took
-    # 4.9 against 1.6 ms for 256 rows of 27 columns)
-    kinds = {type(v) for v in values}
-    gap = _Missing in kinds
-    kinds.discard(_Missing)
-    if kinds <= _BOOLS:
+    # by the set of the values' types, a dict lookup each (isinstance against
+    # numbers.Real, an ABC, took 4.9 against 1.6 ms for 256 rows of 27 columns)
+    values = [_MISSING if v is None else v for v in values]
+    kinds = _kinds(values)
+    if "float" in kinds and kinds & {"bool", "str"}:
+        # NaN among booleans or strings is a missing value (pandas' object column)
+        if any(isinstance(v, float) and not _is_nan(v) for v in values):
+            raise TypeError(f"a summary column of {' and '.join(sorted(kinds))} values")
+        values = [_MISSING if _is_nan(v) else v for v in values]
+        kinds = _kinds(values)
+    gap = any(v is _MISSING for v in values)
+    if kinds == {"bool"}:
         return _bools(values)
-    if not gap and kinds <= _INTS:
+    if kinds == {"int"} and not gap:
         return _numbers(np.array([int(v) for v in values], dtype=np.int64))
-    if kinds <= _REALS:
+    if kinds <= {"int", "float"}:  # (a column of none but missing values too)
         return _numbers(np.array([math.nan if v is _MISSING else float(v) for v in values]))
-    return _strings([None if v is _MISSING or _is_nan(v) else str(v) for v in values])
+    if kinds == {"str"}:
+        return _strings([None if v is _MISSING else v for v in values])
+    raise TypeError(f"a summary column of {' and '.join(sorted(kinds))} values")
+
+
+def _kinds(values: list) -> set:
+    return {_kind(t) for t in {type(v) for v in values} if t is not _Missing}
 
 
 def _is_nan(v) -> bool:
@@ -118,13 +143,16 @@ def _strings(values: list) -> pa.Array:
 
 
 def float_column(col) -> np.ndarray:
-    """A float64 or int64 column (pa.ChunkedArray) as a float64 numpy array, null as NaN:
-    from its buffers (to_numpy, like pa.array, imports pandas)."""
+    """A numeric column (pa.ChunkedArray) as a float64 numpy array, null as NaN: from its
+    buffers (to_numpy, like pa.array, imports pandas)."""
     parts = []
     for ch in col.chunks:
-        dtype = np.int64 if pa.types.is_integer(ch.type) else np.float64
+        ch = ch.cast(pa.float64())  # (any numeric or null type; a cast needs no pandas)
         mask, data = ch.buffers()[:2]
-        x = np.frombuffer(data, dtype=dtype, count=len(ch), offset=ch.offset * 8).astype(float)
+        if data is None:  # a chunk of no values
+            parts.append(np.full(len(ch), np.nan))
+            continue
+        x = np.frombuffer(data, dtype=np.float64, count=len(ch), offset=ch.offset * 8).copy()
         if mask is not None and ch.null_count:
             bits = np.unpackbits(np.frombuffer(mask, dtype=np.uint8), bitorder="little")
             x[~bits[ch.offset:ch.offset + len(ch)].astype(bool)] = np.nan

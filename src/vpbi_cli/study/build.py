@@ -213,7 +213,9 @@ def vehicle_cached(case: Case, base_dir: Path, cache: dict):
     (about 0.1 ms a point), whose solve()-side work (core/solver._sharing_vehicles) is then
     done once too. The key is what the vehicle is built from: the [vehicle] and [pavement]
     keys as given (exclude_unset: a preset's part keeps its own value unless a key is set,
-    so the keys set are part of what a vehicle is), and the folder its DMA files are in."""
+    so the keys set are part of what a vehicle is), and the folder its DMA files are in.
+    The speed is left out: a vehicle model (core/contracts.VEHICLE_MODELS) is built from
+    everything of [vehicle] but its speed, which the Scenario carries."""
     key = ("vehicle", str(base_dir),
            case.vehicle.model_dump_json(exclude_unset=True, exclude={"speed", "speed_kmh"}),
            case.pavement.model_dump_json(exclude_unset=True))
