@@ -13,11 +13,13 @@ PYTHONPATH=/tmp/ref/src) and check the current code against it; never from the c
 code.
 
 The HS20 rows also depend on the machine: the same code and libraries on an AMD EPYC (Zen 3,
-AVX2) give them up to 2.8e-9 (max_span3_mid_velocity; 4.5e-10 the mid-span deflection)
-from the set recorded on the machine of 2026-12-14, where the pre-speed code and today's
-agree to 5e-14 on the EPYC itself (2026-12-23, both run there). LAPACK's kernels differ by
-CPU, and near-equal modes amplify their rounding. So the HS20 rows are held to
-HS20_RTOL = 1e-8, every other row to 1e-10."""
+AVX2) give them up to 3.6e-9 of their own values (im; 2.8e-9 of a column's largest) from
+the set recorded on the machine of 2026-12-14, while the pre-speed code and today's agree
+to 1.1e-13 on the EPYC itself (2026-12-23, both run there, BLAS on one thread as here; with
+BLAS threads both differ from the set by 1.7e-10 instead). LAPACK's kernels differ by CPU
+and thread count, and near-equal modes amplify their rounding. So the HS20 rows may also
+differ by HS20_RTOL = 1e-8 of their own values; every row is held to 1e-10 of its
+column's largest value."""
 
 import os
 from pathlib import Path
@@ -29,7 +31,7 @@ import pytest
 from conftest import invoke, write
 
 DATA = Path(__file__).resolve().parent / "data" / "reference.csv"
-HS20_RTOL = 1e-8  # the HS20 rows: near-equal FE modes, machine-dependent (module docstring)
+HS20_RTOL = 1e-8  # the HS20 rows, of their own values: near-equal FE modes (module docstring)
 
 CASES = {
     "quarter_car_grid": """
@@ -131,9 +133,11 @@ def test_results_equal_the_recorded_reference(tmp_path):
     assert list(now["case_id"]) == list(ref["case_id"])
     assert (now["status"] == ref["status"]).all()
     numeric = [c for c in ref.columns if pd.api.types.is_float_dtype(ref[c])]
-    rtol = np.where(ref["case"] == "hs20_three_spans", HS20_RTOL, 1e-10)
+    hs20 = (ref["case"] == "hs20_three_spans").to_numpy()
     for col in numeric:
         a, b = now[col].to_numpy(float), ref[col].to_numpy(float)
         scale = np.nanmax(np.abs(b)) if np.isfinite(b).any() else 1.0
-        bad = ~((np.isnan(a) & np.isnan(b)) | (np.abs(a - b) <= rtol * max(scale, 1e-300)))
+        # 1e-10 of the column's largest value; the HS20 rows also 1e-8 of their own
+        tol = 1e-10 * max(scale, 1e-300) + np.where(hs20, HS20_RTOL * np.abs(b), 0.0)
+        bad = ~((np.isnan(a) & np.isnan(b)) | (np.abs(a - b) <= tol))
         assert not bad.any(), (col, a[bad], b[bad])
