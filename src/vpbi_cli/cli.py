@@ -74,17 +74,12 @@ def _internal_error(exc: BaseException, as_json: bool):
 
 def _cli_exceptions() -> tuple:
     """The CLI library's own exits and errors, which _guarded lets through to it: typer's
-    (typer 0.29 carries its own copy of click, typer._click, and does not install click:
-    importing click broke a fresh install) and click's where typer is built on click (an
-    older typer imports it)."""
+    (typer 0.29 carries its own copy of click and does not install click: importing click
+    broke a fresh install; its usage errors derive from typer.TyperException) and click's
+    where typer is built on click (an older typer, which imports it)."""
     found = [typer.Exit, typer.Abort]
-    if getattr(typer, "TyperException", None) is not None:  # (public in typer 0.29)
+    if getattr(typer, "TyperException", None) is not None:
         found.append(typer.TyperException)
-    try:
-        from typer._click.exceptions import ClickException
-        found.append(ClickException)
-    except ImportError:
-        pass
     click = sys.modules.get("click")
     if click is not None:
         found += [click.exceptions.Exit, click.exceptions.Abort, click.ClickException]

@@ -21,16 +21,29 @@ from . import first_max, one_of_many, register, stacked_stats
 def quasi_static_deflection(scenario, x_obs, t) -> np.ndarray:
     """Σ_i P_i δ(x_obs, x_i(t)) [m] at times t [s]: the static loads P_i of the contacts at
     their positions, on the bridge's exact static influence function δ."""
-    loads = np.array([c.static_load for c in scenario.vehicle.contacts])
     pos = scenario.contact_positions(np.atleast_1d(t))
-    return (scenario.bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
+    return _deflection_under(scenario.bridge, _static_loads(scenario), x_obs, pos)
+
+
+def _static_loads(scenario) -> np.ndarray:
+    return np.array([c.static_load for c in scenario.vehicle.contacts])
+
+
+def _deflection_under(bridge, loads, x_obs, pos) -> np.ndarray:
+    """Σ_i P_i δ(x_obs, pos[:, i]) [m] for each row of contact positions pos (T, nc)."""
+    return (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
 
 
 def path_travel(scenario) -> np.ndarray:
     """(nc,) signed distance [m] each load travels over the run, v_i T, rounded to 1e-9 m:
     with the start positions, the loads and the bridge, all that static_reference depends
     on (it samples the run by its fraction, not by time)."""
-    return np.round(scenario.speeds * scenario.exit_time, 9)
+    return _rounded_travel(scenario.speeds * scenario.exit_time)
+
+
+def _rounded_travel(travel):
+    """v T [m] rounded as path_travel has it (any array shape: elementwise)."""
+    return np.round(travel, 9)
 
 
 def static_reference(scenario, x_obs, n=4001) -> float:
@@ -46,12 +59,12 @@ def static_reference(scenario, x_obs, n=4001) -> float:
     fraction of the path, not by time: the same vehicle at another speed (the same start
     and travel) gives the same number to the last bit, so a batch shares it exactly
     (StaticAndDaf._statics) and batch size cannot change it."""
-    loads = np.array([c.static_load for c in scenario.vehicle.contacts])
+    loads = _static_loads(scenario)
     x0s, travel, bridge = scenario.x0s, path_travel(scenario), scenario.bridge
 
     def total(f):
         pos = x0s[None, :] + np.asarray(f, dtype=float)[:, None] * travel[None, :]
-        return (bridge.static_deflection(x_obs, pos) * loads[None, :]).sum(axis=1)
+        return _deflection_under(bridge, loads, x_obs, pos)
 
     grid = np.linspace(0.0, 1.0, n)
     f_at = (x_obs - x0s) / travel
@@ -98,15 +111,14 @@ class StaticAndDaf:
         # contexts at once (one rounding, path_travel's row by row; loads per vehicle).
         scs = [ctx.sc for ctx in ctxs]
         if len({sc.speeds.size for sc in scs}) == 1:
-            travels = np.round(np.array([sc.speeds * sc.exit_time for sc in scs]), 9)
+            travels = _rounded_travel(np.array([sc.speeds * sc.exit_time for sc in scs]))
         else:
             travels = [path_travel(sc) for sc in scs]  # [m], signed
         loads = {}
         out = []
         for ctx, sc, travel in zip(ctxs, scs, travels):
             if id(sc.vehicle) not in loads:
-                loads[id(sc.vehicle)] = np.array(
-                    [c.static_load for c in sc.vehicle.contacts]).tobytes()
+                loads[id(sc.vehicle)] = _static_loads(sc).tobytes()
             _, x0 = ctx.points[0]
             key = ("static", id(sc.bridge), loads[id(sc.vehicle)], sc.x0s.tobytes(),
                    travel.tobytes(), x0)
