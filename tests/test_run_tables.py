@@ -39,7 +39,9 @@ def test_summary_rows_as_pandas_made_them():
               "flag": False}
     late = {"case_id": 2, "realization": 2, "span": np.inf, "status": "ok", "max_x": -0.0,
             "daf": 2, "n": 4, "flag": np.True_, "extra": "x"}
-    for rows in ([ok], [ok, failed], [failed, ok, late], [late, ok], [ok, ok, failed]):
+    turned = dict(reversed(list(ok.items())))  # the same keys, another order
+    for rows in ([ok], [ok, failed], [failed, ok, late], [late, ok], [ok, ok, failed],
+                 [ok, turned], [turned, ok, ok]):
         new = rows_table(rows)
         assert new.equals(_pandas_rows(rows)), (new.schema, _pandas_rows(rows).schema)
         assert new.schema.names == list(pd.DataFrame(rows).columns)
@@ -64,6 +66,8 @@ def test_random_rows_as_pandas_made_them():
                     if kind == 3 and rng.random() < 0.2:
                         v = float("nan")
                     row[name] = v
+            if rng.random() < 0.3:  # the same keys in another order (a value per key)
+                row = {k: row[k] for k in rng.permutation(list(row))}
             rows.append(row)
         if not any(rows):
             continue
