@@ -7,7 +7,7 @@ Default grid: the quarter truck (Long-span arch bridge study n.d.) on class B ro
 speeds x 5 spans x 2 K_p x 2 C_p x 5 realisations = 1000 scenarios. --big: the 100 000-scenario grid of issue 7 (20
 speeds x 10 spans x 10 K_p x 5 C_p x 10 realisations; about 2.5 min with one worker).
 
-    python benchmarks/bench_run.py [--executors local1,local2,dask2] [--big] [--batch 256]
+    python benchmarks/bench_run.py [--executors local1,local2,dask2] [--big] [--batch N]
 
 --cli: the whole `vpbi run CASE --out DIR -q` as a user types it, in a fresh process each
 time (imports, case, plan, numba's set-up, the run, the merge; the kernels' cache warm),
@@ -38,7 +38,7 @@ import pandas as pd  # noqa: E402
 
 from vpbi_cli.study.schema import load_case  # noqa: E402
 from vpbi_cli.core.reference import integrate_dense  # noqa: E402
-from vpbi_cli.run.executor import run_plan  # noqa: E402
+from vpbi_cli.run.executor import DEFAULT_BATCH, run_plan  # noqa: E402
 from vpbi_cli.study.build import build_scenario, point_case  # noqa: E402
 from vpbi_cli.run.plan import items_range, make_plan  # noqa: E402
 
@@ -115,7 +115,8 @@ def main():
     ap.add_argument("--big", action="store_true")
     ap.add_argument("--e2e", action="store_true", help="issue 14's 2000-scenario grid")
     ap.add_argument("--repeat", type=int, default=1, help="runs per executor (min, median)")
-    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--batch", type=int, default=None,
+                    help="scenarios per batch (default: vpbi run's, run/executor.DEFAULT_BATCH)")
     ap.add_argument("--cli", action="store_true", help="time `vpbi run` in fresh processes")
     ap.add_argument("--against", default=None, help="with --cli: another source tree, "
                     "timed alternately")
@@ -129,7 +130,7 @@ def main():
     gc.freeze()  # as `vpbi run` does before it runs the plan (cli.run)
     n = plan.n_scenarios
     print(f"grid: {plan.grid.size} points x {plan.realizations} realisations = {n} scenarios, "
-          f"{plan.total_steps:,} steps, batch {args.batch}, cores {os.cpu_count()}")
+          f"{plan.total_steps:,} steps, batch {args.batch or DEFAULT_BATCH}, cores {os.cpu_count()}")
     ref = dense_rate(plan)
     print(f"dense reference: {ref:.3f} scenarios/s (sample of 3, scaled by steps)")
     for ex in args.executors.split(","):

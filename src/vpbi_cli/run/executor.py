@@ -318,7 +318,13 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
                     executor, client, lock)
 
 
-DEFAULT_BATCH = 256
+# scenarios per batch unless --batch-size (fewer where memory asks: plan.fitting_batch_size).
+# Why 512, not 256: the lane kernel runs a group of 32 scenarios to its longest, and a batch
+# of few grid points has gaps between their step counts; on issue 14's grid the kernel ran
+# 12.3 % more lane-steps than the scenarios have with 256, 8.0 % with 512 (a run's CPU 0.79
+# -> 0.72 s, wall 0.45 -> 0.40 s, best of 10 alternately; 1000 scenarios 0.27 -> 0.25 s);
+# 1000 gave the kernel less waste still but too few batches to keep two in flight.
+DEFAULT_BATCH = 512
 
 
 def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress, executor,
