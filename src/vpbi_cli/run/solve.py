@@ -81,9 +81,11 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
     """{sets key: _grid_point(...) or the error it raised} for the batch's items, and the
     road periods their ISO 8608 roads are cut from made beforehand on numba's threads
     (roughness.prefetch_periods), numba set up for the kernels meanwhile."""
-    points, roads = {}, []
+    points, roads = {}, {}  # (roads: each once, in order)
+    last_sets, key = None, None
     for _, r, _, sets in items:
-        key = repr(sorted(sets.items()))
+        if sets != last_sets:  # (a grid point's realisations come in a row)
+            last_sets, key = sets, repr(sorted(sets.items()))
         if key not in points:
             try:
                 points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
@@ -92,7 +94,7 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
         if not isinstance(points[key], BaseException):
             iso = iso_road(points[key][0], r)
             if iso is not None:
-                roads.append(iso)
+                roads[iso] = None
     import numba
 
     from ..core.jit import set_up_numba
@@ -109,10 +111,12 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
     items = list(items)
     points = _grid_points(items, base_raw, base_dir, file, cache)
     scen, meta, rows = [], [], []
+    last_sets, key = None, None
     for cid, r, cols, sets in items:
         row = {"case_id": cid, "realization": r,
                **{k: (v if isinstance(v, str) else float(v)) for k, v in cols.items()}}
-        key = repr(sorted(sets.items()))
+        if sets != last_sets:  # (a grid point's realisations come in a row)
+            last_sets, key = sets, repr(sorted(sets.items()))
         try:
             if isinstance(points[key], BaseException):
                 raise points[key]
@@ -122,9 +126,9 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
             _fail(row, exc)
             rows.append(row)
             continue
-        for k, v in {"speed": sc.speed, "span": sc.bridge.length, "dt": sc.dt,
-                     "modes": float(sc.bridge.omega.size), "pavement_stiffness": kp,
-                     "pavement_damping": cp}.items():
+        for k, v in (("speed", sc.speed), ("span", sc.bridge.length), ("dt", sc.dt),
+                     ("modes", float(sc.bridge.omega.size)), ("pavement_stiffness", kp),
+                     ("pavement_damping", cp)):
             row.setdefault(k, v)  # an axis of the same name keeps its value (the same)
         scen.append(sc)
         meta.append(row)
@@ -137,7 +141,9 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
             continue
         row["status"] = "ok" if res.ok else f"failed: {res.message}"
         row.update(res.peaks)
-        bad = [k for k, v in res.peaks.items() if math.isinf(v)] if res.ok else []
+        # (the names only where some peak is infinite: map is a third of a list's time)
+        bad = ([k for k, v in res.peaks.items() if math.isinf(v)]
+               if res.ok and any(map(math.isinf, res.peaks.values())) else [])
         if bad or (res.ok and not _history_finite(res)):
             _fail(row, ArithmeticError(f"non-finite response ({', '.join(bad) or 'history'}); "
                                        f"the model is degenerate (check stiffness and "

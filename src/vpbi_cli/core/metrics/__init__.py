@@ -70,9 +70,12 @@ class Context:
         key = ("context", id(veh), labels, xp.tobytes())
         if key not in self.shared:
             groups = veh.groups or ((1, tuple(range(veh.n_contacts))),)
-            self.shared[key] = ([(k, "" if k == 1 else f"_v{k}", idx) for k, idx in groups],
-                                list(zip(labels, (float(x) for x in xp))), veh)
-        vehicles, points, _ = self.shared[key]  # (the vehicle is kept so its id stays its)
+            vehicles = [(k, "" if k == 1 else f"_v{k}", idx) for k, idx in groups]
+            points = list(zip(labels, (float(x) for x in xp)))
+            # (the vehicle is kept so that its id stays its own)
+            self.shared[key] = (vehicles, points, veh,
+                                (tuple(s for _, s, _ in vehicles), tuple(labels)))
+        vehicles, points, _, self.naming = self.shared[key]
         self.vehicles, self.points = list(vehicles), list(points)
 
     def has(self, channel: str) -> bool:
@@ -159,11 +162,11 @@ def compute_batch(scenarios, results, metrics=None, shared=None) -> None:
     computed together, each metric's compute_many over all of them where it has one."""
     shared = {} if shared is None else shared
     groups = {}
+    which = None if metrics is None else tuple(id(m) for m in metrics)
     for sc, res in zip(scenarios, results):
         ctx = Context(sc, res, shared=shared)
-        key = ("columns", None if metrics is None else tuple(id(m) for m in metrics),
-               sc.metrics, tuple(s for _, s, _ in ctx.vehicles),
-               tuple(lab for lab, _ in ctx.points))
+        # (ctx.naming: the vehicles' suffixes and the points' labels, which name columns)
+        key = ("columns", which, sc.metrics, ctx.naming)
         if key not in shared:
             ms = _selected(metrics, sc)
             shared[key] = (ms, [name for m in ms for c in m.columns
