@@ -38,7 +38,7 @@ import pandas as pd  # noqa: E402
 
 from vpbi_cli.study.schema import load_case  # noqa: E402
 from vpbi_cli.core.reference import integrate_dense  # noqa: E402
-from vpbi_cli.run.executor import DEFAULT_BATCH, run_plan  # noqa: E402
+from vpbi_cli.run.executor import default_batch_size, run_plan  # noqa: E402
 from vpbi_cli.study.build import build_scenario, point_case  # noqa: E402
 from vpbi_cli.run.plan import items_range, make_plan  # noqa: E402
 
@@ -116,7 +116,8 @@ def main():
     ap.add_argument("--e2e", action="store_true", help="issue 14's 2000-scenario grid")
     ap.add_argument("--repeat", type=int, default=1, help="runs per executor (min, median)")
     ap.add_argument("--batch", type=int, default=None,
-                    help="scenarios per batch (default: vpbi run's, run/executor.DEFAULT_BATCH)")
+                    help="scenarios per batch (default: vpbi run's, "
+                    "run/executor.default_batch_size)")
     ap.add_argument("--cli", action="store_true", help="time `vpbi run` in fresh processes")
     ap.add_argument("--against", default=None, help="with --cli: another source tree, "
                     "timed alternately")
@@ -130,7 +131,8 @@ def main():
     gc.freeze()  # as `vpbi run` does before it runs the plan (cli.run)
     n = plan.n_scenarios
     print(f"grid: {plan.grid.size} points x {plan.realizations} realisations = {n} scenarios, "
-          f"{plan.total_steps:,} steps, batch {args.batch or DEFAULT_BATCH}, cores {os.cpu_count()}")
+          f"{plan.total_steps:,} steps, batch {args.batch or default_batch_size(plan)} "
+          f"(one process), cores {os.cpu_count()}")
     ref = dense_rate(plan)
     print(f"dense reference: {ref:.3f} scenarios/s (sample of 3, scaled by steps)")
     for ex in args.executors.split(","):

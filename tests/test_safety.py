@@ -931,8 +931,9 @@ def test_resolved_case_keeps_kp_of_a_rigid_base_with_a_swept_model(tmp_path):
 
 
 def test_default_batch_size_shrinks_to_fit_the_memory_limit(tmp_path, monkeypatch):
-    # a grid whose default batch (256) would hold more than the limit is run in smaller
-    # batches instead of refused; an explicit --batch-size is still checked as given
+    # a grid whose default batch (256 where two of 512 do not fit) would hold more than the
+    # limit is run in smaller batches instead of refused; an explicit --batch-size is still
+    # checked as given
     from vpbi_cli.run.plan import batch_memory, fitting_batch_size, make_plan
     from vpbi_cli.study import checks
     from vpbi_cli.study.schema import load_case
@@ -950,3 +951,32 @@ def test_default_batch_size_shrinks_to_fit_the_memory_limit(tmp_path, monkeypatc
     assert man["batch_size"] == n and man["batches_total"] == -(-8 // n)
     r = invoke("run", p, "--out", tmp_path / "x", "--batch-size", "8")
     assert r.exit_code == 2 and "--batch-size" in r.stderr
+
+
+def test_default_batch_size_by_executor_and_memory(tmp_path, monkeypatch):
+    """512 a batch for one local process where two such batches fit the memory limit (two
+    in flight), else 256: several processes or Dask (each needs a batch of its own), or a
+    grid whose batches of 512 would not fit twice; no more than the grid's scenarios."""
+    from vpbi_cli.run.executor import (DEFAULT_BATCH, IN_FLIGHT, SMALL_BATCH,
+                                       default_batch_size)
+    from vpbi_cli.run.plan import batch_memory, make_plan
+    from vpbi_cli.study import checks
+    from vpbi_cli.study.schema import load_case
+
+    # (histories on: a summary-only batch is counted as no memory)
+    p = write(tmp_path, case_text("true", '[sweep]\nspeed_kmh = { start = 60.0, stop = 120.0, '
+                                          'num = 1000 }\n'))  # 1000 scenarios
+    plan = make_plan(load_case(p))
+    assert plan.n_scenarios == 1000 and batch_memory(plan, 256) > 0
+    assert (DEFAULT_BATCH, SMALL_BATCH) == (512, 256)
+    assert default_batch_size(plan) == 512
+    assert default_batch_size(plan, workers=2) == 256
+    assert default_batch_size(plan, executor="dask") == 256
+    # two batches of 512 just over the limit, one of 256 well within it
+    limit = IN_FLIGHT * batch_memory(plan, 512) - 1
+    monkeypatch.setitem(checks.LIMITS, "batch_memory_bytes",
+                        (limit, *checks.LIMITS["batch_memory_bytes"][1:]))
+    assert default_batch_size(plan) == 256
+    (tmp_path / "few").mkdir()
+    few = write(tmp_path / "few", case_text("false", '[sweep]\nspan = [20.0, 30.0]\n'))
+    assert default_batch_size(make_plan(load_case(few))) == 2

@@ -174,9 +174,11 @@ def run(
     workers: int = typer.Option(1, "--workers", min=1, max=1024, help="worker processes "
                                 "(capped by the number of batches)"),
     batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, max=10**7,
-                                             help="scenarios per batch (default 256, fewer "
-                                                  "where such a batch would hold more than "
-                                                  "4 GiB; on --resume the run's own)"),
+                                             help="scenarios per batch (default 512 in "
+                                                  "one process where two such batches fit "
+                                                  "4 GiB, else 256 or fewer where a batch "
+                                                  "would hold more; on --resume the run's "
+                                                  "own)"),
     set_: List[str] = typer.Option([], "--set", help="override a key: --set bridge.span=30 "
                                    "(on a swept key it replaces the axis)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress or warnings"),
@@ -195,9 +197,9 @@ def run(
                                "(grid size, time steps, history size)"),
 ):
     """Expand the sweep grid, solve every scenario, write Parquet results."""
-    from .run.executor import DEFAULT_BATCH, run_plan
+    from .run.executor import default_batch_size, run_plan
     from .run.executor import dry_run as plan_dry_run
-    from .run.plan import fitting_batch_size, make_plan
+    from .run.plan import make_plan
 
     executor = executor.value
     loaded = load_case(case_file, set_)
@@ -205,7 +207,7 @@ def run(
     _warn(plan.warnings, quiet)
     out_dir = Path(out) if out is not None else Path("results") / loaded.case.study.name
     if dry_run:
-        info = plan_dry_run(plan, batch_size or fitting_batch_size(plan, DEFAULT_BATCH),
+        info = plan_dry_run(plan, batch_size or default_batch_size(plan, workers, executor),
                             workers, executor)
         _print_dry_run({**info, **_output_estimate(plan)}, loaded, out_dir, executor, as_json)
         return

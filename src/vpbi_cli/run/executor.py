@@ -294,8 +294,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
              batch_size=None, progress=None, executor="local", scheduler=None,
              force=False) -> RunOutcome:
     """Solve the plan into ``out_dir``. ``batch_size`` None: the manifest's on --resume,
-    else DEFAULT_BATCH, or fewer where such a batch would pass the memory limit. Everything the user can get wrong is checked (CaseError) before
-    anything is written; the folder is locked while the run uses it."""
+    else default_batch_size's. Everything the user can get wrong is checked (CaseError)
+    before anything is written; the folder is locked while the run uses it."""
     if executor not in EXECUTORS:
         raise CaseError(f"--executor {executor}: allowed: {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
@@ -306,8 +306,8 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
     # folder errors first (no cluster started for them), then the cluster, then writing
     man = store.check(overwrite, resume, resolved, plan.data_files)
     if batch_size is None:
-        batch_size = int((man or {}).get("batch_size", fitting_batch_size(plan,
-                                                                          DEFAULT_BATCH)))
+        batch_size = int((man or {}).get("batch_size",
+                                         default_batch_size(plan, workers, executor)))
     check_batch_memory(plan, batch_size, force)
     # no more worker processes (local or a LocalCluster) than there are batches
     workers = max(1, min(workers, math.ceil(plan.n_scenarios / batch_size)))
@@ -318,13 +318,27 @@ def run_plan(plan: Plan, out_dir: Path, overwrite=False, resume=False, workers=1
                     executor, client, lock)
 
 
-# scenarios per batch unless --batch-size (fewer where memory asks: plan.fitting_batch_size).
-# Why 512, not 256: the lane kernel runs a group of 32 scenarios to its longest, and a batch
-# of few grid points has gaps between their step counts; on issue 14's grid the kernel ran
-# 12.3 % more lane-steps than the scenarios have with 256, 8.0 % with 512 (a run's CPU 0.79
-# -> 0.72 s, wall 0.45 -> 0.40 s, best of 10 alternately; 1000 scenarios 0.27 -> 0.25 s);
-# 1000 gave the kernel less waste still but too few batches to keep two in flight.
-DEFAULT_BATCH = 512
+# scenarios per batch unless --batch-size (default_batch_size: which, and why)
+DEFAULT_BATCH = 512  # one process, where two such batches fit the memory limit
+SMALL_BATCH = 256  # several processes or Dask, or where two batches of 512 do not fit
+
+
+def default_batch_size(plan: Plan, workers: int = 1, executor: str = "local") -> int:
+    """Scenarios per batch when the user gives none. One local process: DEFAULT_BATCH
+    where two such batches fit the memory limit (IN_FLIGHT, _overlapped). Why 512: the lane
+    kernel runs a group of 32 scenarios to its longest, and a batch of few grid points has
+    gaps between their step counts; on issue 14's grid the kernel ran 12.3 % more
+    lane-steps than the scenarios need with 256, 8.0 % with 512 (a run's CPU 0.79 -> 0.72
+    s, wall 0.45 -> 0.40 s, best of 10 alternately; 1000 scenarios 0.27 -> 0.25 s; 1000 a
+    batch keeps too few in flight). Otherwise SMALL_BATCH, or fewer where memory asks
+    (plan.fitting_batch_size): several processes need a batch each (no more workers run
+    than there are batches), and a process that holds only one batch at a time is better
+    served by two smaller ones in flight."""
+    limit = LIMITS["batch_memory_bytes"][0]
+    if (workers == 1 and executor == "local"
+            and IN_FLIGHT * batch_memory(plan, min(DEFAULT_BATCH, plan.n_scenarios)) <= limit):
+        return max(1, min(DEFAULT_BATCH, plan.n_scenarios))
+    return fitting_batch_size(plan, SMALL_BATCH)
 
 
 def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress, executor,

@@ -82,10 +82,8 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
     road periods their ISO 8608 roads are cut from made beforehand on numba's threads
     (roughness.prefetch_periods), numba set up for the kernels meanwhile."""
     points, roads = {}, {}  # (roads: each once, in order)
-    last_sets, key = None, None
     for _, r, _, sets in items:
-        if sets != last_sets:  # (a grid point's realisations come in a row)
-            last_sets, key = sets, repr(sorted(sets.items()))
+        key = repr(sorted(sets.items()))
         if key not in points:
             try:
                 points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
@@ -111,12 +109,11 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
     items = list(items)
     points = _grid_points(items, base_raw, base_dir, file, cache)
     scen, meta, rows = [], [], []
-    last_sets, key = None, None
     for cid, r, cols, sets in items:
         row = {"case_id": cid, "realization": r,
                **{k: (v if isinstance(v, str) else float(v)) for k, v in cols.items()}}
-        if sets != last_sets:  # (a grid point's realisations come in a row)
-            last_sets, key = sets, repr(sorted(sets.items()))
+        # (by repr, not ==: 20 and 20.0, or 0.0 and -0.0, are two grid points)
+        key = repr(sorted(sets.items()))
         try:
             if isinstance(points[key], BaseException):
                 raise points[key]

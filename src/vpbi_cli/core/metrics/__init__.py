@@ -55,7 +55,8 @@ def unregister(name: str) -> None:
 class Context:
     """What a metric sees of one scenario: ``sc`` (core.solver.Scenario), ``res``
     (ScenarioResult), ``vehicles`` [(k, suffix, contact indices)], ``points`` [(label,
-    x [m])], ``values`` (columns computed so far)."""
+    x [m])], ``values`` (columns computed so far); ``naming`` (the vehicles' suffixes, the
+    points' labels): what the scenario's column names depend on."""
 
     def __init__(self, sc, res=None, names=(), shared=None):
         self.sc, self.res, self.values = sc, res, {}
