@@ -334,11 +334,16 @@ def default_batch_size(plan: Plan, workers: int = 1, executor: str = "local") ->
     (plan.fitting_batch_size): several processes need a batch each (no more workers run
     than there are batches), and a process that holds only one batch at a time is better
     served by two smaller ones in flight."""
-    limit = LIMITS["batch_memory_bytes"][0]
-    if (workers == 1 and executor == "local"
-            and IN_FLIGHT * batch_memory(plan, min(DEFAULT_BATCH, plan.n_scenarios)) <= limit):
+    if workers == 1 and executor == "local" and _in_flight(plan, DEFAULT_BATCH) > 1:
         return max(1, min(DEFAULT_BATCH, plan.n_scenarios))
     return fitting_batch_size(plan, SMALL_BATCH)
+
+
+def _in_flight(plan: Plan, batch_size: int) -> int:
+    """Batches one process works on at once (_overlapped): IN_FLIGHT where that many of
+    this size fit the memory limit the batch size is chosen under, else 1."""
+    mem = batch_memory(plan, min(batch_size, plan.n_scenarios))
+    return IN_FLIGHT if IN_FLIGHT * mem <= LIMITS["batch_memory_bytes"][0] else 1
 
 
 def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress, executor,
@@ -432,10 +437,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
                 shown[0] = now
                 progress(now, n_batches)
 
-    # two batches in flight in one process (_overlapped) where two fit the memory limit
-    # that the batch size was chosen under
-    in_flight = (IN_FLIGHT if IN_FLIGHT * batch_memory(plan, min(batch_size, n))
-                 <= LIMITS["batch_memory_bytes"][0] else 1)
+    in_flight = _in_flight(plan, batch_size)
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in done]
     skipped = n_batches - len(todo)
