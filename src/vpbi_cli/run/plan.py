@@ -13,7 +13,8 @@ from ..core.vehicles import RIGID
 from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
 from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
 from ..study.grid import Grid, build_grid
-from ..study.readers import _check_profile_file, check_bridge_inputs, data_file_hashes
+from ..study.readers import (_check_profile_file, check_bridge_inputs, data_file_hashes,
+                             new_snapshot)
 from ..study.schema import Case, CaseError, LoadedCase
 
 STEPS_PER_SECOND = 2.0e6  # rough throughput of this machine for the work estimate
@@ -107,6 +108,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     total)`` is called every PLAN_PROGRESS_EVERY grid points (large grids take minutes)."""
     file = str(loaded.path)
     case = loaded.case
+    new_snapshot()  # a new plan reads its data files afresh (and pins what it reads)
     grid = build_grid(case, file)
     base = resolved_base(loaded)
     swept = REALIZATIONS in case.sweep

@@ -21,7 +21,8 @@ from ..core.pavement import (
     fit_prony,
     rpap,
 )
-from .schema import MAX_MODULUS, CaseError, MaterialCfg, PavementCfg, read_user_file
+from .readers import data_bytes, parsed
+from .schema import MAX_MODULUS, CaseError, MaterialCfg, PavementCfg
 
 UNIT_FACTORS = {"Pa": 1.0, "kPa": 1e3, "MPa": 1e6, "GPa": 1e9}
 STEEL_DENSITY = 7850.0  # kg/m^3, default RPAP plate
@@ -32,7 +33,12 @@ MAX_DMA_BYTES = 10 * 2**20
 def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
     """(f [Hz], E' [Pa], E'' [Pa] or None) from a CSV of 2 or 3 numeric columns; a header
     row and '#' comments are allowed."""
-    data = read_user_file(path, "DMA file", MAX_DMA_BYTES, where)
+    data, sha = data_bytes(path, "DMA file", MAX_DMA_BYTES, where)
+    return parsed(("dma", str(path), unit, where), sha,
+                  lambda: _parse_dma(data, path, unit, where))
+
+
+def _parse_dma(data: bytes, path: Path, unit: str, where: str):
     where = f"{where}: " if where else ""
     try:
         text = data.decode("utf-8")
@@ -77,9 +83,8 @@ def load_dma_file(path: Path, unit: str = "Pa", where: str = ""):
 PLAUSIBLE_MIN_MODULUS = 1e6  # Pa: asphalt storage moduli are about 10 MPa to 30 GPa
 
 
-@functools.lru_cache(maxsize=64)
-def _dma_min_modulus(path: str, unit: str, mtime_ns: int) -> float:
-    f, Es, El = load_dma_file(Path(path), unit)
+def _dma_min_modulus(path: str, unit: str) -> float:
+    f, Es, El = load_dma_file(Path(path), unit)  # parsed once per content
     return float(Es.min())
 
 
@@ -93,7 +98,7 @@ def dma_warnings(p: PavementCfg, base_dir: Path) -> list[str]:
         path = Path(L.dma_file)
         path = path if path.is_absolute() else Path(base_dir) / path
         try:
-            low = _dma_min_modulus(str(path), L.dma_unit, path.stat().st_mtime_ns)
+            low = _dma_min_modulus(str(path), L.dma_unit)
         except (CaseError, OSError):
             continue  # the read itself reports its error where the layer is built
         if low < PLAUSIBLE_MIN_MODULUS:
@@ -170,7 +175,10 @@ def characterise(material: MaterialCfg, length: float, width: float, base_dir: P
 
 
 @functools.lru_cache(maxsize=256)
-def _coefficients_cached(material_json: str, length: float, width: float, base_dir: str):
+def _coefficients_cached(material_json: str, length: float, width: float, base_dir: str,
+                         contents: tuple):
+    """(K_p, C_p) of a material; ``contents``: the SHA-256 of its DMA files, so that a
+    file's new content is never answered from the cache of its old one."""
     material = MaterialCfg.model_validate(json.loads(material_json))
     res, _ = characterise(material, length, width, Path(base_dir))
     return max(res.stiffness, 0.0), max(res.damping, 0.0)
@@ -184,7 +192,22 @@ def pavement_coefficients(p: PavementCfg, base_dir: Path) -> tuple[float, float]
         return p.stiffness, p.damping
     length, width = p.plate_dims()
     return _coefficients_cached(p.material.model_dump_json(), length, width,
-                                str(Path(base_dir).resolve()))
+                                str(Path(base_dir).resolve()), _dma_contents(p.material,
+                                                                             base_dir))
+
+
+def _dma_contents(material: MaterialCfg, base_dir: Path) -> tuple:
+    """The SHA-256 of each DMA file of a material (the content this process uses)."""
+    out = []
+    for L in material.layers:
+        if L.dma_file is not None:
+            p = Path(L.dma_file)
+            p = p if p.is_absolute() else Path(base_dir) / p
+            try:
+                out.append(data_bytes(p, "DMA file", MAX_DMA_BYTES)[1])
+            except CaseError:
+                out.append(None)  # reported where the layer is read
+    return tuple(out)
 
 
 def describe(res: RpapResult, fits: dict, material: MaterialCfg, length: float,

@@ -28,9 +28,6 @@ CaseError naming the script (exit 2).
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import runpy
 from pathlib import Path
 from typing import NamedTuple
 
@@ -39,7 +36,8 @@ from scipy.interpolate import CubicSpline
 
 from ..core.modal_file import span_points
 from ..core.resolution import MAX_MODES
-from .schema import CaseError, read_user_file
+from .readers import data_bytes, parsed
+from .schema import CaseError
 
 MAX_SCRIPT_BYTES = 16 * 2**20
 MAX_EQUATIONS = 6000  # the mass matrix is read back dense (6000² doubles: 288 MB)
@@ -74,20 +72,23 @@ def lane_modes(script: Path, lane_nodes, where: str) -> LaneModes:
     """Run ``script`` and analyse its model (module docstring); each distinct (script
     content, lane nodes) once per process. ``where`` leads every error message (the case
     file and key)."""
-    text = read_user_file(script, "OpenSees script", MAX_SCRIPT_BYTES, where)
-    digest = hashlib.sha256(text).hexdigest()
+    text, digest = data_bytes(script, "OpenSees script", MAX_SCRIPT_BYTES, where)
+    lanes = tuple(int(n) for n in lane_nodes)
     try:
-        return _lane_modes(str(script), digest, tuple(int(n) for n in lane_nodes))
+        return parsed(("opensees", str(script), lanes), digest,
+                      lambda: _lane_modes(str(script), text, lanes))
     except CaseError as exc:
         raise CaseError(f"{where}: {exc}") from None
 
 
-@functools.lru_cache(maxsize=8)
-def _lane_modes(script: str, digest: str, lanes: tuple) -> LaneModes:
+def _lane_modes(script: str, text: bytes, lanes: tuple) -> LaneModes:
+    """The model the script's bytes build (the bytes that were hashed: the file is not
+    read again, so what runs is what the run recorded)."""
     ops = _ops()
     ops.wipe()
     try:
-        runpy.run_path(script, run_name="__vpbi_opensees__")
+        code = compile(text, script, "exec")
+        exec(code, {"__name__": "__vpbi_opensees__", "__file__": script})
     except SystemExit as exc:
         raise CaseError(f"{script}: the script exited (SystemExit {exc.code}) before "
                         f"building the model") from None

@@ -1,21 +1,100 @@
 """Data files a case reads: road profile CSVs (x [m], elevation [m], up +), the modes file
 and static influence lines of a bridge from a modes file (bridge.model = "modal"), and the
 SHA-256 of every data file, recorded so that a resume with changed file content is
-refused."""
+refused.
+
+Every data file is read through ``data_bytes``: its bytes are read once, hashed, and what
+is parsed from them is cached by that hash ("hash what you load, load what you hashed").
+A process pins the content it uses of each file (the first read pins it; a batch task pins
+what its run started with): a later read that finds other content is refused, so a run
+never mixes two versions of a file, whatever any cache holds."""
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import os
+import threading
+from collections import OrderedDict
 from pathlib import Path
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
 from ..core.roughness import Profile
 from .grid import FILE_AXES
 from .schema import Case, CaseError, read_user_file
+
+# ------------------------------------------------------------ data file content
+
+_PINNED: dict[str, str] = {}  # real path -> SHA-256 of the content this process uses
+_CONTENT: OrderedDict = OrderedDict()  # SHA-256 -> bytes, of pinned files, oldest first
+_PARSED: OrderedDict = OrderedDict()  # (kind, SHA-256, ...) -> what was parsed from them
+_DATA_LOCK = threading.Lock()  # two batches in flight read on two threads
+CONTENT_BYTES = 256 * 2**20  # bytes of file content kept per process (then read again)
+PARSED_ITEMS = 32
+
+
+def new_snapshot(pins: dict | None = None) -> None:
+    """Forget what this process pinned: the next read of each file pins its content
+    (a new plan), or pin ``pins`` ({path: SHA-256}, what a run started with)."""
+    with _DATA_LOCK:
+        _PINNED.clear()
+        _CONTENT.clear()
+        _PARSED.clear()
+        for path, sha in (pins or {}).items():
+            _PINNED[os.path.realpath(path)] = sha
+
+
+def pin(pins: dict) -> None:
+    """Pin ``pins`` ({path: SHA-256}: what a run started with) in this process: a batch
+    solved here then uses that content or stops (data_bytes). Caches stay: they are keyed
+    by content."""
+    with _DATA_LOCK:
+        for path, sha in pins.items():
+            _PINNED[os.path.realpath(path)] = sha
+
+
+def data_bytes(path: Path, what: str, limit: int, where: str = "") -> tuple[bytes, str]:
+    """(bytes, SHA-256) of a data file, the content this process has pinned for it; the
+    first read pins it. A file whose content is no longer the pinned one is refused
+    (CaseError): the run that pinned it must not take the new content for part of its
+    work."""
+    key = os.path.realpath(path)
+    with _DATA_LOCK:
+        sha = _PINNED.get(key)
+        data = _CONTENT.get(sha) if sha is not None else None
+        if data is not None:
+            _CONTENT.move_to_end(sha)
+            return data, sha
+    data = read_user_file(Path(path), what, limit, where)
+    now = hashlib.sha256(data).hexdigest()
+    if sha is not None and now != sha:
+        raise CaseError(f"{path}: changed while the run was using it (SHA-256 {sha[:12]} at "
+                        f"the start, {now[:12]} now); the batches solved so far are kept: "
+                        f"restore the file and --resume, or --overwrite")
+    with _DATA_LOCK:
+        _PINNED.setdefault(key, now)
+        if _PINNED[key] == now:
+            _CONTENT[now] = data
+            while len(_CONTENT) > 1 and sum(map(len, _CONTENT.values())) > CONTENT_BYTES:
+                _CONTENT.popitem(last=False)
+    return data, now
+
+
+def parsed(key: tuple, sha: str, parse: Callable[[], object]):
+    """``parse()``, cached by (key, the content's SHA-256): a file parsed once per content,
+    never by its name or modification time."""
+    k = (*key, sha)
+    with _DATA_LOCK:
+        if k in _PARSED:
+            _PARSED.move_to_end(k)
+            return _PARSED[k]
+    value = parse()
+    with _DATA_LOCK:
+        _PARSED[k] = value
+        while len(_PARSED) > PARSED_ITEMS:
+            _PARSED.popitem(last=False)
+    return value
 
 
 def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
@@ -24,14 +103,9 @@ def _cached_profile(case: Case, base_dir: Path) -> Profile | None:
         return None
     p = (base_dir / pf) if not Path(pf).is_absolute() else Path(pf)
     try:
-        return _profile_by_path(str(p), p.stat().st_mtime_ns)
+        return load_profile_file(p)
     except (CaseError, OSError):
         return None  # reported by _check_profile_file
-
-
-@functools.lru_cache(maxsize=8)
-def _profile_by_path(path: str, mtime_ns: int) -> Profile:
-    return load_profile_file(Path(path))
 
 
 def _check_profile_file(case: Case, base_dir: Path, file: str):
@@ -52,10 +126,16 @@ PLAUSIBLE_PROFILE_ELEVATION = 0.1  # m: above it, most likely millimetres read a
 
 
 def load_profile_file(p: Path, file: str = "") -> Profile:
-    text = read_user_file(p, "profile file", MAX_PROFILE_BYTES,
-                          f"{file}: roughness.profile_file" if file else "")
+    """The road of a profile file (the content this process pinned for it: data_bytes),
+    parsed once per content."""
+    where = f"{file}: roughness.profile_file" if file else ""
+    data, sha = data_bytes(p, "profile file", MAX_PROFILE_BYTES, where)
+    return parsed(("profile", str(p), file), sha, lambda: _parse_profile(data, p, file))
+
+
+def _parse_profile(raw: bytes, p: Path, file: str) -> Profile:
     try:
-        lines = text.decode("utf-8").splitlines()
+        lines = raw.decode("utf-8").splitlines()
     except UnicodeDecodeError:
         raise CaseError(f"{file}: roughness.profile_file: {p}: not a UTF-8 text file") from None
     try:
@@ -95,27 +175,41 @@ def data_file_paths(case: Case, base_dir: Path) -> list[Path]:
 
 
 def data_file_hashes(case: Case, base_dir: Path) -> dict:
-    """{absolute path: SHA-256} of the data files a case reads: recorded in the manifest so
-    that a resume with changed file content is refused."""
-    return {str(full): file_sha256(full) for full in data_file_paths(case, base_dir)}
+    """{absolute path: SHA-256} of the data files a case reads, the content this process
+    uses (data_bytes): recorded in the manifest so that a resume with changed file content
+    is refused."""
+    return {str(full): data_bytes(full, "data file", MAX_PROFILE_BYTES)[1]
+            for full in data_file_paths(case, base_dir)}
 
 
 def file_sha256(path: Path) -> str:
-    """SHA-256 of a data file's bytes; hashed again only when its size or mtime changed
-    (every batch checks its data files, so a large profile is not re-read for each)."""
+    """SHA-256 of a data file's bytes as they are on disk now (a run checks before each
+    batch that its files still hold what it started with, to stop early and say so). The
+    hash is worked out again whenever the file's size, modification or change time or
+    inode differ: the change time cannot be set back by a user (touch sets only the
+    others), so an edit is never missed. What a run loads comes from data_bytes."""
     try:
         st = os.stat(path)
     except OSError:
-        st = None
-    if st is None:
-        return _sha256_of(str(path), -1, -1)  # read_user_file reports why
-    return _sha256_of(str(path), st.st_size, st.st_mtime_ns)
+        return _sha256_of(str(path), None)  # read_user_file reports why
+    return _sha256_of(str(path), (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino))
 
 
-@functools.lru_cache(maxsize=32)
-def _sha256_of(path: str, size: int, mtime_ns: int) -> str:
-    return hashlib.sha256(read_user_file(Path(path), "data file",
-                                         MAX_PROFILE_BYTES)).hexdigest()
+_HASHED: OrderedDict = OrderedDict()  # (path, stat identity) -> SHA-256
+
+
+def _sha256_of(path: str, identity) -> str:
+    key = (path, identity)
+    with _DATA_LOCK:
+        if identity is not None and key in _HASHED:
+            return _HASHED[key]
+    sha = hashlib.sha256(read_user_file(Path(path), "data file",
+                                        MAX_PROFILE_BYTES)).hexdigest()
+    with _DATA_LOCK:
+        _HASHED[key] = sha
+        while len(_HASHED) > 32:
+            _HASHED.popitem(last=False)
+    return sha
 
 
 def _absolute(path: str, base_dir: Path) -> str:
@@ -154,19 +248,13 @@ def read_table(path: Path, what: str, where: str) -> Table:
     skipped. Every cell must be a finite number; errors name ``where`` (the case file and
     key), the file, the row and the column (CaseError). Parsed once per file content."""
     try:
-        st = os.stat(path)
-        stamp = (st.st_mtime_ns, st.st_size)
-    except OSError:
-        stamp = (-1, -1)  # read_user_file says why
-    try:
-        return _table(str(path), what, *stamp)
+        data, sha = data_bytes(path, what, MAX_MODES_FILE_BYTES)
+        return parsed(("table", str(path), what), sha, lambda: _table(str(path), what, data))
     except CaseError as exc:
         raise CaseError(f"{where}: {exc}") from None
 
 
-@functools.lru_cache(maxsize=16)
-def _table(path: str, what: str, mtime_ns: int, size: int):
-    data = read_user_file(Path(path), what, MAX_MODES_FILE_BYTES)
+def _table(path: str, what: str, data: bytes) -> Table:
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
