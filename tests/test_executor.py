@@ -342,9 +342,9 @@ def test_no_batch_starts_after_one_in_flight_fails(tmp_path, monkeypatch):
 
     monkeypatch.setattr(executor, "run_batch", fake)
     # (kernels as if compiled: a first run would solve batch 0 alone; the fake writes no
-    # parts, which a batch's record reads back: taken as there)
+    # parts, which a batch's record reads back: taken as they are said to be)
     monkeypatch.setattr("vpbi_cli.core.solver._uncompiled", lambda kernel: False)
-    monkeypatch.setattr(executor.ResultStore, "batch_complete", lambda *a: True)
+    monkeypatch.setattr(executor.ResultStore, "verify_batch", lambda *a: a[6])
     p = write(tmp_path, CASE.format(histories="false"))
     with pytest.raises(RuntimeError, match="batch 1 broke"):
         run_plan(make_plan(load_case(p)), tmp_path / "o", batch_size=2)

@@ -168,7 +168,7 @@ def test_crash_in_final_clean_up_then_resume_is_complete(tmp_path, monkeypatch):
     out = tmp_path / "o"
     real = ResultStore.remove_parts
 
-    def boom(self):
+    def boom(self, man=None):
         raise OSError("disk went away")
 
     monkeypatch.setattr(ResultStore, "remove_parts", boom)
@@ -211,9 +211,9 @@ def test_the_merge_takes_the_parts_this_process_wrote_from_memory(tmp_path, monk
 
     p = write(tmp_path, case_text("false", SWEEP))
     read = []
-    real = store_mod.read_parquet
-    monkeypatch.setattr(store_mod, "read_parquet",
-                        lambda path, columns=None: read.append(columns) or real(path, columns))
+    real = store_mod.parquet_from
+    monkeypatch.setattr(store_mod, "parquet_from",
+                        lambda data, columns=None: read.append(columns) or real(data, columns))
     run_plan(_plan(p), tmp_path / "kept", batch_size=2)
     merged_reads = [c for c in read if c is None]  # the merge reads whole parts
     assert merged_reads == []
@@ -708,9 +708,11 @@ def test_report_on_corrupt_results_is_exit_2(tmp_path):
     good = (out / "summary.parquet").read_bytes()
     (out / "summary.parquet").write_bytes(good[:500])
     r = invoke("report", out, "--no-histories")
+    assert r.exit_code == 2 and "summary.parquet: 500 bytes" in r.stderr
+    r = invoke("report", out, "--no-histories", "--force")  # not Parquet even so: exit 2
     assert r.exit_code == 2 and "not a readable Parquet file" in r.stderr
     pd.DataFrame({"a": [1, 2]}).to_parquet(out / "summary.parquet")
-    r = invoke("report", out, "--no-histories")
+    r = invoke("report", out, "--no-histories", "--force")
     assert r.exit_code == 2 and "not a vpbi summary" in r.stderr
     (out / "summary.parquet").write_bytes(good)
     (tmp_path / "afile").write_text("x")

@@ -1,6 +1,7 @@
 """The `vpbi` command. Each command: load -> call -> print. Exit codes: 0 ok, 1 some
 scenarios failed (recorded with reasons) or a convergence check failed, 2 bad input, 3 an
-internal error (a log file holds the traceback), 130 interrupted. Machine-readable output
+internal error (a log file holds the traceback), 4 the machine refused a write (disk full,
+file-size limit, no permission: the path and the errno are named), 130 interrupted. Machine-readable output
 (--json) on stdout; progress and warnings on stderr only."""
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode=No
                   help="Parametric studies of vehicle-pavement-bridge interaction (VPBI).")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_ENVIRONMENT = 4
 
 
 class ExecutorChoice(str, enum.Enum):
@@ -72,6 +74,32 @@ def _internal_error(exc: BaseException, as_json: bool):
     raise typer.Exit(EXIT_INTERNAL)
 
 
+ENVIRONMENT_HINTS = {"ENOSPC": "free some space on that disk", "EDQUOT": "free some of your "
+                     "disk quota", "EFBIG": "raise the file-size limit (ulimit -f)",
+                     "EACCES": "give yourself write permission there, or choose another "
+                     "folder", "EPERM": "give yourself write permission there, or choose "
+                     "another folder", "EROFS": "the file system is read-only: choose "
+                     "another folder"}
+
+
+def _environment_error(exc: OSError, code: int, as_json: bool, then: str = ""):
+    """The machine refused a write (a full disk, a file-size limit, no permission): not a
+    fault of vpbi nor of the input. One line naming the path and the errno, and what to
+    do; exit 4."""
+    import errno as errno_mod
+
+    name = errno_mod.errorcode.get(code, str(code))
+    where = exc.filename or "a file vpbi writes"
+    detail = exc.strerror or os.strerror(code)
+    hint = ENVIRONMENT_HINTS.get(name, "see the error above")
+    msg = f"{where}: {detail} (errno {name}); this is the machine's, not vpbi's: {hint}"
+    _err(msg + (f"; {then}" if then else ""))
+    if as_json:
+        typer.echo(json.dumps({"error": "environment", "exit_code": EXIT_ENVIRONMENT,
+                               "errno": name, "path": str(where), "message": msg}))
+    raise typer.Exit(EXIT_ENVIRONMENT)
+
+
 def _cli_exceptions() -> tuple:
     """The CLI library's own exits and errors, which _guarded lets through to it: typer's
     (typer 0.29 carries its own copy of click and does not install click: importing click
@@ -107,6 +135,11 @@ def _guarded(fn):
         except RecursionError:
             _bad_input(CaseError("input nested too deeply"), as_json)
         except Exception as exc:  # noqa: BLE001
+            from .run.store import environment_errno
+
+            code = environment_errno(exc)
+            if code is not None:
+                _environment_error(exc, code, as_json, getattr(exc, "vpbi_then", ""))
             _internal_error(exc, as_json)
     return wrapper
 
@@ -227,6 +260,11 @@ def run(
                            _run_progress(quiet), executor, scheduler, force)
     except KeyboardInterrupt:
         _interrupted(case_file, out, out_dir, set_)
+    except OSError as exc:
+        # a full disk or the like: what is written stays, and --resume finishes the run
+        exc.vpbi_then = (f"the batches solved so far are kept in {out_dir}; then finish "
+                         f"the run with: {_resume_command(case_file, out, set_)}")
+        raise
     finally:
         solver.compile_notice = None
     _warn(_result_warnings(outcome.out_dir), quiet)
@@ -262,11 +300,22 @@ def _interrupted(case_file, out, out_dir: Path, set_):
     except CaseError:
         man = {}
     done, total = len(man.get("batches_done", [])), man.get("batches_total", "?")
-    cmd = " ".join(["vpbi run", str(case_file)] + [f"--set {s}" for s in set_]
-                   + ([f"--out {out}"] if out is not None else []) + ["--resume"])
+    cmd = _resume_command(case_file, out, set_)
     _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the run "
          f"with: {cmd}")
     raise typer.Exit(EXIT_INTERRUPTED)
+
+
+def _resume_command(case_file, out, set_) -> str:
+    """The command that finishes this run, quoted for a POSIX shell."""
+    import shlex
+
+    words = ["vpbi", "run", str(case_file)]
+    for item in set_:
+        words += ["--set", item]
+    if out is not None:
+        words += ["--out", str(out)]
+    return shlex.join(words + ["--resume"])
 
 
 PLAUSIBLE_MIN_DAF = 0.5
@@ -416,6 +465,8 @@ def report(
                                       help="report without time-history plots"),
     as_json: bool = typer.Option(False, "--json", help="machine-readable summary on stdout"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="print nothing but errors"),
+    force: bool = typer.Option(False, "--force", help="report results that fail their "
+                               "checks (checksum, rows, an unfinished run) under a warning"),
 ):
     """Fit trend laws (linear, exponential, power, quadratic), write tables, plots, report.md."""
     from .report.make import find_studies, make_report
@@ -425,7 +476,10 @@ def report(
         raise CaseError("--out cannot be used with a folder of several studies")
     reports = [make_report(st, out, axis, at, metrics.split(",") if metrics else None,
                            [x.strip() for x in laws.split(",") if x.strip()], fmt.value,
-                           not no_histories) for st in studies]
+                           not no_histories, force) for st in studies]
+    for rep in reports:
+        for w in rep["warnings"]:
+            typer.echo(f"warning: {w}", err=True)  # even with --quiet: --force was asked
     if as_json:
         typer.echo(json.dumps(reports if len(reports) > 1 else reports[0], default=str))
         return
@@ -803,6 +857,10 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version_cal
 
 def main():  # console-script entry point
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import signal
+
+    if hasattr(signal, "SIGXFSZ"):  # over a file-size limit: EFBIG (exit 4), not a kill
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     app()
 
 

@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..run import columns
 from ..run.columns import is_metric
-from ..run.store import REPORT_LISTING, atomic_write_bytes
+from ..run.store import REPORT_LISTING, atomic_write_bytes, checked_results, parquet_from
 from ..study.schema import CaseError
 from . import plots
 from .fit import DEFAULT_METRICS, LAWS, aggregate, axis_step, fit_all, relative_table
@@ -132,12 +132,14 @@ def _md_table(df: pd.DataFrame) -> str:
 def make_report(results: Path, out: Path | None = None, axis: str | None = None,
                 at: list[str] | None = None, metrics: list[str] | None = None,
                 laws: list[str] | None = None, fmt: str = "md",
-                histories: bool = True) -> dict:
+                histories: bool = True, force: bool = False) -> dict:
     results = Path(results)
     where = str(results)
     summary_path = results / "summary.parquet"
+    # the manifest checked, and the summary as the run recorded it, read once (store.py)
+    manifest, data, warnings = checked_results(results, histories, force)
     try:
-        summary = pd.read_parquet(summary_path)
+        summary = parquet_from(data).to_pandas()
     except (OSError, ValueError, pa.ArrowException) as exc:
         raise CaseError(f"{summary_path}: not a readable Parquet file ({exc}); run the study "
                         f"again with --overwrite") from None
@@ -151,14 +153,6 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     if ok.empty:
         raise CaseError(f"{where}: every scenario failed (see the status column); nothing to "
                         f"report")
-    manifest = {}
-    if (results / "manifest.json").exists():
-        try:
-            manifest = json.loads((results / "manifest.json").read_text())
-        except (OSError, ValueError) as exc:
-            raise CaseError(f"{results / 'manifest.json'}: not readable JSON ({exc})") from None
-        if not isinstance(manifest, dict):
-            raise CaseError(f"{results / 'manifest.json'}: not a vpbi manifest")
     hist_path = results / "histories.parquet"
     made_without = manifest.get("resolved_case", {}).get("output", {}).get("histories") is False
     if histories and made_without:
@@ -251,7 +245,7 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     (out / "fits.json").write_text(json.dumps([f.as_dict() for f in all_fits], indent=2,
                                               default=_json_default))
     files += ["fits.csv", "fits.json"]
-    md = _markdown(results, manifest, summary, sections, best_rows, laws)
+    md = _markdown(results, manifest, summary, sections, best_rows, laws, warnings)
     (out / "report.md").write_text(md)
     files.append("report.md")
     if fmt == "html":
@@ -260,7 +254,7 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     _write_listing(out, files)
     return {"study": manifest.get("resolved_case", {}).get("study", {}).get("name",
                                                                             results.name),
-            "out_dir": str(out), "files": files, "best": best_rows}
+            "out_dir": str(out), "files": files, "best": best_rows, "warnings": warnings}
 
 
 def _check_report_folder(out: Path, explicit: bool) -> None:
@@ -319,8 +313,12 @@ def _history_plots(out, hist_path, df, name, col, said):
     pick = list(dict.fromkeys(pick))
     rows = df[df["realization"] == df["realization"].min()]
     ids = {v: int(rows[rows[col] == v]["case_id"].iloc[0]) for v in pick}
-    table = pq.read_table(hist_path, filters=[("case_id", "in", list(ids.values()))],
-                          columns=["case_id", "t"] + HISTORY_RESPONSES).to_pandas()
+    try:
+        table = pq.read_table(hist_path, filters=[("case_id", "in", list(ids.values()))],
+                              columns=["case_id", "t"] + HISTORY_RESPONSES).to_pandas()
+    except (OSError, ValueError, KeyError, pa.ArrowException) as exc:
+        raise CaseError(f"{hist_path}: not a readable histories table ({exc}); run the study "
+                        f"again (--resume rebuilds it), or pass --no-histories") from None
     files = []
     for resp in HISTORY_RESPONSES:
         curves = []
@@ -337,11 +335,14 @@ def _history_plots(out, hist_path, df, name, col, said):
     return files
 
 
-def _markdown(results, manifest, summary, sections, best_rows, laws) -> str:
+def _markdown(results, manifest, summary, sections, best_rows, laws, warnings=()) -> str:
     case = manifest.get("resolved_case", {})
     study = case.get("study", {})
     grid = manifest.get("grid", {})
     lines = [f"# vpbi report — {study.get('name', results.name)}", ""]
+    if warnings:  # reported with --force: the results are not as the run recorded them
+        lines += ["**Reported with --force: these results failed their checks**", ""]
+        lines += [f"- {w}" for w in warnings] + [""]
     if study.get("description"):
         lines += [study["description"], ""]
     lines += [

@@ -21,6 +21,7 @@ import copy
 import gc
 import math
 import os
+import sys
 import threading
 import time
 import uuid
@@ -30,7 +31,7 @@ from pathlib import Path
 from .. import __version__
 from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
-from ..study.readers import file_sha256
+from ..study.readers import file_sha256, pin
 from ..study.checks import LIMITS
 from ..study.schema import CaseError
 from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
@@ -38,8 +39,8 @@ from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
 from .columns import summary_units
 from .solve import solve_items
 from .tables import rows_table
-from .store import (IntegrityError, ResultStore, read_parquet, run_stamp, stamped,
-                    with_units)
+from .store import (SUMMARY, BadPart, IntegrityError, ResultStore, read_checked,
+                    parquet_from, run_stamp, stamped, with_units)
 
 EXECUTORS = ("local", "dask")
 
@@ -61,27 +62,34 @@ class BatchTask:
     single_thread: bool = False
     stamp: str = ""  # the run's case + data fingerprint, written into every part
     data_files: tuple = ()  # (path, SHA-256) the case reads: checked before solving
+    run_id: str = ""  # the run's id, written into every part (a part of another is not used)
 
 
 def run_batch(task: BatchTask, on_solved=None) -> dict:
-    """Solve one batch and write parts/histories then parts/summary (the summary part marks
-    the batch complete). Returns {batch, rows, failed} only: no results go back.
+    """Solve one batch and write parts/histories then parts/summary. Returns {batch, rows,
+    failed, run, parts}: ``parts`` the record of each part written (SHA-256, rows, size),
+    which the run checks the files against and keeps in its manifest; no results go back.
     ``on_solved(fraction)``: called as parts of the batch are solved (a progress bar)."""
     if task.single_thread:
         import numba
 
         numba.set_num_threads(1)  # processes share the cores; no threads inside each
+    pin(dict(task.data_files))  # this batch uses the content the run started with
     _check_data_files(task)
     items = items_range(task.grid, task.numbering, task.start, task.stop)
     rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file, on_solved)
     store = ResultStore(Path(task.out_dir))
+    parts = {"histories": None}
     if hist is not None:
-        store.write_part("histories", task.batch,
-                         stamped(with_units(hist, {}, "history"), task.stamp))
+        parts["histories"] = store.write_part(
+            "histories", task.batch,
+            stamped(with_units(hist, {}, "history"), task.stamp, task.run_id))
     table = with_units(rows_table(rows), task.units)
-    store.write_part("summary", task.batch, stamped(table, task.stamp))
+    parts["summary"] = store.write_part("summary", task.batch,
+                                        stamped(table, task.stamp, task.run_id))
     failed = sum(1 for r in rows if r["status"] != "ok")
-    return {"batch": task.batch, "rows": len(rows), "failed": failed}
+    return {"batch": task.batch, "rows": len(rows), "failed": failed, "run": task.run_id,
+            "parts": parts}
 
 
 def _check_data_files(task: BatchTask) -> None:
@@ -93,6 +101,35 @@ def _check_data_files(task: BatchTask) -> None:
             raise CaseError(f"{path}: changed while the run was using it (SHA-256 "
                             f"{sha[:12]} at the start, {now[:12]} now); the batches solved "
                             f"so far are kept: restore the file and --resume, or --overwrite")
+
+
+def _worker_start(parent: int) -> None:
+    """A spawned worker ends when the run that started it does: a worker left running by a
+    killed run would go on writing parts into a folder that the next run may be using (its
+    parts are refused by their run id, but the worker also holds memory and cores).
+    Linux: the kernel kills it as its parent dies (PR_SET_PDEATHSIG); elsewhere, and in
+    case the parent died before that was set, a thread watches the parent's pid."""
+    import signal
+
+    if os.getppid() != parent:
+        os._exit(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # died between the check above and prctl
+            os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="vpbi-parent-watch", daemon=True).start()
+
+
+PARENT_POLL_S = 0.5
 
 
 def _run_batch_in_process(task: BatchTask) -> dict:
@@ -117,8 +154,9 @@ def _local(tasks, workers, record, partial=None, in_flight=1):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=workers,
-                                 mp_context=mp.get_context("spawn")) as ex:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_worker_start,
+                                 initargs=(os.getpid(),)) as ex:
             futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
             for fut in as_completed(futs):
                 record(fut.result())
@@ -365,12 +403,21 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     def bounds(b):
         return b * batch_size, min((b + 1) * batch_size, n)
 
-    if resume and man.get("status") == "complete" and store.summary_complete(n):
-        store.remove_parts()  # left by a clean-up that was cut short
-        return _outcome(out_dir, n, n_batches, n_batches, t0, man.get("rows", {}))
+    if resume and man.get("status") == "complete" and man.get("run_id") \
+            and not store.verify_tables(man):
+        store.remove_parts(man)  # left by a clean-up that was cut short
+        return _outcome(out_dir, n, n_batches, n_batches, t0, man.get("rows", {}),
+                        man["tables"][SUMMARY])
     stamp = run_stamp(resolved, plan.data_files)
-    done = {b for b in range(n_batches)
-            if store.batch_complete(b, *bounds(b), histories, stamp)} if man else set()
+    run_id = uuid.uuid4().hex
+    runs = [r for r in man.get("runs", []) if man.get("run_id")] + [run_id]
+    # the parts of earlier runs of this folder that are still as recorded (the rest, and
+    # every part of a manifest written before parts were recorded, is solved again)
+    parts = {}
+    for key, rec in (man.get("parts") or {}).items():
+        b = int(key)
+        if store.verify_batch(b, *bounds(b), histories, stamp, rec, runs) is not None:
+            parts[b] = rec
     manifest = {
         "tool": "vpbi",
         "version": __version__,
@@ -388,94 +435,116 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
                  "realizations_label": plan.realizations_label, "scenarios": n},
         "batch_size": batch_size,
         "batches_total": n_batches,
-        "batches_done": sorted(done),
+        "batches_done": sorted(parts),
         "executor": executor,
         "started": man.get("started", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
         "timings": man.get("timings", {}),
         "status": "running",
+        "run_id": run_id,
+        "runs": runs,
+        "parts": {str(b): parts[b] for b in sorted(parts)},
     }
     if lock.stale:
         manifest["stale_lock_taken_over"] = lock.stale
-    # the manifest first: it is what marks the folder as vpbi's
-    store.write_manifest(manifest)
+    # the manifest first: it is what marks the folder as vpbi's, and it names this run
+    # before any part of it is written
+    store.write_manifest(manifest, lock)
     store.write_case_toml(tomli_w.dumps(resolved))
 
     def task(b):
         return BatchTask(b, *bounds(b), plan.grid, plan.numbering, plan.base_raw,
                          str(loaded.base_dir), str(loaded.path), str(out_dir), units,
                          single_thread=(workers > 1 or executor == "dask"), stamp=stamp,
-                         data_files=tuple(plan.data_files.items()))
+                         data_files=tuple(plan.data_files.items()), run_id=run_id)
 
     shown = [0.0]  # the furthest the progress callback was told (it never goes back)
     told = threading.Lock()  # partial is called from the threads of batches in flight
 
-    verified = set()  # batches whose parts were read back as they were recorded
-
     def record(meta):
-        # its parts read back against the plan now, while other batches run, not all at
-        # the end (8 of the 30 ms after issue 14's last kernel); below, a batch not
-        # verified here (solved by an earlier run, or wrong and removed) is checked again
+        # its parts read back against what the worker says it wrote, and against the
+        # plan, now, while other batches run; a part of another run (a worker of a killed
+        # run still writing) or damaged is removed and its batch solved again below
         b = meta["batch"]
-        if not store.batch_complete(b, *bounds(b), histories, stamp):
-            return  # its parts were wrong and are removed: solved again below
-        verified.add(b)
-        done.add(b)
-        manifest["batches_done"] = sorted(done)
-        store.write_manifest(manifest)
+        rec = {"run": meta.get("run"), **(meta.get("parts") or {})}
+        if store.verify_batch(b, *bounds(b), histories, stamp, rec, {run_id}) is None:
+            return
+        parts[b] = rec
+        manifest["parts"][str(b)] = rec
+        manifest["batches_done"] = sorted(parts)
+        store.write_manifest(manifest, lock)
         if progress:
             with told:
-                shown[0] = max(shown[0], len(done))
-                progress(len(done), n_batches)
+                shown[0] = max(shown[0], len(parts))
+                progress(len(parts), n_batches)
 
     def partial(fraction):
         # a batch being solved in this process, part way: a bar that moves within a batch
         # (progress gets a count of batches that is not whole); with two batches in flight
         # the later one may report less than the earlier did, which is not shown
         with told:
-            now = len(done) + min(fraction, 0.999)
+            now = len(parts) + min(fraction, 0.999)
             if now > shown[0]:
                 shown[0] = now
                 progress(now, n_batches)
 
+    def forget(batches):
+        for b in batches:
+            parts.pop(b, None)
+            manifest["parts"].pop(str(b), None)
+        manifest["batches_done"] = sorted(parts)
+        shown[0] = len(parts)  # those batches are solved again: the bar goes back to them
+
     in_flight = _in_flight(plan, batch_size)
     t_solve = time.time()
-    todo = [b for b in range(n_batches) if b not in done]
+    todo = [b for b in range(n_batches) if b not in parts]
     skipped = n_batches - len(todo)
-    for attempt in range(2):
+    tables = None
+    for attempt in range(SOLVE_TRIES):
         tasks = [task(b) for b in todo]
-        if client is not None:
-            _dask(client, tasks, record)
-        else:
-            _local(tasks, min(workers, len(tasks)), record, partial if progress else None,
-                   in_flight)
-        # every part read back against the plan; a missing or wrong one is solved again
-        todo = [b for b in range(n_batches) if b not in verified
-                and not store.batch_complete(b, *bounds(b), histories, stamp)]
-        if not todo:
+        if tasks:
+            if client is not None:
+                _dask(client, tasks, record)
+            else:
+                _local(tasks, min(workers, len(tasks)), record,
+                       partial if progress else None, in_flight)
+        todo = [b for b in range(n_batches) if b not in parts]
+        if todo:
+            continue  # a part was wrong as it was recorded: solved again
+        t_solved = time.time()
+        try:
+            tables = store.finalize(parts, units, histories, n)
             break
-        done -= set(todo)
-        shown[0] = len(done)  # those batches are solved again: the bar goes back to them
-    if todo:
+        except BadPart as exc:  # changed on disk since it was recorded
+            forget([exc.batch])
+            store.write_manifest(manifest, lock)
+            todo = [exc.batch]
+    if tables is None:
         raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
-                             f"being solved twice")
-    t_solved = time.time()
-    counts = store.finalize(list(range(n_batches)), units, histories, n)
+                             f"being solved {SOLVE_TRIES} times")
     manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
                            "total_s": round(time.time() - t0, 3)}
     manifest["batches_done"] = list(range(n_batches))
     manifest["status"] = "complete"
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    manifest["tables"] = tables
+    counts = {"summary": tables[SUMMARY]["rows"]}
+    if "histories.parquet" in tables:
+        counts["histories"] = tables["histories.parquet"]["rows"]
     manifest["rows"] = counts
-    outcome = _outcome(out_dir, n, n_batches, skipped, t0, counts)
+    outcome = _outcome(out_dir, n, n_batches, skipped, t0, counts, tables[SUMMARY])
     manifest["failed"] = outcome.n_failed
-    store.write_manifest(manifest)
-    store.remove_parts()
+    store.write_manifest(manifest, lock)
+    store.remove_parts(manifest)
     return outcome
 
 
-def _outcome(out_dir, n, n_batches, skipped, t0, counts) -> RunOutcome:
-    # (pyarrow, not pandas: a third of the time, at the end of a run)
-    summary = read_parquet(out_dir / "summary.parquet", columns=["case_id", "status"])
+SOLVE_TRIES = 3  # a batch whose parts are found wrong is solved again, up to this often
+
+
+def _outcome(out_dir, n, n_batches, skipped, t0, counts, record) -> RunOutcome:
+    # (pyarrow, not pandas: a third of the time, at the end of a run); the summary as it
+    # was recorded, read once
+    summary = parquet_from(read_checked(out_dir / SUMMARY, record), ["case_id", "status"])
     failed = [(c, s) for c, s in zip(summary.column("case_id").to_pylist(),
                                      summary.column("status").to_pylist()) if s != "ok"]
     return RunOutcome(out_dir, n, len(failed),
