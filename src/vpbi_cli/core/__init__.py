@@ -1,6 +1,8 @@
 """Pure numerical core of vpbi: arrays in, arrays out.
 
-Never imports pydantic, pandas or matplotlib, never prints or writes files.
+Never imports pydantic, pandas or matplotlib, never prints or writes files (save numba's
+cache of the compiled kernels, and the one line _cache_stamp prints where it has nowhere to
+keep it).
 Units are SI throughout; vertical displacements and forces are positive downward.
 """
 

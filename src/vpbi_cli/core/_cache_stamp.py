@@ -10,16 +10,29 @@ files instead, so any change to them compiles the kernels afresh (once: about 15
 the lane kernel, 25 s more for the general kernel where a run needs it).
 Installed by importing this module, which vpbi_cli/core/__init__.py does before any
 kernel is defined (numba picks a function's cache locator when it is decorated).
+
+Where the cache goes. numba tries NUMBA_CACHE_DIR, the package's own __pycache__ folders,
+then a user-wide folder (XDG_CACHE_HOME or ~/.cache); on a read-only install run with an
+unwritable HOME (a container, a service account) all three fail, and numba raises at the
+decoration of the first kernel, so every command, ``--help`` included, died at import.
+A fourth place follows them here: a folder of this user's own under the temp dir. Where
+not even that can be written, the kernels compile in memory in every process (one line
+on stderr says so) rather than not at all.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 import os
+import stat
+import sys
+import tempfile
 from pathlib import Path
 
 from numba.core import caching
+from numba.core.dispatcher import Dispatcher
 
 CORE = Path(__file__).resolve().parent
 
@@ -105,12 +118,105 @@ class CoreUserWideLocator(_CoreStamp, _numba_class("UserWideCacheLocator")):
     """A read-only install: numba's user-wide cache folder, the package stamp."""
 
 
+TEMP_CACHE_PREFIX = "vpbi-numba-cache-"
+
+
+def _owned_private_dir(path: str) -> bool:
+    """path is a real folder (not a link) of this user's that no one else may write to.
+    numba's cache holds pickles and machine code that a process loads and runs, so a folder
+    in the shared temp dir that another user made (or could write to) is never used."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    owner_ok = not hasattr(os, "getuid") or st.st_uid == os.getuid()
+    return (stat.S_ISDIR(st.st_mode) and owner_ok
+            and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+
+
+@functools.lru_cache(maxsize=1)
+def temp_cache_root() -> str | None:
+    """This user's cache folder under the temp dir (made, mode 0700, on first use), or None
+    where there is no temp dir to write to or the name is taken by a folder not ours alone."""
+    try:
+        base = tempfile.gettempdir()  # (raises where no candidate folder is writable)
+    except OSError:
+        return None
+    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    root = os.path.join(base, f"{TEMP_CACHE_PREFIX}{user}")
+    try:
+        os.mkdir(root, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return None
+    return root if _owned_private_dir(root) else None
+
+
+class CoreTempDirLocator(CoreUserWideLocator):
+    """The last resort before no cache at all: temp_cache_root(), numba's user-wide layout
+    inside it, the package stamp (a temp dir may be emptied at any time: the kernels then
+    compile once more)."""
+
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(temp_cache_root(),
+                                        self.get_suitable_cache_subpath(py_file))
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not _in_core(py_file) or temp_cache_root() is None:
+            return None
+        return super().from_function(py_func, py_file)
+
+
+UNCACHED_NOTICE = ("warning: no writable folder for the compiled solver kernels (the package "
+                   "folder, NUMBA_CACHE_DIR, XDG_CACHE_HOME or ~/.cache, and the temp dir); "
+                   "they compile anew in each process (set NUMBA_CACHE_DIR to a writable "
+                   "folder to keep them)")
+_told_uncached = False
+
+
+def _say_uncached() -> None:
+    """One line on stderr, once a process (not a warning per kernel)."""
+    global _told_uncached
+    if not _told_uncached:
+        _told_uncached = True
+        print(UNCACHED_NOTICE, file=sys.stderr)
+
+
+def _enable_caching_where_possible(enable_caching):
+    """numba's Dispatcher.enable_caching, except that a function of this package for which
+    no locator can write is left uncached (numba raises RuntimeError at its decoration,
+    which would fail every import of vpbi). Functions of other packages keep numba's
+    behaviour."""
+    @functools.wraps(enable_caching)
+    def enable(self):
+        try:
+            enable_caching(self)
+        except RuntimeError:
+            try:
+                ours = _in_core(inspect.getfile(self.py_func))
+            except TypeError:
+                ours = False
+            if not ours:
+                raise
+            _say_uncached()
+    enable._vpbi_wrapped = True
+    return enable
+
+
 def install() -> None:
-    """Put the three locators first in numba's list, in numba's own order (once). (An
-    install from a zip file, or NUMBA_CACHE_LOCATOR_CLASSES set, keeps numba's own.)"""
+    """Put the four locators first in numba's list, numba's own three in numba's order and
+    the temp dir last (once), and let this package's functions run uncached where none can
+    write. (An install from a zip file, or NUMBA_CACHE_LOCATOR_CLASSES set, keeps numba's
+    own locators.)"""
     classes = _numba_class("CacheImpl")._locator_classes
-    ours = [CoreUserProvidedLocator, CoreInTreeLocator, CoreUserWideLocator]
+    ours = [CoreUserProvidedLocator, CoreInTreeLocator, CoreUserWideLocator,
+            CoreTempDirLocator]
     classes[:] = ours + [c for c in classes if c not in ours]
+    if not getattr(Dispatcher.enable_caching, "_vpbi_wrapped", False):
+        Dispatcher.enable_caching = _enable_caching_where_possible(Dispatcher.enable_caching)
 
 
 install()

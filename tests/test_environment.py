@@ -1,0 +1,129 @@
+"""vpbi in unusual environments: a read-only install with no writable home, a non-UTF-8
+locale, large grids planned in bounded memory. The environment items run the real command
+in a subprocess, since what they test (numba's cache locators, the locale's encodings) is
+fixed when a process starts."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import vpbi_cli
+from vpbi_cli.core import _cache_stamp
+
+REPO = Path(__file__).resolve().parents[1]
+SPAN_SWEEP = REPO / "cases" / "span_sweep.toml"
+PACKAGE = Path(vpbi_cli.__file__).resolve().parent
+
+
+def vpbi(args, env=None, cwd=None, timeout=600):
+    """The console entry point (vpbi_cli.cli:main) in a fresh process; args may be bytes
+    (a file name in no particular encoding)."""
+    return subprocess.run([sys.executable, "-m", "vpbi_cli.cli", *args], env=env, cwd=cwd,
+                          capture_output=True, timeout=timeout)
+
+
+def base_env(pythonpath: Path, **extra) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "PYTHONUTF8", "VPBI_UTF8_RESTART")}
+    env.update(PYTHONPATH=str(pythonpath), PYTHONWARNINGS="ignore", **extra)
+    return env
+
+
+def text(b: bytes) -> str:
+    return b.decode("utf-8", "replace")
+
+
+# --- item 8: a read-only install, HOME not writable -------------------------------------
+
+def _try(cmd) -> bool:
+    return subprocess.run(cmd, capture_output=True).returncode == 0
+
+
+@pytest.fixture
+def read_only_install(tmp_path):
+    """A copy of the package whose folders no one can write to: a read-only bind mount
+    where mounting is permitted (root ignores file modes, so chmod would not do), else
+    each package folder's __pycache__ taken by a regular file (numba cannot make its
+    in-tree cache folder there either). Yields the folder to put on PYTHONPATH."""
+    root = tmp_path / "install"
+    shutil.copytree(PACKAGE, root / "vpbi_cli", ignore=shutil.ignore_patterns("__pycache__"))
+    mounted = (shutil.which("mount") is not None
+               and _try(["mount", "--bind", str(root), str(root)]))
+    if mounted and not _try(["mount", "-o", "remount,ro,bind", str(root)]):
+        _try(["umount", str(root)])
+        mounted = False
+    if not mounted:
+        for folder in [root / "vpbi_cli", *(root / "vpbi_cli").rglob("*")]:
+            if folder.is_dir() and folder.name != "__pycache__":
+                (folder / "__pycache__").write_text("not a folder")
+    try:
+        yield root
+    finally:
+        if mounted:
+            _try(["umount", str(root)]) or _try(["umount", "-l", str(root)])
+
+
+def _unwritable_home(tmp_path) -> Path:
+    """A HOME no one can make ~/.cache in, root included: below a regular file
+    (HOME=/nonexistent would not do as root, who may create /nonexistent)."""
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    return blocker / "home"
+
+
+def _temp_cache_root(tmpdir: Path) -> Path:
+    return tmpdir / f"{_cache_stamp.TEMP_CACHE_PREFIX}{os.getuid()}"
+
+
+def _assert_clean(proc):
+    err = text(proc.stderr)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "no locator available" not in err, err
+
+
+def test_read_only_install_caches_the_kernels_in_a_private_temp_folder(read_only_install,
+                                                                      tmp_path):
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    env = base_env(read_only_install, HOME=str(_unwritable_home(tmp_path)),
+                   TMPDIR=str(tmpdir))
+    assert not _try(["touch", str(read_only_install / "vpbi_cli" / "core" / "probe")]) or \
+        (read_only_install / "vpbi_cli" / "core" / "__pycache__").is_file()
+    for args in (["--help"], ["validate", str(SPAN_SWEEP)]):
+        proc = vpbi(args, env=env, cwd=REPO)
+        _assert_clean(proc)
+        assert _cache_stamp.UNCACHED_NOTICE not in text(proc.stderr)
+    assert b"valid. study 'span_sweep'" in proc.stdout
+    cache = _temp_cache_root(tmpdir)
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o700  # this user's alone
+    assert any(p.name.startswith("core_") for p in cache.iterdir())  # numba's layout
+
+
+@pytest.mark.parametrize("taken_by", ["a file", "a folder others may write to"])
+def test_no_writable_cache_folder_compiles_in_memory_and_says_so_once(read_only_install,
+                                                                      tmp_path, taken_by):
+    """The temp folder's name taken (by something else, or by a folder another user could
+    fill with machine code for this one to run): no cache at all, one line on stderr."""
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    squatter = _temp_cache_root(tmpdir)
+    if taken_by == "a file":
+        squatter.write_text("")
+    else:
+        squatter.mkdir()
+        squatter.chmod(0o777)
+    env = base_env(read_only_install, HOME=str(_unwritable_home(tmp_path)),
+                   TMPDIR=str(tmpdir))
+    proc = vpbi(["validate", str(SPAN_SWEEP)], env=env, cwd=REPO)
+    _assert_clean(proc)
+    assert text(proc.stderr).count(_cache_stamp.UNCACHED_NOTICE) == 1
+    assert b"valid. study 'span_sweep'" in proc.stdout
+    if squatter.is_dir():
+        assert not any(squatter.iterdir())
