@@ -127,3 +127,82 @@ def test_no_writable_cache_folder_compiles_in_memory_and_says_so_once(read_only_
     assert b"valid. study 'span_sweep'" in proc.stdout
     if squatter.is_dir():
         assert not any(squatter.iterdir())
+
+
+# --- item 9: a locale that is not UTF-8 --------------------------------------------------
+
+C_LOCALE = dict(LC_ALL="C", LANG="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0",
+                PYTHONIOENCODING="")
+
+
+def _c_locale_env() -> dict:
+    env = base_env(PACKAGE.parent, **C_LOCALE)
+    env.pop("PYTHONIOENCODING")
+    return env
+
+
+def test_non_ascii_results_folder_in_the_c_locale(tmp_path):
+    """The main job into results/résumé and its report, under LC_ALL=C with Python's UTF-8
+    mode off: both exit 0, the folder is the one named (its UTF-8 bytes), report.md is
+    valid UTF-8 and names the folder as typed."""
+    env = _c_locale_env()
+    out = tmp_path / "results" / "résumé"
+    run = vpbi([b"run", os.fsencode(SPAN_SWEEP), b"--out", os.fsencode(out), b"-q"], env=env)
+    assert run.returncode == 0, text(run.stderr)
+    assert (out / "summary.parquet").is_file()
+    rep = vpbi([b"report", os.fsencode(out)], env=env)
+    assert rep.returncode == 0, text(rep.stderr)
+    assert "Traceback" not in text(rep.stderr)
+    md = (out / "report" / "report.md").read_bytes()
+    assert md
+    body = md.decode("utf-8")  # raises where not UTF-8
+    assert "résumé" in body and "\ufffd" not in body
+    assert "—" in body or "·" in body  # the characters an ASCII encoder refused
+
+
+def test_report_writes_utf8_without_the_restart(tmp_path):
+    """The report's own files are UTF-8 even where the process stays in an ASCII locale
+    (the app called directly, no restart in UTF-8 mode): an em dash raised half-way and
+    left a 0-byte report.md. The results folder is copied from a run of the main job."""
+    env = _c_locale_env()
+    out = tmp_path / "plain"
+    assert vpbi(["run", str(SPAN_SWEEP), "--out", str(out), "-q"], env=env).returncode == 0
+    moved = tmp_path / "déjà"
+    out.rename(moved)
+    code = "import sys; from vpbi_cli.cli import app; sys.argv[0] = 'vpbi'; app()"
+    proc = subprocess.run([sys.executable, "-c", code, b"report", os.fsencode(moved)],
+                          env=env, capture_output=True, timeout=300)
+    assert proc.returncode == 0, text(proc.stderr)
+    body = (moved / "report" / "report.md").read_bytes().decode("utf-8")
+    assert "déjà" in body and "—" in body
+    for name in ("fits.json", "fits.csv", ".vpbi-report.json"):
+        (moved / "report" / name).read_bytes().decode("utf-8")
+
+
+def test_results_folder_name_not_utf8_is_bad_input(tmp_path):
+    """A name whose bytes are not UTF-8 (typed in a Latin-1 terminal) cannot be written by
+    pyarrow: exit 2 naming --out and what is allowed, nothing written."""
+    out = os.fsencode(tmp_path) + b"/r\xe9sum\xe9"
+    proc = vpbi([b"run", os.fsencode(SPAN_SWEEP), b"--out", out, b"-q"], env=_c_locale_env())
+    err = text(proc.stderr)
+    assert proc.returncode == 2, err
+    assert "--out" in err and "not UTF-8" in err and "\\xe9" in err
+    assert "Traceback" not in err
+    assert not os.path.exists(out)
+
+
+def test_unencodable_characters_on_stdout_never_raise(monkeypatch):
+    """main() sets stdout and stderr to escape what their encoding lacks: a print of an
+    em dash to an ASCII stdout (PYTHONIOENCODING=ascii) writes '\\u2014', not a
+    UnicodeEncodeError half-way through a command."""
+    import io
+
+    from vpbi_cli import cli
+
+    raw = io.BytesIO()
+    stdout = io.TextIOWrapper(raw, encoding="ascii", errors="strict")
+    monkeypatch.setattr(sys, "stdout", stdout)
+    cli._never_raise_on_print()
+    print("K_p — 1.27e10 N/m³")
+    stdout.flush()
+    assert raw.getvalue() == b"K_p \\u2014 1.27e10 N/m\\xb3\n"

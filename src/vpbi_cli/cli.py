@@ -21,6 +21,7 @@ import typer
 
 from . import __version__
 from .study.schema import Case, CaseError, load_case
+from .textio import read_utf8, utf8, write_utf8
 
 app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode=None,
                   pretty_exceptions_enable=False,
@@ -58,8 +59,8 @@ def _internal_error(exc: BaseException, as_json: bool):
     stamp = time.strftime("%Y%m%d-%H%M%S")
     log = Path(tempfile.gettempdir()) / f"vpbi-crash-{stamp}-{os.getpid()}.log"
     try:
-        log.write_text(f"vpbi {__version__}\nargv: {sys.argv}\n\n"
-                       + "".join(traceback.format_exception(exc)))
+        write_utf8(log, f"vpbi {__version__}\nargv: {sys.argv}\n\n"
+                   + "".join(traceback.format_exception(exc)))
     except OSError:
         log = None
     first = (str(exc).splitlines() or [""])[0][:300]
@@ -206,6 +207,7 @@ def run(
     plan = make_plan(loaded, force, _plan_progress(quiet))
     _warn(plan.warnings, quiet)
     out_dir = Path(out) if out is not None else Path("results") / loaded.case.study.name
+    _check_utf8_name(out_dir, "--out")
     if dry_run:
         info = plan_dry_run(plan, batch_size or default_batch_size(plan, workers, executor),
                             workers, executor)
@@ -252,6 +254,22 @@ def run(
         for f in outcome.failures[:10]:
             typer.echo(f"  case {f['case_id']}: {f['reason']}", err=True)
     raise typer.Exit(EXIT_FAILED if outcome.n_failed else EXIT_OK)
+
+
+def _check_utf8_name(path: Path, option: str) -> None:
+    """A results folder's name must be text in UTF-8: the Parquet files are written by
+    pyarrow, which names files in UTF-8 and cannot name one whose bytes are not (a name
+    typed in a Latin-1 terminal). A name that reached Python as surrogate escapes is one
+    the locale could not decode (main() runs vpbi in UTF-8 mode where it can)."""
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = os.fsencode(text).decode("utf-8", "backslashreplace")
+        raise CaseError(f"{option} {shown}: the folder name is not UTF-8 text (undecodable "
+                        f"bytes shown as \\x..); allowed: a name in UTF-8 (vpbi's Parquet "
+                        f"files are written through pyarrow, which names files in "
+                        f"UTF-8)") from None
 
 
 def _interrupted(case_file, out, out_dir: Path, set_):
@@ -508,7 +526,7 @@ def pavement(
                           fit.prony_fit.prony, El, f"layer {i + 1}")
     info["files"] = [str(out_dir / f) for f in files]
     tmp = out_dir / "pavement.json.tmp"
-    tmp.write_text(json.dumps(info, indent=2))
+    write_utf8(tmp, json.dumps(info, indent=2))
     tmp.replace(out_dir / "pavement.json")
     if as_toml:
         typer.echo(toml_fragment(info), nl=False)
@@ -531,7 +549,7 @@ def _check_pavement_folder(out_dir: Path) -> None:
     if not out_dir.is_dir() or not any(out_dir.iterdir()):
         return
     try:
-        mine = json.loads((out_dir / "pavement.json").read_text()).get("tool") == PAVEMENT_TOOL
+        mine = json.loads(read_utf8(out_dir / "pavement.json")).get("tool") == PAVEMENT_TOOL
     except (OSError, ValueError, AttributeError):
         mine = False
     if not mine:
@@ -782,8 +800,8 @@ def init(
         raise CaseError(f"{name!r}: give a case name such as my_case (the file my_case.toml)")
     _check_new_file(path, force, "use --force to overwrite it")
     try:
-        atomic_write_bytes(path, STARTER.format(name=path.name,
-                                                stem=_safe_name(path.stem)).encode())
+        atomic_write_bytes(path, utf8(STARTER.format(name=path.name,
+                                                     stem=_safe_name(path.stem))))
     except OSError as exc:
         raise CaseError(f"{path}: cannot write: {exc.strerror or exc}") from None
     typer.echo(f"wrote {path}")
@@ -801,7 +819,48 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version_cal
     pass
 
 
+def _utf8_mode_needed() -> bool:
+    """Whether this process names files in an encoding other than UTF-8 (a C or POSIX
+    locale with PYTHONUTF8=0, a Latin-1 locale). vpbi's own files are UTF-8 and pyarrow
+    (Parquet) encodes every path it is given as UTF-8: under an ASCII locale a folder named
+    on the command line (``--out results/résumé``) reaches Python as surrogate escapes,
+    which pyarrow cannot encode, and under Latin-1 as a name pyarrow would encode to
+    other bytes than the folder Python made."""
+    return (os.name == "posix" and not sys.flags.utf8_mode
+            and sys.getfilesystemencoding().lower().replace("-", "") != "utf8")
+
+
+def _restart_in_utf8_mode() -> None:
+    """Run this same command again in Python's UTF-8 mode (PEP 540, what Python itself
+    picks in a C locale unless told not to), through the environment so that worker
+    processes (spawned, Dask) get it too. Returns only where the restart fails; the
+    command then goes on as it is (text files are still written as UTF-8)."""
+    if os.environ.get("VPBI_UTF8_RESTART") or not getattr(sys, "orig_argv", None):
+        return  # (a restart that did not take: never loop)
+    env = {**os.environ, "PYTHONUTF8": "1", "VPBI_UTF8_RESTART": "1"}
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
+    except OSError:
+        pass
+
+
+def _never_raise_on_print() -> None:
+    """A character the terminal's encoding lacks (an em dash under LC_ALL=C) is written as
+    a backslash escape instead of raising UnicodeEncodeError in the middle of a command."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):  # replaced or closed stream
+            pass
+
+
 def main():  # console-script entry point
+    if _utf8_mode_needed():
+        _restart_in_utf8_mode()
+    os.environ.pop("VPBI_UTF8_RESTART", None)  # (the child processes start afresh)
+    _never_raise_on_print()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     app()
 

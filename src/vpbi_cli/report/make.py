@@ -19,6 +19,7 @@ from ..run import columns
 from ..run.columns import is_metric
 from ..run.store import REPORT_LISTING, atomic_write_bytes
 from ..study.schema import CaseError
+from ..textio import read_utf8, write_utf8
 from . import plots
 from .fit import DEFAULT_METRICS, LAWS, aggregate, axis_step, fit_all, relative_table
 
@@ -137,7 +138,7 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     where = str(results)
     summary_path = results / "summary.parquet"
     try:
-        summary = pd.read_parquet(summary_path)
+        summary = _read_parquet(summary_path, pd.read_parquet)
     except (OSError, ValueError, pa.ArrowException) as exc:
         raise CaseError(f"{summary_path}: not a readable Parquet file ({exc}); run the study "
                         f"again with --overwrite") from None
@@ -154,7 +155,7 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     manifest = {}
     if (results / "manifest.json").exists():
         try:
-            manifest = json.loads((results / "manifest.json").read_text())
+            manifest = json.loads(read_utf8(results / "manifest.json"))
         except (OSError, ValueError) as exc:
             raise CaseError(f"{results / 'manifest.json'}: not readable JSON ({exc})") from None
         if not isinstance(manifest, dict):
@@ -247,20 +248,28 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
             files += sec["history_plots"]
         sections.append(sec)
     fits_df = pd.DataFrame([_flat(f) for f in all_fits])
-    fits_df.to_csv(out / "fits.csv", index=False)
-    (out / "fits.json").write_text(json.dumps([f.as_dict() for f in all_fits], indent=2,
-                                              default=_json_default))
+    fits_df.to_csv(out / "fits.csv", index=False, encoding="utf-8")
+    write_utf8(out / "fits.json", json.dumps([f.as_dict() for f in all_fits], indent=2,
+                                             default=_json_default))
     files += ["fits.csv", "fits.json"]
     md = _markdown(results, manifest, summary, sections, best_rows, laws)
-    (out / "report.md").write_text(md)
+    write_utf8(out / "report.md", md)
     files.append("report.md")
     if fmt == "html":
-        (out / "report.html").write_text(_html(md, out))
+        write_utf8(out / "report.html", _html(md, out))
         files.append("report.html")
     _write_listing(out, files)
     return {"study": manifest.get("resolved_case", {}).get("study", {}).get("name",
                                                                             results.name),
             "out_dir": str(out), "files": files, "best": best_rows}
+
+
+def _read_parquet(path: Path, read, **kwargs):
+    """read(file, **kwargs) on the file opened by Python: pyarrow encodes a path it is
+    given as UTF-8, which fails on (or, in a Latin-1 locale, misses) a folder whose name
+    the locale decoded otherwise; Python's open finds any name."""
+    with open(path, "rb") as fh:
+        return read(fh, **kwargs)
 
 
 def _check_report_folder(out: Path, explicit: bool) -> None:
@@ -281,7 +290,7 @@ def _write_listing(out: Path, files: list) -> None:
     old = []
     if listing.exists():
         try:
-            old = json.loads(listing.read_text()).get("files", [])
+            old = json.loads(read_utf8(listing)).get("files", [])
         except (OSError, ValueError, AttributeError):
             old = []
     names = sorted(set(old) | set(files))
@@ -319,7 +328,8 @@ def _history_plots(out, hist_path, df, name, col, said):
     pick = list(dict.fromkeys(pick))
     rows = df[df["realization"] == df["realization"].min()]
     ids = {v: int(rows[rows[col] == v]["case_id"].iloc[0]) for v in pick}
-    table = pq.read_table(hist_path, filters=[("case_id", "in", list(ids.values()))],
+    table = _read_parquet(hist_path, pq.read_table,
+                          filters=[("case_id", "in", list(ids.values()))],
                           columns=["case_id", "t"] + HISTORY_RESPONSES).to_pandas()
     files = []
     for resp in HISTORY_RESPONSES:
