@@ -206,3 +206,87 @@ def test_unencodable_characters_on_stdout_never_raise(monkeypatch):
     print("K_p — 1.27e10 N/m³")
     stdout.flush()
     assert raw.getvalue() == b"K_p \\u2014 1.27e10 N/m\\xb3\n"
+
+
+# --- item 10: planning memory bounded by the distinct values, not the grid ---------------
+
+BOUNDED_CASE = """
+[study]
+name = "bounded"
+[vehicle]
+speed_kmh = 72.0
+[bridge]
+span = 20.0
+modes = 4
+[solver]
+dt = 0.001
+approach_length = "auto"
+[output]
+histories = false
+[sweep]
+Kp = {{ start = 1.0e9, stop = 2.0e10, num = {n_kp} }}
+speed_kmh = {{ start = 40.0, stop = 120.0, num = {n_speed} }}
+"""
+
+
+def _plan_recording_cache(tmp_path, monkeypatch, n_kp, n_speed):
+    """make_plan of the case above, and the cache it kept its bridges and vehicles in."""
+    from vpbi_cli.run import plan as plan_module
+    from vpbi_cli.study.schema import load_case
+
+    made = []
+
+    class Recorded(plan_module.BoundedCache):
+        def __init__(self):
+            super().__init__()
+            made.append(self)
+
+    monkeypatch.setattr(plan_module, "BoundedCache", Recorded)
+    case = tmp_path / "bounded.toml"
+    case.write_text(BOUNDED_CASE.format(n_kp=n_kp, n_speed=n_speed))
+    plan = plan_module.make_plan(load_case(case, []))
+    (cache,) = made
+    return plan, cache
+
+
+def test_planning_keeps_one_vehicle_per_distinct_pavement_not_per_point(tmp_path,
+                                                                       monkeypatch):
+    """2·10⁴ distinct grid points (100 K_p x 200 speeds): the plan holds 100 vehicles and
+    100 sets of their roots (what they are built from: the speed is not part of a
+    vehicle), not one per point as before (the roots were keyed with the speed)."""
+    plan, cache = _plan_recording_cache(tmp_path, monkeypatch, 100, 200)
+    assert plan.grid.size == 20_000
+    sizes = cache.sizes()
+    assert sizes["vehicle"] == 100 and sizes["rates"] == 100, sizes
+    assert len(cache) <= 2 * 100 + 5
+
+
+def test_planning_cache_is_bounded_when_an_axis_has_more_values(tmp_path, monkeypatch):
+    """An axis with more values than the bound (here lowered to 16) keeps the 16 most
+    recently used; the plan is the same as with room for all of them."""
+    from vpbi_cli.study.build import BoundedCache
+
+    roomy, _ = _plan_recording_cache(tmp_path, monkeypatch, 300, 1)
+    monkeypatch.setattr(BoundedCache, "DEFAULT_LIMIT", 16)
+    tight, cache = _plan_recording_cache(tmp_path, monkeypatch, 300, 1)
+    assert max(cache.sizes().values()) == 16
+    assert (tight.total_steps, tight.max_steps, tight.resolved) == \
+        (roomy.total_steps, roomy.max_steps, roomy.resolved)
+
+
+def test_bounded_cache_evicts_the_least_recently_used_of_each_kind(monkeypatch):
+    from vpbi_cli.study.build import BoundedCache
+
+    monkeypatch.setattr(BoundedCache, "LIMITS", {"bridge": 2})
+    monkeypatch.setattr(BoundedCache, "DEFAULT_LIMIT", 3)
+    c = BoundedCache()
+    for i in range(3):
+        c[("bridge", i)] = i
+        c[("vehicle", i)] = i
+    assert ("bridge", 0) not in c and c[("bridge", 1)] == 1  # (1 is now the most recent)
+    c[("bridge", 3)] = 3
+    assert ("bridge", 2) not in c and ("bridge", 1) in c
+    assert c.sizes() == {"bridge": 2, "vehicle": 3}
+    assert c.setdefault(("vehicle", 0), "other") == 0 and c.get(("file", "x")) is None
+    c[("vehicle", 9)] = 9
+    assert ("vehicle", 1) not in c and ("vehicle", 0) in c  # 0 was used by setdefault

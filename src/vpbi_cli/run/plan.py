@@ -10,7 +10,8 @@ import numpy as np
 from ..core.lane_roads import table_bytes as road_table_bytes
 from ..core.solver import Scenario
 from ..core.vehicles import RIGID
-from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
+from ..study.build import (BoundedCache, build_scenario, point_case, resolve_auto,
+                           resolved_base)
 from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
 from ..study.grid import Grid, build_grid
 from ..study.readers import _check_profile_file, check_bridge_inputs, data_file_hashes
@@ -117,7 +118,9 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     counts = np.zeros(grid.size, dtype=np.int64) if swept else None
     warns = {f"note{i}": n for i, n in enumerate(loaded.notes)}
     label = {k: 1 for k in warns}
-    bridges: dict = {}
+    # bridges, vehicles and their roots shared between the points that have the same ones;
+    # bounded, so the plan of a 10⁶-point grid holds no more than that of a small one
+    bridges = BoundedCache()
     for g, (cols, sets) in enumerate(grid.points()):
         if progress is not None and g and g % PLAN_PROGRESS_EVERY == 0:
             progress(g, grid.size)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import functools
 import math
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,67 @@ from .schema import (
     LoadedCase,
     validate_dict,
 )
+
+
+class BoundedCache:
+    """The mapping build_scenario and its helpers keep what they build in, for a whole
+    grid (run/plan.py checks every point in one pass): a dict that holds, per kind of
+    entry (a key's first item: "bridge", "vehicle", "rates", "file"), only the LIMITS[kind]
+    (else DEFAULT_LIMIT) most recently used entries. Entries are keyed by what they are
+    built from, so an axis an entry does not depend on adds none (a speed sweep has one
+    vehicle), and one it depends on at most the bound: a sweep of 10⁶ K_p values kept 10⁶
+    vehicles to the end of planning (3.18 GB). A grid whose points cycle through more
+    values than the bound builds them again, as if there were no cache; FE bridges (an
+    eigen-solve each, up to some MB) have the smaller bound."""
+
+    LIMITS = {"bridge": 64}
+    DEFAULT_LIMIT = 1024
+
+    def __init__(self):
+        self._kinds: dict = {}
+
+    @staticmethod
+    def _kind(key):
+        return key[0] if isinstance(key, tuple) and key else key
+
+    def _entries(self, key) -> OrderedDict:
+        return self._kinds.setdefault(self._kind(key), OrderedDict())
+
+    def limit(self, kind) -> int:
+        return self.LIMITS.get(kind, self.DEFAULT_LIMIT)
+
+    def __contains__(self, key) -> bool:
+        return key in self._kinds.get(self._kind(key), ())
+
+    def __getitem__(self, key):
+        entries = self._kinds.get(self._kind(key))
+        if entries is None:
+            raise KeyError(key)
+        value = entries[key]
+        entries.move_to_end(key)
+        return value
+
+    def __setitem__(self, key, value) -> None:
+        entries = self._entries(key)
+        entries[key] = value
+        entries.move_to_end(key)
+        while len(entries) > self.limit(self._kind(key)):
+            entries.popitem(last=False)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def setdefault(self, key, default):
+        if key not in self:
+            self[key] = default
+        return self[key]
+
+    def __len__(self) -> int:
+        return sum(len(e) for e in self._kinds.values())
+
+    def sizes(self) -> dict:
+        """{kind: entries held}."""
+        return {kind: len(e) for kind, e in self._kinds.items()}
 
 
 def point_case(base_raw: dict, sets: dict, file: str) -> Case:
@@ -124,9 +186,12 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
     contact, shortest patch [m], its roots λ [1/s])."""
     out = []
     for v in (case.traffic if case.traffic else [case.vehicle]):
-        key = ("rates", repr(v), repr(case.pavement))
+        # keyed like vehicle_cached: what the vehicle is built from, its speed left out
+        # (appended below), so a speed sweep computes the roots once
+        key = ("rates", *_vehicle_key(case, v, base_dir))
         if key not in cache:
-            veh = vehicle_from(case, v, base_dir)
+            veh = (vehicle_from(case, v, base_dir) if case.traffic
+                   else vehicle_cached(case, base_dir, cache))
             roots = _vehicle_roots(veh)
             # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
             feels = veh.n_dof > 0 or any(c.mass > 0 for c in veh.contacts)
@@ -216,12 +281,18 @@ def vehicle_cached(case: Case, base_dir: Path, cache: dict):
     so the keys set are part of what a vehicle is), and the folder its DMA files are in.
     The speed is left out: a vehicle model (core/contracts.VEHICLE_MODELS) is built from
     everything of [vehicle] but its speed, which the Scenario carries."""
-    key = ("vehicle", str(base_dir),
-           case.vehicle.model_dump_json(exclude_unset=True, exclude={"speed", "speed_kmh"}),
-           case.pavement.model_dump_json(exclude_unset=True))
+    key = ("vehicle", *_vehicle_key(case, case.vehicle, base_dir))
     if key not in cache:
         cache[key] = vehicle_from(case, None, base_dir)
     return cache[key]
+
+
+def _vehicle_key(case: Case, v, base_dir: Path) -> tuple:
+    """What vehicle_from(case, v) is built from (vehicle_cached: why exclude_unset, why
+    not the speed)."""
+    return (str(base_dir),
+            v.model_dump_json(exclude_unset=True, exclude={"speed", "speed_kmh"}),
+            case.pavement.model_dump_json(exclude_unset=True))
 
 
 def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
