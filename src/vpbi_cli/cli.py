@@ -10,6 +10,7 @@ import functools
 import gc
 import json
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -279,12 +280,26 @@ def _interrupted(case_file, out, out_dir: Path, set_):
         man = ResultStore(out_dir).read_manifest() or {}
     except CaseError:
         man = {}
-    done, total = len(man.get("batches_done", [])), man.get("batches_total", "?")
-    cmd = " ".join(["vpbi run", str(case_file)] + [f"--set {s}" for s in set_]
-                   + ([f"--out {out}"] if out is not None else []) + ["--resume"])
-    _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the run "
-         f"with: {cmd}")
+    done, total = len(man.get("batches_done", [])), man.get("batches_total")
+    cmd = resume_command(case_file, out, set_)
+    if total is None:  # stopped before the run's first manifest was written
+        _err(f"interrupted: no batch is saved yet in {out_dir}; run it again with: {cmd}")
+    else:
+        _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the "
+             f"run with: {cmd}")
     raise typer.Exit(EXIT_INTERRUPTED)
+
+
+def resume_command(case_file, out, set_) -> str:
+    """The command that finishes an interrupted run, quoted for a POSIX shell, so that it
+    can be pasted as it is printed (a path with spaces or quotes, a --set value with
+    them). The batch size is the run's own on --resume."""
+    args = ["vpbi", "run", str(case_file)]
+    for s in set_:
+        args += ["--set", s]
+    if out is not None:
+        args += ["--out", str(out)]
+    return shlex.join(args + ["--resume"])
 
 
 PLAUSIBLE_MIN_DAF = 0.5

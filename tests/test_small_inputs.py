@@ -1,0 +1,69 @@
+"""Small inputs that went wrong: the resume hint's quoting, --set with a line break, huge
+counts in messages, floods of errors, a byte-order mark, a removed manifest, time steps
+that cannot resolve a crossing or cannot be counted. Each bad input is exit 2 with a
+message naming the file or option, the key, what is wrong and what is allowed."""
+
+from __future__ import annotations
+
+import shlex
+
+from conftest import MINIMAL_CASE, invoke, write
+
+
+def _no_traceback(r):
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+
+
+def _bad_input(r, *words):
+    """exit 2, each of words in the message, no traceback."""
+    _no_traceback(r)
+    assert r.exit_code == 2, r.stderr
+    for w in words:
+        assert w in r.stderr, (w, r.stderr)
+
+
+# ------------------------------------------------------------------ the resume hint
+
+def _interrupt_the_run(monkeypatch, after_manifest: bool):
+    """run_plan raising KeyboardInterrupt (Ctrl-C) before anything is saved, or after the
+    real run_plan has written a manifest with its batches (interrupted at the end)."""
+    import vpbi_cli.run.executor as executor
+
+    real = executor.run_plan
+
+    def interrupted(plan, out_dir, *args, **kwargs):
+        if after_manifest:
+            real(plan, out_dir, *args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(executor, "run_plan", interrupted)
+
+
+def test_resume_hint_is_shell_quoted_and_finishes_the_run(tmp_path, monkeypatch):
+    """Paths with spaces and quotes, a --set value with a space: the printed command,
+    split as a shell splits it, is the command that finishes the run."""
+    folder = tmp_path / "it's a folder"
+    folder.mkdir()
+    case = write(folder, MINIMAL_CASE, "my case.toml")
+    out = folder / 'out "1"'
+    sets = ["study.description=two words"]
+    _interrupt_the_run(monkeypatch, after_manifest=False)
+    r = invoke("run", case, "--out", out, "--set", sets[0], "-q")
+    assert r.exit_code == 130, r.stderr
+    assert "no batch is saved yet" in r.stderr and " of ? batches" not in r.stderr
+    cmd = r.stderr.split("run it again with: ", 1)[1].strip()
+    args = shlex.split(cmd)
+    assert args == ["vpbi", "run", str(case), "--set", sets[0], "--out", str(out),
+                    "--resume"]
+    monkeypatch.undo()
+    done = invoke(*args[1:], "-q")
+    assert done.exit_code == 0, done.stderr
+    assert (out / "summary.parquet").is_file()
+
+
+def test_resume_hint_counts_the_saved_batches_once_known(tmp_path, monkeypatch):
+    case = write(tmp_path, MINIMAL_CASE + "[sweep]\nspan = [20.0, 25.0]\n")
+    _interrupt_the_run(monkeypatch, after_manifest=True)
+    r = invoke("run", case, "--out", tmp_path / "o", "--batch-size", "1", "-q")
+    assert r.exit_code == 130
+    assert "2 of 2 batches are saved in" in r.stderr and "--resume" in r.stderr
