@@ -67,3 +67,13 @@ def test_resume_hint_counts_the_saved_batches_once_known(tmp_path, monkeypatch):
     r = invoke("run", case, "--out", tmp_path / "o", "--batch-size", "1", "-q")
     assert r.exit_code == 130
     assert "2 of 2 batches are saved in" in r.stderr and "--resume" in r.stderr
+
+
+# ------------------------------------------------------------------ --set
+
+def test_set_with_a_line_break_is_refused(tmp_path):
+    """'a=1\\nb = 2' used to set a and drop b silently."""
+    p = write(tmp_path, MINIMAL_CASE)
+    r = invoke("validate", p, "--set", "vehicle.speed_kmh=50\nbridge.span = 30")
+    _bad_input(r, "--set 'vehicle.speed_kmh=50\\nbridge.span = 30'", "line break",
+               "allowed: one KEY=VALUE on one line per --set")

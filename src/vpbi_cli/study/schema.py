@@ -947,6 +947,12 @@ def apply_overrides(raw: dict, overrides: list[str], path: str) -> tuple[dict, d
     for item in overrides or []:
         if "=" not in item:
             raise CaseError(f"--set {item!r}: expected KEY=VALUE, e.g. --set bridge.span=30")
+        if "\n" in item or "\r" in item:
+            # a TOML value ends at the line's end: what followed was read as keys of its own
+            # and silently dropped
+            raise CaseError(f"--set {_short_repr(item)}: holds a line break; allowed: one "
+                            f"KEY=VALUE on one line per --set (give --set again for another "
+                            f"key; a string with a line break is written \"...\\n...\")")
         key, val = item.split("=", 1)
         parts = [p.strip() for p in key.strip().split(".")]
         if parts[0] == "sweep" and len(parts) > 1:
