@@ -8,6 +8,7 @@ from __future__ import annotations
 import shlex
 
 from conftest import MINIMAL_CASE, invoke, write
+from vpbi_cli.fmt import count
 
 
 def _no_traceback(r):
@@ -77,3 +78,22 @@ def test_set_with_a_line_break_is_refused(tmp_path):
     r = invoke("validate", p, "--set", "vehicle.speed_kmh=50\nbridge.span = 30")
     _bad_input(r, "--set 'vehicle.speed_kmh=50\\nbridge.span = 30'", "line break",
                "allowed: one KEY=VALUE on one line per --set")
+
+
+# ------------------------------------------------------------------ huge counts
+
+def test_astronomical_grid_sizes_are_printed_compactly(tmp_path):
+    """Eight axes of 1000 values: 10^24 points, printed as 1.00e+24."""
+    p = write(tmp_path, MINIMAL_CASE + "[sweep]\n" + "".join(
+        f'"{k}" = {{ start = 1.0, stop = 2.0, num = 1000 }}\n'
+        for k in ("vehicle.body_mass", "vehicle.axle_mass", "vehicle.suspension_stiffness",
+                  "vehicle.suspension_damping", "vehicle.tire_stiffness",
+                  "pavement.stiffness", "pavement.damping", "bridge.damping_ratio")))
+    r = invoke("validate", p)
+    _bad_input(r, "1.00e+24 grid points", "allowed without --force: 1,000,000")
+
+
+def test_count_format():
+    assert count(1_336_020) == "1,336,020" and count(2.0e3) == "2,000"
+    assert count(10**400) == "1.00e+400" and count(10**5000) == "1.00e+5000"
+    assert count(float("inf")) == "inf"

@@ -21,6 +21,7 @@ from typing import List, Optional
 import typer
 
 from . import __version__
+from .fmt import count
 from .study.schema import Case, CaseError, load_case
 from .textio import read_utf8, utf8, write_utf8
 
@@ -352,9 +353,9 @@ def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bo
         return
     cal = info["calibration"]
     est = info["estimated_solve_s"]
-    typer.echo(f"{info['study']}: {info['grid_points']:,} grid points x "
-               f"{info['realizations_label']} realisations = {info['scenarios']:,} scenarios, "
-               f"{info['scenario_steps']:,} time steps")
+    typer.echo(f"{info['study']}: {count(info['grid_points'])} grid points x "
+               f"{info['realizations_label']} realisations = {count(info['scenarios'])} "
+               f"scenarios, {count(info['scenario_steps'])} time steps")
     typer.echo(f"  batches: {info['batches']:,} of up to {info['batch_size']} scenarios, "
                f"{info['workers']} worker(s) x {info['threads_per_worker']} thread(s), "
                f"executor {executor}, results to {out_dir}")
@@ -364,7 +365,7 @@ def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bo
                f" scenarios/s; file writing and worker start-up not included)")
     typer.echo(f"  estimated output: summary about {_fmt_bytes(info['estimated_summary_bytes'])}"
                f", histories {_fmt_bytes(info['estimated_history_bytes'])} uncompressed "
-               f"({info['history_rows']:,} rows)")
+               f"({count(info['history_rows'])} rows)")
 
 
 @app.command()
@@ -404,7 +405,7 @@ def validate(
         axes = ", ".join(f"{a.name}[{len(a.values)}]" for a in plan.grid.axes) or "none"
         typer.echo(f"{case_file}: valid. study '{info['study']}', axes {axes} "
                    f"({plan.grid.combine}), {plan.n_scenarios} scenarios, "
-                   f"{plan.total_steps:,} time steps, about {est:.1f} s of solving (rough; "
+                   f"{count(plan.total_steps)} time steps, about {est:.3g} s of solving (rough; "
                    f"vpbi run --dry-run calibrates on this machine); histories about "
                    f"{_fmt_bytes(plan.history_bytes)} uncompressed")
 

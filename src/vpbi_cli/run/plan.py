@@ -10,6 +10,7 @@ import numpy as np
 from ..core.lane_roads import table_bytes as road_table_bytes
 from ..core.solver import Scenario
 from ..core.vehicles import RIGID
+from ..fmt import count
 from ..study.build import (BoundedCache, build_scenario, point_case, resolve_auto,
                            resolved_base)
 from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
@@ -114,7 +115,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     most = max(grid.axis(REALIZATIONS).values)[0] if swept else case.roughness.realizations
     plan = Plan(loaded, grid, most, base, min_realizations=most)
     _check_limit("scenarios", grid.size * most, force, file,
-                 f"{grid.size:,} grid points x {most} realisations")
+                 f"{count(grid.size)} grid points x {most} realisations")
     counts = np.zeros(grid.size, dtype=np.int64) if swept else None
     warns = {f"note{i}": n for i, n in enumerate(loaded.notes)}
     label = {k: 1 for k in warns}
@@ -182,7 +183,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     _check_limit("total_steps", plan.total_steps, force, file,
                  f"about {plan.total_steps / STEPS_PER_SECOND / 3600:.3g} h of solving")
     _check_limit("history_bytes", plan.history_bytes, force, file,
-                 f"{plan.history_rows:,} history rows; set output.histories = false or "
+                 f"{count(plan.history_rows)} history rows; set output.histories = false or "
                  f"raise output.decimate")
     _check_profile_file(case, loaded.base_dir, file)
     plan.data_files = data_file_hashes(case, loaded.base_dir)

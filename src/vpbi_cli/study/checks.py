@@ -11,6 +11,7 @@ import numpy as np
 from ..core.roughness import road_period
 from ..core.solver import Scenario
 from ..core.vehicles import vehicle_key
+from ..fmt import count
 from .build import (
     _unconditionally_stable,
     _vehicle_rates,
@@ -46,7 +47,7 @@ def _check_limit(name: str, value: float, force: bool, where: str, detail: str) 
 def _fmt_amount(name: str, value: float) -> str:
     if name.endswith("bytes"):
         return f"{value / 2**30:.3g} GiB of"
-    return f"{value:,.0f}"
+    return count(value)
 
 
 def _road_warning(case: Case, sc: Scenario, where: str) -> str | None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel
 
+from ..fmt import count
 from .schema import Case, CaseError, is_finite_number
 
 SHORTHANDS = {
@@ -309,7 +310,7 @@ MAX_AXIS_VALUES = 1_000_000
 def _check_axis_length(where: str, n: float) -> None:
     """A range is expanded into a list: bound it before it is made."""
     if n > MAX_AXIS_VALUES:
-        raise CaseError(f"{where}: the range has {n:,.0f} values; allowed: at most "
+        raise CaseError(f"{where}: the range has {count(n)} values; allowed: at most "
                         f"{MAX_AXIS_VALUES:,} per axis (a larger step or a smaller num)")
 
 

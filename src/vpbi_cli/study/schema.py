@@ -35,6 +35,7 @@ from pydantic import (
 
 from ..core.contracts import BRIDGE_MODELS, VEHICLE_MODELS, discover
 from ..core.roughness import SAMPLES_PER_WAVELENGTH, road_period, road_samples
+from ..fmt import count as fmt_count
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -719,7 +720,8 @@ class RoughnessCfg(_Model):
         n = road_samples(self.n_min, self.n_max)
         if n > MAX_ROAD_SAMPLES:
             raise ValueError(f"n_min = {self.n_min:g}, n_max = {self.n_max:g} cycle/m need "
-                             f"{n:,} samples per road period ({road_period(self.n_min):g} m "
+                             f"{fmt_count(n)} samples per road period "
+                             f"({road_period(self.n_min):g} m "
                              f"at {1 / (SAMPLES_PER_WAVELENGTH * self.n_max):.3g} m); "
                              f"allowed: at most {MAX_ROAD_SAMPLES:,} (raise n_min or lower "
                              f"n_max)")
