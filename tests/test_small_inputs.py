@@ -97,3 +97,14 @@ def test_count_format():
     assert count(1_336_020) == "1,336,020" and count(2.0e3) == "2,000"
     assert count(10**400) == "1.00e+400" and count(10**5000) == "1.00e+5000"
     assert count(float("inf")) == "inf"
+
+
+# ------------------------------------------------------------------ the case file
+
+def test_a_flood_of_unknown_tables_lists_the_first_20(tmp_path):
+    n = 20_000
+    p = write(tmp_path, MINIMAL_CASE + "".join(f"[t{i}]\n" for i in range(n)))
+    r = invoke("validate", p)
+    _bad_input(r, f"{p}: t0: unknown key; allowed here: study, vehicle",
+               f"... and {n - 20:,} more error(s)")
+    assert len(r.stderr.splitlines()) == 21

@@ -900,7 +900,7 @@ def format_validation_error(path: str, err: ValidationError, model_cls=None,
     by --set is blamed on the option ('--set bridge.spam=1: ...'), not on the file."""
     model_cls = model_cls or Case
     lines = []
-    for e in err.errors():
+    for e in err.errors()[:MAX_ERROR_LINES]:
         loc = _fmt_loc(e["loc"])
         where = f"{path}: {loc or '(top level)'}"
         for key, item in (overrides or {}).items():
@@ -922,7 +922,15 @@ def format_validation_error(path: str, err: ValidationError, model_cls=None,
             if got is not None and not isinstance(got, dict):
                 got_s = f" (got {_short_repr(got)})"
             lines.append(f"{where}: {msg}{got_s}")
+    more = err.error_count() - len(lines)
+    if more > 0:
+        lines.append(f"{path}: ... and {more:,} more error(s)")
     return "\n".join(lines)
+
+
+# errors listed of one case file: a generated file with 200 000 unknown tables printed
+# 200 000 lines, and the first ones say what is wrong with the rest
+MAX_ERROR_LINES = 20
 
 
 def _short_repr(x, limit: int = 80) -> str:
