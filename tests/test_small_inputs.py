@@ -108,3 +108,11 @@ def test_a_flood_of_unknown_tables_lists_the_first_20(tmp_path):
     _bad_input(r, f"{p}: t0: unknown key; allowed here: study, vehicle",
                f"... and {n - 20:,} more error(s)")
     assert len(r.stderr.splitlines()) == 21
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + MINIMAL_CASE.encode())
+    r = invoke("validate", p)
+    assert r.exit_code == 0, r.stderr
+    assert "valid. study 'mini'" in r.stdout

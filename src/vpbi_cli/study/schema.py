@@ -1018,7 +1018,8 @@ def read_user_file(path: Path, what: str, max_bytes: int, where: str = "") -> by
 def read_toml(path: Path) -> tuple[dict, bytes]:
     data = read_user_file(path, "case file", MAX_CASE_BYTES)
     try:
-        return tomllib.loads(data.decode("utf-8")), data
+        # utf-8-sig: a byte-order mark, which some Windows editors put first, is dropped
+        return tomllib.loads(data.decode("utf-8-sig")), data
     except UnicodeDecodeError:
         raise CaseError(f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
