@@ -116,3 +116,15 @@ def test_a_byte_order_mark_is_accepted(tmp_path):
     r = invoke("validate", p)
     assert r.exit_code == 0, r.stderr
     assert "valid. study 'mini'" in r.stdout
+
+
+# ------------------------------------------------------------------ report
+
+def test_report_of_a_folder_whose_manifest_was_removed_says_so(tmp_path):
+    out = tmp_path / "o"
+    case = write(tmp_path, MINIMAL_CASE + "[sweep]\nspan = [20.0, 25.0]\n")
+    assert invoke("run", case, "--out", out, "-q").exit_code == 0
+    (out / "manifest.json").unlink()
+    r = invoke("report", out)
+    _bad_input(r, f"{out / 'manifest.json'}: missing", "--overwrite")
+    assert "no swept axis" not in r.stderr

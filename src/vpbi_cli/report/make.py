@@ -188,6 +188,10 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     else:
         chosen = dict(all_axes)
     if not chosen:
+        if not (results / "manifest.json").exists():  # the axes are read from it
+            raise CaseError(f"{results / 'manifest.json'}: missing (removed after the run?); "
+                            f"the report reads the study's swept axes from it: run the study "
+                            f"again with --overwrite, or name the axis with --axis")
         raise CaseError(f"{where}: the study has no swept axis with two or more values; "
                         f"nothing to fit")
     counts = REALIZATIONS in summary.columns and summary[REALIZATIONS].nunique() > 1
