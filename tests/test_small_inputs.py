@@ -5,7 +5,10 @@ message naming the file or option, the key, what is wrong and what is allowed.""
 
 from __future__ import annotations
 
+import re
 import shlex
+
+import pytest
 
 from conftest import MINIMAL_CASE, invoke, write
 from vpbi_cli.fmt import count
@@ -82,6 +85,17 @@ def test_set_with_a_line_break_is_refused(tmp_path):
 
 # ------------------------------------------------------------------ huge counts
 
+def test_astronomical_step_counts_are_printed_compactly(tmp_path):
+    """A speed of 1e-300 km/h: some 10^305 steps, printed as 7.63e+304, not 305 digits
+    (and more than any run can count: exit 2 with --force too)."""
+    p = write(tmp_path, MINIMAL_CASE)
+    r = invoke("validate", p, "--set", "vehicle.speed_kmh=1e-300", "--force")
+    _bad_input(r, str(p), "time steps in one scenario", "a higher speed",
+               "allowed, with or without --force")
+    assert re.search(r"\d[\d,]{25}", r.stderr) is None, r.stderr
+    assert re.search(r"\de\+\d{3} time steps", r.stderr), r.stderr
+
+
 def test_astronomical_grid_sizes_are_printed_compactly(tmp_path):
     """Eight axes of 1000 values: 10^24 points, printed as 1.00e+24."""
     p = write(tmp_path, MINIMAL_CASE + "[sweep]\n" + "".join(
@@ -128,3 +142,26 @@ def test_report_of_a_folder_whose_manifest_was_removed_says_so(tmp_path):
     r = invoke("report", out)
     _bad_input(r, f"{out / 'manifest.json'}: missing", "--overwrite")
     assert "no swept axis" not in r.stderr
+
+
+# ------------------------------------------------------------------ solver.dt
+
+def test_a_step_longer_than_a_tenth_of_the_crossing_is_refused(tmp_path):
+    """dt = 1e308 s ran one step with status ok and a DAF of 0. 20 m at 72 km/h: 1 s."""
+    p = write(tmp_path, MINIMAL_CASE)
+    for dt in ("1e308", "0.2"):
+        r = invoke("validate", p, "--set", f"solver.dt={dt}", "--force")
+        _bad_input(r, str(p), "solver.dt:", "crosses the 20 m span at 20 m/s",
+                   "allowed: dt <= 0.1 s (at least 10 steps per crossing")
+    assert invoke("validate", p, "--set", "solver.dt=0.1").exit_code == 0
+
+
+@pytest.mark.parametrize("dt", ["1e-300", "1e-320"])
+def test_a_step_too_short_to_count_is_refused_even_with_force(tmp_path, dt):
+    """dt = 1e-300 --force ended in an OverflowError (exit 3); 1e-320 overflowed the
+    count itself."""
+    p = write(tmp_path, MINIMAL_CASE)
+    out = tmp_path / "o"
+    r = invoke("run", p, "--out", out, "--set", f"solver.dt={dt}", "--force", "-q")
+    _bad_input(r, str(p), "solver.dt = ", "allowed, with or without --force: at most 2^53")
+    assert not out.exists()

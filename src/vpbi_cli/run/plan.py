@@ -13,7 +13,8 @@ from ..core.vehicles import RIGID
 from ..fmt import count
 from ..study.build import (BoundedCache, build_scenario, point_case, resolve_auto,
                            resolved_base)
-from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
+from ..study.checks import (LIMITS, _check_limit, _road_warning, check_countable_steps,
+                            physics_checks)
 from ..study.grid import Grid, build_grid
 from ..study.readers import _check_profile_file, check_bridge_inputs, data_file_hashes
 from ..study.schema import Case, CaseError, LoadedCase
@@ -154,6 +155,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
             warns.setdefault(key, msg)
             label[key] = label.get(key, 0) + 1
         sc = build_scenario(pc, 0, loaded.base_dir, bridges, with_profile=False)
+        check_countable_steps(sc, where)
         _check_limit("steps_per_scenario", sc.n_steps, force, where,
                      f"{sc.exit_time + pc.solver.free_vibration:.4g} s simulated at "
                      f"dt = {pc.solver.dt:g} s")

@@ -50,6 +50,26 @@ def _fmt_amount(name: str, value: float) -> str:
     return count(value)
 
 
+# A scenario's step count and its times k·dt are 64-bit numbers: beyond 2**53 steps two
+# consecutive times are one double, and the count no longer fits the kernels' arrays. No
+# --force makes such a scenario runnable (dt = 1e-300 s ended in an OverflowError).
+MAX_COUNTABLE_STEPS = 2**53
+
+
+def check_countable_steps(sc: Scenario, where: str) -> None:
+    """CaseError where a scenario needs more than MAX_COUNTABLE_STEPS time steps, before
+    anything counts them (sc.n_steps would raise OverflowError on an infinite ratio)."""
+    with np.errstate(over="ignore", divide="ignore"):
+        steps = float(sc.exit_time) / sc.dt + float(sc.free_vibration) / sc.dt
+    if not steps <= MAX_COUNTABLE_STEPS:  # (NaN too)
+        raise CaseError(
+            f"{where}: solver.dt = {sc.dt:g} s: {count(steps)} time steps in one scenario "
+            f"({float(sc.exit_time) + sc.free_vibration:.4g} s simulated); allowed, with or "
+            f"without --force: at most 2^53 = {count(MAX_COUNTABLE_STEPS)} (beyond it two "
+            f"consecutive times k·dt are one double): a larger solver.dt, a higher speed "
+            f"or a shorter solver.free_vibration")
+
+
 def _road_warning(case: Case, sc: Scenario, where: str) -> str | None:
     rough = case.roughness
     if rough.class_ == "smooth" or rough.profile_file is not None:
@@ -81,6 +101,8 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
                 f"{omega_max:g} rad/s); check spans, support_stiffness, EI and mass"], warns
     T = 2 * math.pi / omega_max
     stable = _unconditionally_stable(s)
+    if not dt_auto:
+        errors += _crossing_errors(case, bridge, s.dt, T, where)
     if s.dt > T / 2 and not stable:
         errors.append(
             f"{where}: solver.dt: {s.dt:g} s cannot sample bridge mode {N} (period {T:.3g} s) "
@@ -141,6 +163,51 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
 
 
 PLAUSIBLE_SPEED_KMH = 200.0
+
+# The slowest part of the response to a load crossing a span is the half sine of its
+# first mode's shape, half a period per crossing. The checks on the bridge's modes allow
+# T/2 and advise T/10 of a mode; for the crossing the bound is set at 10 steps (20 a
+# period of that half sine; sampled so, its peak is within 1 - cos(pi/20) = 1.2 %). A
+# step longer than that is no dynamic analysis at all: dt = 1e308 s ran one step, status
+# "ok" and a DAF of 0, the deck seen at the two ends of the crossing.
+MIN_CROSSING_STEPS = 10
+
+
+def shortest_span(bridge) -> float:
+    """[m] of the bridge's shortest span: an FE beam's spans, a modes file's supports, else
+    the whole length (a simple span)."""
+    spans = getattr(bridge, "spans", None)
+    if spans:
+        return float(min(spans))
+    supports = getattr(bridge, "supports", None)
+    if isinstance(supports, np.ndarray) and supports.size >= 2:
+        gaps = np.diff(np.sort(supports))
+        gaps = gaps[gaps > 0]
+        if gaps.size:
+            return float(gaps.min())
+    return float(bridge.length)
+
+
+def _crossing_errors(case: Case, bridge, dt: float, T: float, where: str) -> list:
+    """An error where a given dt leaves fewer than MIN_CROSSING_STEPS steps for the fastest
+    vehicle to cross the shortest span (see MIN_CROSSING_STEPS: why 10)."""
+    sections = ([(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)] if case.traffic
+                else [("vehicle", case.vehicle)])
+    speeds = [(v.speed_ms(), sec) for sec, v in sections if (v.speed or v.speed_kmh)]
+    if not speeds:
+        return []
+    v, sec = max(speeds, key=lambda item: item[0])
+    span = shortest_span(bridge)
+    crossing = span / v
+    if not v > 0 or dt * MIN_CROSSING_STEPS <= crossing:
+        return []
+    longest = crossing / MIN_CROSSING_STEPS
+    return [f"{where}: solver.dt: {dt:g} s is longer than 1/{MIN_CROSSING_STEPS} of the "
+            f"{crossing:.3g} s in which {sec} crosses the {span:g} m span at {v:.4g} m/s "
+            f"({crossing / dt:.3g} steps a crossing): the deck would feel the load at a few "
+            f"positions or none; allowed: dt <= {longest:.3g} s (at least "
+            f"{MIN_CROSSING_STEPS} steps per crossing; T/10 of the highest bridge mode, "
+            f"{T / 10:.3g} s, is advised), or solver.dt = \"auto\""]
 
 
 def _vehicle_frequency_check(veh, s, where, warns, cache: dict | None = None):
