@@ -11,6 +11,7 @@ import functools
 import gc
 import json
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -21,7 +22,9 @@ from typing import List, Optional
 import typer
 
 from . import __version__
+from .fmt import count
 from .study.schema import Case, CaseError, load_case
+from .textio import read_utf8, utf8, write_utf8
 
 app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode=None,
                   pretty_exceptions_enable=False,
@@ -60,8 +63,8 @@ def _internal_error(exc: BaseException, as_json: bool):
     stamp = time.strftime("%Y%m%d-%H%M%S")
     log = Path(tempfile.gettempdir()) / f"vpbi-crash-{stamp}-{os.getpid()}.log"
     try:
-        log.write_text(f"vpbi {__version__}\nargv: {sys.argv}\n\n"
-                       + "".join(traceback.format_exception(exc)))
+        write_utf8(log, f"vpbi {__version__}\nargv: {sys.argv}\n\n"
+                   + "".join(traceback.format_exception(exc)))
     except OSError:
         log = None
     first = (str(exc).splitlines() or [""])[0][:300]
@@ -239,6 +242,7 @@ def run(
     plan = make_plan(loaded, force, _plan_progress(quiet))
     _warn(plan.warnings, quiet)
     out_dir = Path(out) if out is not None else Path("results") / loaded.case.study.name
+    _check_utf8_name(out_dir, "--out")
     if dry_run:
         info = plan_dry_run(plan, batch_size or default_batch_size(plan, workers, executor),
                             workers, executor)
@@ -263,7 +267,7 @@ def run(
     except OSError as exc:
         # a full disk or the like: what is written stays, and --resume finishes the run
         exc.vpbi_then = (f"the batches solved so far are kept in {out_dir}; then finish "
-                         f"the run with: {_resume_command(case_file, out, set_)}")
+                         f"the run with: {resume_command(case_file, out, set_)}")
         raise
     finally:
         solver.compile_notice = None
@@ -292,6 +296,22 @@ def run(
     raise typer.Exit(EXIT_FAILED if outcome.n_failed else EXIT_OK)
 
 
+def _check_utf8_name(path: Path, option: str) -> None:
+    """A results folder's name must be text in UTF-8: the Parquet files are written by
+    pyarrow, which names files in UTF-8 and cannot name one whose bytes are not (a name
+    typed in a Latin-1 terminal). A name that reached Python as surrogate escapes is one
+    the locale could not decode (main() runs vpbi in UTF-8 mode where it can)."""
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = os.fsencode(text).decode("utf-8", "backslashreplace")
+        raise CaseError(f"{option} {shown}: the folder name is not UTF-8 text (undecodable "
+                        f"bytes shown as \\x..); allowed: a name in UTF-8 (vpbi's Parquet "
+                        f"files are written through pyarrow, which names files in "
+                        f"UTF-8)") from None
+
+
 def _interrupted(case_file, out, out_dir: Path, set_):
     from .run.store import ResultStore
 
@@ -299,23 +319,26 @@ def _interrupted(case_file, out, out_dir: Path, set_):
         man = ResultStore(out_dir).read_manifest() or {}
     except CaseError:
         man = {}
-    done, total = len(man.get("batches_done", [])), man.get("batches_total", "?")
-    cmd = _resume_command(case_file, out, set_)
-    _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the run "
-         f"with: {cmd}")
+    done, total = len(man.get("batches_done", [])), man.get("batches_total")
+    cmd = resume_command(case_file, out, set_)
+    if total is None:  # stopped before the run's first manifest was written
+        _err(f"interrupted: no batch is saved yet in {out_dir}; run it again with: {cmd}")
+    else:
+        _err(f"interrupted: {done} of {total} batches are saved in {out_dir}; finish the "
+             f"run with: {cmd}")
     raise typer.Exit(EXIT_INTERRUPTED)
 
 
-def _resume_command(case_file, out, set_) -> str:
-    """The command that finishes this run, quoted for a POSIX shell."""
-    import shlex
-
-    words = ["vpbi", "run", str(case_file)]
-    for item in set_:
-        words += ["--set", item]
+def resume_command(case_file, out, set_) -> str:
+    """The command that finishes an interrupted run, quoted for a POSIX shell, so that it
+    can be pasted as it is printed (a path with spaces or quotes, a --set value with
+    them). The batch size is the run's own on --resume."""
+    args = ["vpbi", "run", str(case_file)]
+    for s in set_:
+        args += ["--set", s]
     if out is not None:
-        words += ["--out", str(out)]
-    return shlex.join(words + ["--resume"])
+        args += ["--out", str(out)]
+    return shlex.join(args + ["--resume"])
 
 
 PLAUSIBLE_MIN_DAF = 0.5
@@ -368,9 +391,9 @@ def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bo
         return
     cal = info["calibration"]
     est = info["estimated_solve_s"]
-    typer.echo(f"{info['study']}: {info['grid_points']:,} grid points x "
-               f"{info['realizations_label']} realisations = {info['scenarios']:,} scenarios, "
-               f"{info['scenario_steps']:,} time steps")
+    typer.echo(f"{info['study']}: {count(info['grid_points'])} grid points x "
+               f"{info['realizations_label']} realisations = {count(info['scenarios'])} "
+               f"scenarios, {count(info['scenario_steps'])} time steps")
     typer.echo(f"  batches: {info['batches']:,} of up to {info['batch_size']} scenarios, "
                f"{info['workers']} worker(s) x {info['threads_per_worker']} thread(s), "
                f"executor {executor}, results to {out_dir}")
@@ -380,7 +403,7 @@ def _print_dry_run(info: dict, loaded, out_dir: Path, executor: str, as_json: bo
                f" scenarios/s; file writing and worker start-up not included)")
     typer.echo(f"  estimated output: summary about {_fmt_bytes(info['estimated_summary_bytes'])}"
                f", histories {_fmt_bytes(info['estimated_history_bytes'])} uncompressed "
-               f"({info['history_rows']:,} rows)")
+               f"({count(info['history_rows'])} rows)")
 
 
 @app.command()
@@ -420,7 +443,7 @@ def validate(
         axes = ", ".join(f"{a.name}[{len(a.values)}]" for a in plan.grid.axes) or "none"
         typer.echo(f"{case_file}: valid. study '{info['study']}', axes {axes} "
                    f"({plan.grid.combine}), {plan.n_scenarios} scenarios, "
-                   f"{plan.total_steps:,} time steps, about {est:.1f} s of solving (rough; "
+                   f"{count(plan.total_steps)} time steps, about {est:.3g} s of solving (rough; "
                    f"vpbi run --dry-run calibrates on this machine); histories about "
                    f"{_fmt_bytes(plan.history_bytes)} uncompressed")
 
@@ -562,7 +585,7 @@ def pavement(
                           fit.prony_fit.prony, El, f"layer {i + 1}")
     info["files"] = [str(out_dir / f) for f in files]
     tmp = out_dir / "pavement.json.tmp"
-    tmp.write_text(json.dumps(info, indent=2))
+    write_utf8(tmp, json.dumps(info, indent=2))
     tmp.replace(out_dir / "pavement.json")
     if as_toml:
         typer.echo(toml_fragment(info), nl=False)
@@ -585,7 +608,7 @@ def _check_pavement_folder(out_dir: Path) -> None:
     if not out_dir.is_dir() or not any(out_dir.iterdir()):
         return
     try:
-        mine = json.loads((out_dir / "pavement.json").read_text()).get("tool") == PAVEMENT_TOOL
+        mine = json.loads(read_utf8(out_dir / "pavement.json")).get("tool") == PAVEMENT_TOOL
     except (OSError, ValueError, AttributeError):
         mine = False
     if not mine:
@@ -836,8 +859,8 @@ def init(
         raise CaseError(f"{name!r}: give a case name such as my_case (the file my_case.toml)")
     _check_new_file(path, force, "use --force to overwrite it")
     try:
-        atomic_write_bytes(path, STARTER.format(name=path.name,
-                                                stem=_safe_name(path.stem)).encode())
+        atomic_write_bytes(path, utf8(STARTER.format(name=path.name,
+                                                     stem=_safe_name(path.stem))))
     except OSError as exc:
         raise CaseError(f"{path}: cannot write: {exc.strerror or exc}") from None
     typer.echo(f"wrote {path}")
@@ -855,7 +878,48 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version_cal
     pass
 
 
+def _utf8_mode_needed() -> bool:
+    """Whether this process names files in an encoding other than UTF-8 (a C or POSIX
+    locale with PYTHONUTF8=0, a Latin-1 locale). vpbi's own files are UTF-8 and pyarrow
+    (Parquet) encodes every path it is given as UTF-8: under an ASCII locale a folder named
+    on the command line (``--out results/résumé``) reaches Python as surrogate escapes,
+    which pyarrow cannot encode, and under Latin-1 as a name pyarrow would encode to
+    other bytes than the folder Python made."""
+    return (os.name == "posix" and not sys.flags.utf8_mode
+            and sys.getfilesystemencoding().lower().replace("-", "") != "utf8")
+
+
+def _restart_in_utf8_mode() -> None:
+    """Run this same command again in Python's UTF-8 mode (PEP 540, what Python itself
+    picks in a C locale unless told not to), through the environment so that worker
+    processes (spawned, Dask) get it too. Returns only where the restart fails; the
+    command then goes on as it is (text files are still written as UTF-8)."""
+    if os.environ.get("VPBI_UTF8_RESTART") or not getattr(sys, "orig_argv", None):
+        return  # (a restart that did not take: never loop)
+    env = {**os.environ, "PYTHONUTF8": "1", "VPBI_UTF8_RESTART": "1"}
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
+    except OSError:
+        pass
+
+
+def _never_raise_on_print() -> None:
+    """A character the terminal's encoding lacks (an em dash under LC_ALL=C) is written as
+    a backslash escape instead of raising UnicodeEncodeError in the middle of a command."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):  # replaced or closed stream
+            pass
+
+
 def main():  # console-script entry point
+    if _utf8_mode_needed():
+        _restart_in_utf8_mode()
+    os.environ.pop("VPBI_UTF8_RESTART", None)  # (the child processes start afresh)
+    _never_raise_on_print()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import signal
 

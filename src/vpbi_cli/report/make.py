@@ -19,6 +19,7 @@ from ..run import columns
 from ..run.columns import is_metric
 from ..run.store import REPORT_LISTING, atomic_write_bytes, checked_results, parquet_from
 from ..study.schema import CaseError
+from ..textio import read_utf8, write_utf8
 from . import plots
 from .fit import DEFAULT_METRICS, LAWS, aggregate, axis_step, fit_all, relative_table
 
@@ -181,6 +182,10 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
     else:
         chosen = dict(all_axes)
     if not chosen:
+        if not (results / "manifest.json").exists():  # the axes are read from it
+            raise CaseError(f"{results / 'manifest.json'}: missing (removed after the run?); "
+                            f"the report reads the study's swept axes from it: run the study "
+                            f"again with --overwrite, or name the axis with --axis")
         raise CaseError(f"{where}: the study has no swept axis with two or more values; "
                         f"nothing to fit")
     counts = REALIZATIONS in summary.columns and summary[REALIZATIONS].nunique() > 1
@@ -241,20 +246,28 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
             files += sec["history_plots"]
         sections.append(sec)
     fits_df = pd.DataFrame([_flat(f) for f in all_fits])
-    fits_df.to_csv(out / "fits.csv", index=False)
-    (out / "fits.json").write_text(json.dumps([f.as_dict() for f in all_fits], indent=2,
-                                              default=_json_default))
+    fits_df.to_csv(out / "fits.csv", index=False, encoding="utf-8")
+    write_utf8(out / "fits.json", json.dumps([f.as_dict() for f in all_fits], indent=2,
+                                             default=_json_default))
     files += ["fits.csv", "fits.json"]
     md = _markdown(results, manifest, summary, sections, best_rows, laws, warnings)
-    (out / "report.md").write_text(md)
+    write_utf8(out / "report.md", md)
     files.append("report.md")
     if fmt == "html":
-        (out / "report.html").write_text(_html(md, out))
+        write_utf8(out / "report.html", _html(md, out))
         files.append("report.html")
     _write_listing(out, files)
     return {"study": manifest.get("resolved_case", {}).get("study", {}).get("name",
                                                                             results.name),
             "out_dir": str(out), "files": files, "best": best_rows, "warnings": warnings}
+
+
+def _read_parquet(path: Path, read, **kwargs):
+    """read(file, **kwargs) on the file opened by Python: pyarrow encodes a path it is
+    given as UTF-8, which fails on (or, in a Latin-1 locale, misses) a folder whose name
+    the locale decoded otherwise; Python's open finds any name."""
+    with open(path, "rb") as fh:
+        return read(fh, **kwargs)
 
 
 def _check_report_folder(out: Path, explicit: bool) -> None:
@@ -275,7 +288,7 @@ def _write_listing(out: Path, files: list) -> None:
     old = []
     if listing.exists():
         try:
-            old = json.loads(listing.read_text()).get("files", [])
+            old = json.loads(read_utf8(listing)).get("files", [])
         except (OSError, ValueError, AttributeError):
             old = []
     names = sorted(set(old) | set(files))
@@ -314,7 +327,8 @@ def _history_plots(out, hist_path, df, name, col, said):
     rows = df[df["realization"] == df["realization"].min()]
     ids = {v: int(rows[rows[col] == v]["case_id"].iloc[0]) for v in pick}
     try:
-        table = pq.read_table(hist_path, filters=[("case_id", "in", list(ids.values()))],
+        table = _read_parquet(hist_path, pq.read_table,
+                              filters=[("case_id", "in", list(ids.values()))],
                               columns=["case_id", "t"] + HISTORY_RESPONSES).to_pandas()
     except (OSError, ValueError, KeyError, pa.ArrowException) as exc:
         raise CaseError(f"{hist_path}: not a readable histories table ({exc}); run the study "

@@ -10,8 +10,11 @@ import numpy as np
 from ..core.lane_roads import table_bytes as road_table_bytes
 from ..core.solver import Scenario
 from ..core.vehicles import RIGID
-from ..study.build import build_scenario, point_case, resolve_auto, resolved_base
-from ..study.checks import LIMITS, _check_limit, _road_warning, physics_checks
+from ..fmt import count
+from ..study.build import (BoundedCache, build_scenario, point_case, resolve_auto,
+                           resolved_base)
+from ..study.checks import (LIMITS, _check_limit, _road_warning, check_countable_steps,
+                            physics_checks)
 from ..study.grid import Grid, build_grid
 from ..study.readers import (_check_profile_file, check_bridge_inputs, data_file_hashes,
                              new_snapshot)
@@ -115,11 +118,13 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     most = max(grid.axis(REALIZATIONS).values)[0] if swept else case.roughness.realizations
     plan = Plan(loaded, grid, most, base, min_realizations=most)
     _check_limit("scenarios", grid.size * most, force, file,
-                 f"{grid.size:,} grid points x {most} realisations")
+                 f"{count(grid.size)} grid points x {most} realisations")
     counts = np.zeros(grid.size, dtype=np.int64) if swept else None
     warns = {f"note{i}": n for i, n in enumerate(loaded.notes)}
     label = {k: 1 for k in warns}
-    bridges: dict = {}
+    # bridges, vehicles and their roots shared between the points that have the same ones;
+    # bounded, so the plan of a 10⁶-point grid holds no more than that of a small one
+    bridges = BoundedCache()
     for g, (cols, sets) in enumerate(grid.points()):
         if progress is not None and g and g % PLAN_PROGRESS_EVERY == 0:
             progress(g, grid.size)
@@ -152,6 +157,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
             warns.setdefault(key, msg)
             label[key] = label.get(key, 0) + 1
         sc = build_scenario(pc, 0, loaded.base_dir, bridges, with_profile=False)
+        check_countable_steps(sc, where)
         _check_limit("steps_per_scenario", sc.n_steps, force, where,
                      f"{sc.exit_time + pc.solver.free_vibration:.4g} s simulated at "
                      f"dt = {pc.solver.dt:g} s")
@@ -181,7 +187,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     _check_limit("total_steps", plan.total_steps, force, file,
                  f"about {plan.total_steps / STEPS_PER_SECOND / 3600:.3g} h of solving")
     _check_limit("history_bytes", plan.history_bytes, force, file,
-                 f"{plan.history_rows:,} history rows; set output.histories = false or "
+                 f"{count(plan.history_rows)} history rows; set output.histories = false or "
                  f"raise output.decimate")
     _check_profile_file(case, loaded.base_dir, file)
     plan.data_files = data_file_hashes(case, loaded.base_dir)

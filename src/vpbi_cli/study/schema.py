@@ -35,6 +35,7 @@ from pydantic import (
 
 from ..core.contracts import BRIDGE_MODELS, VEHICLE_MODELS, discover
 from ..core.roughness import SAMPLES_PER_WAVELENGTH, road_period, road_samples
+from ..fmt import count as fmt_count
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -719,7 +720,8 @@ class RoughnessCfg(_Model):
         n = road_samples(self.n_min, self.n_max)
         if n > MAX_ROAD_SAMPLES:
             raise ValueError(f"n_min = {self.n_min:g}, n_max = {self.n_max:g} cycle/m need "
-                             f"{n:,} samples per road period ({road_period(self.n_min):g} m "
+                             f"{fmt_count(n)} samples per road period "
+                             f"({road_period(self.n_min):g} m "
                              f"at {1 / (SAMPLES_PER_WAVELENGTH * self.n_max):.3g} m); "
                              f"allowed: at most {MAX_ROAD_SAMPLES:,} (raise n_min or lower "
                              f"n_max)")
@@ -898,7 +900,7 @@ def format_validation_error(path: str, err: ValidationError, model_cls=None,
     by --set is blamed on the option ('--set bridge.spam=1: ...'), not on the file."""
     model_cls = model_cls or Case
     lines = []
-    for e in err.errors():
+    for e in err.errors()[:MAX_ERROR_LINES]:
         loc = _fmt_loc(e["loc"])
         where = f"{path}: {loc or '(top level)'}"
         for key, item in (overrides or {}).items():
@@ -920,7 +922,15 @@ def format_validation_error(path: str, err: ValidationError, model_cls=None,
             if got is not None and not isinstance(got, dict):
                 got_s = f" (got {_short_repr(got)})"
             lines.append(f"{where}: {msg}{got_s}")
+    more = err.error_count() - len(lines)
+    if more > 0:
+        lines.append(f"{path}: ... and {more:,} more error(s)")
     return "\n".join(lines)
+
+
+# errors listed of one case file: a generated file with 200 000 unknown tables printed
+# 200 000 lines, and the first ones say what is wrong with the rest
+MAX_ERROR_LINES = 20
 
 
 def _short_repr(x, limit: int = 80) -> str:
@@ -947,6 +957,12 @@ def apply_overrides(raw: dict, overrides: list[str], path: str) -> tuple[dict, d
     for item in overrides or []:
         if "=" not in item:
             raise CaseError(f"--set {item!r}: expected KEY=VALUE, e.g. --set bridge.span=30")
+        if "\n" in item or "\r" in item:
+            # a TOML value ends at the line's end: what followed was read as keys of its own
+            # and silently dropped
+            raise CaseError(f"--set {_short_repr(item)}: holds a line break; allowed: one "
+                            f"KEY=VALUE on one line per --set (give --set again for another "
+                            f"key; a string with a line break is written \"...\\n...\")")
         key, val = item.split("=", 1)
         parts = [p.strip() for p in key.strip().split(".")]
         if parts[0] == "sweep" and len(parts) > 1:
@@ -1002,7 +1018,8 @@ def read_user_file(path: Path, what: str, max_bytes: int, where: str = "") -> by
 def read_toml(path: Path) -> tuple[dict, bytes]:
     data = read_user_file(path, "case file", MAX_CASE_BYTES)
     try:
-        return tomllib.loads(data.decode("utf-8")), data
+        # utf-8-sig: a byte-order mark, which some Windows editors put first, is dropped
+        return tomllib.loads(data.decode("utf-8-sig")), data
     except UnicodeDecodeError:
         raise CaseError(f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
