@@ -304,7 +304,7 @@ def results_issues(out: Path, case: str) -> list[str]:
     except (OSError, ValueError) as exc:
         issues.append(f"manifest.json unreadable ({type(exc).__name__})")
     try:
-        ids = pq.read_table(out / "summary.parquet", columns=["case_id"]).column("case_id")
+        ids = pq.read_table(out / "summary.parquet").column("case_id")
         if sorted(ids.to_pylist()) != list(range(n_scenarios(case))):
             issues.append(f"summary.parquet holds {len(ids)} rows, not case_ids "
                           f"0..{n_scenarios(case) - 1} once each")
@@ -312,8 +312,8 @@ def results_issues(out: Path, case: str) -> list[str]:
         issues.append(f"summary.parquet unreadable ({type(exc).__name__}: {str(exc)[:80]})")
     if has_histories(case):
         try:
-            pq.read_metadata(out / "histories.parquet")
-        except (OSError, pa.ArrowException) as exc:
+            read_sorted(out / "histories.parquet", ["case_id", "t"])
+        except (OSError, pa.ArrowException, KeyError) as exc:
             issues.append(f"histories.parquet unreadable ({type(exc).__name__})")
     return issues
 
@@ -497,10 +497,10 @@ class Trial:
 
     # -- moments and signals
     def moment(self, case: str, batch: int) -> tuple:
-        """When to strike: a random time up to a little past the reference run's length,
-        or once k of the batches' parts are on disk."""
+        """When to strike: a random time within the reference run's length, or once k of
+        the batches' parts are on disk."""
         if self.rng.random() < 0.5:
-            return ("time", round(self.rng.uniform(0.3, 1.1 * self.camp.ref(case, batch).wall), 2))
+            return ("time", round(self.rng.uniform(0.3, self.camp.ref(case, batch).wall), 2))
         return ("parts", self.rng.randint(1, max(1, n_scenarios(case) // batch - 1)))
 
     def wait_for(self, p: Proc, out: Path, moment: tuple, limit=None) -> str:
@@ -518,6 +518,8 @@ class Trial:
                 + ("" if p.alive() else ", the run had ended"))
 
     def check_orphans(self, p: Proc, since: float, after: float = 3.0) -> None:
+        if not p.kids:
+            return
         time.sleep(max(0.0, since + after - time.monotonic()))
         alive = []
         for pid, created in p.kids.items():
@@ -585,7 +587,8 @@ class Trial:
     # -- the verdict on a results folder
     def expect_reference(self, out: Path, case: str, batch: int, last: Run,
                          what="recovery") -> bool:
-        """After the prescribed recovery ``last``: complete results equal to the reference."""
+        """After the prescribed recovery ``last``: complete results equal to the reference
+        (different ones are silent wrong after exit 0, else data loss: not recovered)."""
         issues = results_issues(out, case)
         if issues:
             self.fail("data loss", f"after the {what} `{last.cmd}` (exit {last.rc}): "
@@ -593,8 +596,9 @@ class Trial:
             return False
         diff = results_diff(out, self.camp.ref(case, batch).out, case)
         if diff:
-            self.fail("silent wrong", f"the folder is complete after `{last.cmd}` (exit "
-                                      f"{last.rc}) but {diff}")
+            self.fail("silent wrong" if last.rc == 0 else "data loss",
+                      f"after the {what} `{last.cmd}` (exit {last.rc}) the folder says "
+                      f"complete but {diff}")
             return False
         return True
 
@@ -708,14 +712,17 @@ def fam_disk(t: Trial, variant: str) -> None:
     case, batch = t.rng.choice("AAC"), t.rng.choice(BATCHES)
     write_case(t.dir, case)
     workers = "2" if variant.endswith("w2") else "1"
+    # sizes that run out part-way: the results take about twice their final size at the
+    # merge (parts and merged files side by side); the largest file alone for EFBIG
+    sizes = [f.stat().st_size for f in t.camp.ref(case, batch).out.iterdir() if f.is_file()]
     if variant.startswith("tmpfs"):
         mnt = t.dir / "mnt"
-        size_k = t.rng.randint(16, 1400)
+        size_k = t.rng.randint(16, max(17, int(1.8 * sum(sizes) / 1024)))
         mount_tmpfs(t, mnt, size_k)
         out, preexec, words = mnt / "out", None, ("No space left", "ENOSPC", "rrno 28")
         t.params = dict(case=case, batch=batch, tmpfs_kib=size_k, workers=workers)
     else:
-        limit = t.rng.randint(20_000, 700_000)
+        limit = t.rng.randint(20_000, max(20_001, int(0.95 * max(sizes))))
         out, words = t.dir / "out", ("too large", "EFBIG", "rrno 27")
 
         def preexec():
