@@ -39,24 +39,29 @@ Families (one function each; the seed picks each trial's variant and its paramet
                 and TMPDIR unwritable, stdout closed, broken pipes (| head -c1, | true), a
                 pseudo-terminal, no TTY and stdin closed.
 
+--quick runs a fixed, representative set of variants (FAMILIES below), the full campaign
+every variant in an order the seed shuffles; --trials N cycles through either list. The
+seed also picks each trial's parameters (case, batch size, moment, sizes, offsets).
+
 A trial is classified by the first of these that it shows (the columns of the tally):
   traceback         a Python traceback on stderr (or "Exception ignored in"), or exit 3
                     ("internal error ... a fault in vpbi"): every trial's fault is the
                     environment's or the input's
   hang              a command ran past --timeout, or a worker of a killed run lived on
   data loss         after the prescribed recovery (usually --resume) the folder lacks the
-                    complete results, or parts the manifest recorded as done vanished
+                    complete results (or holds wrong ones after a non-zero exit), or parts
+                    the manifest recorded as done vanished
   foreign deletion  a sentinel file changed or vanished
-  silent wrong      tables that differ from the reference in a folder vpbi calls complete,
-                    a report that accepted a corrupted table, input that must be refused
-                    accepted with exit 0, two runs writing one folder at once
+  silent wrong      exit 0 with tables that differ from the reference, a report that
+                    accepted a corrupted table, input that must be refused accepted with
+                    exit 0, a second run that went ahead while the first held the folder
   clean             none of these
 A trial the script could not set up (no tmpfs, a failed reference run, an error of this
 script) is "skipped" with its reason and not counted. Expectations outside the columns (an
 exit-2 message that does not name the file, no --resume hint, ...) are kept as notes.
 
 Run from the repository root with the project's environment (its python runs the trials):
-  python benchmarks/reliability_campaign.py --quick             # 2-5 trials a family
+  python benchmarks/reliability_campaign.py --quick             # 2-5 variants a family
   python benchmarks/reliability_campaign.py                     # full: every variant
   python benchmarks/reliability_campaign.py --families kills,tamper --trials 20 --seed 7
   python benchmarks/reliability_campaign.py --src /path/to/tree --json campaign.json
@@ -84,7 +89,7 @@ import tempfile
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -299,8 +304,9 @@ def results_issues(out: Path, case: str) -> list[str]:
     issues = []
     try:
         man = json.loads((out / "manifest.json").read_text())
-        if not isinstance(man, dict) or man.get("status") != "complete":
-            issues.append(f"manifest status {man.get('status') if isinstance(man, dict) else man!r}")
+        status = man.get("status") if isinstance(man, dict) else man
+        if status != "complete":
+            issues.append(f"manifest status {status!r}")
     except (OSError, ValueError) as exc:
         issues.append(f"manifest.json unreadable ({type(exc).__name__})")
     try:
@@ -1186,13 +1192,17 @@ def run_on_pty(t: Trial, args) -> Run:
 
 # ------------------------------------------------------------------------- runner
 
-FAMILIES = {  # name -> (function, variants, trials with --quick)
-    "kills": (fam_kills, KILL_VARIANTS, 3),
-    "disk": (fam_disk, DISK_VARIANTS, 2),
-    "tamper": (fam_tamper, TAMPER_VARIANTS, 3),
-    "concurrency": (fam_concurrency, CONCURRENCY_VARIANTS, 3),
-    "hostile": (fam_hostile, list(HOSTILE), 5),
-    "environments": (fam_environments, ENV_VARIANTS, 3),
+FAMILIES = {  # name -> (function, every variant, the --quick ones: one of each kind)
+    "kills": (fam_kills, KILL_VARIANTS, ["INT", "KILL-w2-then-B", "TERM"]),
+    "disk": (fam_disk, DISK_VARIANTS, ["tmpfs", "fsize"]),
+    "tamper": (fam_tamper, TAMPER_VARIANTS, ["flip-part", "drop-row",
+                                             "manifest:batch_size=0"]),
+    "concurrency": (fam_concurrency, CONCURRENCY_VARIANTS, ["two-runs", "parts-symlink",
+                                                            "profile-edited"]),
+    "hostile": (fam_hostile, list(HOSTILE), ["set-newline-in-value", "speed-nan",
+                                             "out-onto-file", "case-is-fifo", "bom"]),
+    "environments": (fam_environments, ENV_VARIANTS, ["C-locale", "pipe-true-run",
+                                                      "home-unwritable"]),
 }
 
 
@@ -1246,9 +1256,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--families", default=",".join(FAMILIES),
                     help=f"comma-separated, of: {', '.join(FAMILIES)}")
-    ap.add_argument("--quick", action="store_true", help="a few trials per family")
-    ap.add_argument("--trials", type=int, help="trials per family (default: every variant "
-                                               "once, or the --quick count)")
+    ap.add_argument("--quick", action="store_true", help="a few representative variants "
+                                                         "per family")
+    ap.add_argument("--trials", type=int, help="trials per family, cycling through the "
+                                               "variants (default: each variant once)")
     ap.add_argument("--src", type=Path, default=Path(__file__).resolve().parents[1],
                     help="the tree to test (its src/ goes on PYTHONPATH)")
     ap.add_argument("--json", type=Path, help="write tallies and per-trial records here")
@@ -1274,9 +1285,10 @@ def main(argv=None) -> int:
             return 2
         records, tallies = [], {}
         for fam in families:
-            variants = list(FAMILIES[fam][1])
-            random.Random(f"{args.seed}/{fam}").shuffle(variants)
-            n = args.trials or (FAMILIES[fam][2] if args.quick else len(variants))
+            variants = list(FAMILIES[fam][2 if args.quick else 1])
+            if not args.quick:
+                random.Random(f"{args.seed}/{fam}").shuffle(variants)
+            n = args.trials or len(variants)
             fam_records = []
             for i in range(n):
                 rec = run_trial(camp, fam, i, variants[i % len(variants)], args.seed)
