@@ -41,7 +41,8 @@ Families (one function each; the seed picks each trial's variant and its paramet
 
 --quick runs a fixed, representative set of variants (FAMILIES below), the full campaign
 every variant in an order the seed shuffles; --trials N cycles through either list. The
-seed also picks each trial's parameters (case, batch size, moment, sizes, offsets).
+seed also picks each trial's parameters (case, batch size, moment, sizes, offsets); what a
+race then does (how far a run has got when it is struck) still varies from run to run.
 
 A trial is classified by the first of these that it shows (the columns of the tally):
   traceback         a Python traceback on stderr (or "Exception ignored in"), or exit 3
