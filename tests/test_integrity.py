@@ -87,21 +87,48 @@ def test_workers_of_a_killed_run_end_with_it(tmp_path):
                                             'step = 1.0 }\n'))
     out = tmp_path / "o"
     proc = _vpbi("run", p, "--out", out, "--workers", "2", "--batch-size", "2", "-q")
-    parent = psutil.Process(proc.pid)
-    deadline = time.time() + 120
-    kids = []
-    while time.time() < deadline and proc.poll() is None:
-        kids = [k for k in parent.children(recursive=True)
-                if "spawn" in " ".join(k.cmdline())]
-        if len(kids) >= 2 and (out / "parts" / "summary").is_dir() and any(
-                (out / "parts" / "summary").iterdir()):
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None and kids, "the run ended before it could be killed"
+    kids = _started(proc, out, psutil)
     proc.kill()
     proc.wait()
     gone, alive = psutil.wait_procs(kids, timeout=5)
     assert not alive, f"workers still running after their parent was killed: {alive}"
+
+
+def _started(proc, out, psutil, n_workers=2, timeout=120):
+    """The spawned workers of a run once its first part is on disk."""
+    parent = psutil.Process(proc.pid)
+    deadline, kids = time.time() + timeout, []
+    while time.time() < deadline and proc.poll() is None:
+        kids = [k for k in parent.children(recursive=True)
+                if "spawn" in " ".join(k.cmdline())]
+        folder = out / "parts" / "summary"
+        if len(kids) >= n_workers and folder.is_dir() and any(folder.iterdir()):
+            return kids
+        time.sleep(0.05)
+    raise AssertionError("the run ended before it could be interrupted")
+
+
+def test_ctrl_c_of_a_workers_run_stops_them_cleanly_and_resumes(tmp_path):
+    # Ctrl-C in a terminal (SIGINT to the whole process group) printed every worker's
+    # KeyboardInterrupt traceback
+    psutil = pytest.importorskip("psutil")
+    p = write(tmp_path, case_text("false", '[sweep]\nspan = { start = 10.0, stop = 48.0, '
+                                            'step = 1.0 }\n'))
+    out = tmp_path / "o"
+    proc = _vpbi("run", p, "--out", out, "--workers", "2", "--batch-size", "2",
+                 start_new_session=True)
+    kids = _started(proc, out, psutil)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    err = err.decode()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert "--resume" in err
+    assert not psutil.wait_procs(kids, timeout=5)[1]
+    r = invoke("run", p, "--out", out, "--resume", "-q")
+    assert r.exit_code == 0, r.stderr
+    clean = tmp_path / "clean"
+    run_plan(_plan(p), clean, batch_size=2)
+    _same(out, clean)
 
 
 def test_a_part_written_by_another_run_is_never_merged(tmp_path, hist_case, ref,
@@ -272,6 +299,19 @@ def test_a_flipped_byte_in_a_part_is_solved_again_on_resume(tmp_path, hist_case,
     assert r.exit_code == 0, r.stderr
     assert json.loads(r.stdout)["skipped_batches"] == len(done) - 2  # 0 and 1 solved again
     _same(out, ref)
+
+
+def test_report_never_writes_through_a_report_link(tmp_path, ref):
+    out = tmp_path / "o"
+    shutil.copytree(ref, out)
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "report.md").write_text("the user's")
+    (out / "report").symlink_to(user, target_is_directory=True)
+    r = invoke("report", out)
+    assert r.exit_code == 2 and "symbolic link" in r.stderr
+    assert [q.name for q in user.iterdir()] == ["report.md"]
+    assert (user / "report.md").read_text() == "the user's"
 
 
 def test_report_refuses_a_table_unlike_the_one_recorded(tmp_path, hist_case, ref):

@@ -276,6 +276,10 @@ def _check_report_folder(out: Path, explicit: bool) -> None:
     user made is replaced."""
     if out.exists() and not out.is_dir():
         raise CaseError(f"{out}: exists and is not a folder; choose another --out")
+    if not explicit and out.is_symlink():  # vpbi's own folder name, pointing elsewhere
+        raise CaseError(f"{out}: is a symbolic link; vpbi writes a results folder's report "
+                        f"only into a real report/ folder there (files behind the link are "
+                        f"not vpbi's to replace): remove the link, or give --out")
     if explicit and out.is_dir() and any(out.iterdir()) and not (out / REPORT_LISTING).exists():
         raise CaseError(f"{out}: folder is not empty and holds no vpbi report; choose a new "
                         f"or empty folder for --out")

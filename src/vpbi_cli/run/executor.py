@@ -113,6 +113,7 @@ def _worker_start(parent: int) -> None:
 
     if os.getppid() != parent:
         os._exit(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run hears Ctrl-C and stops us
     if sys.platform.startswith("linux"):
         import ctypes
 
@@ -130,6 +131,14 @@ def _worker_start(parent: int) -> None:
 
 
 PARENT_POLL_S = 0.5
+
+
+def _stop_workers(pool) -> None:
+    """Terminate a process pool's workers (SIGTERM): a batch they were solving is dropped
+    before its parts are written (parts are written whole or not at all)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            proc.terminate()
 
 
 def _run_batch_in_process(task: BatchTask) -> dict:
@@ -154,12 +163,19 @@ def _local(tasks, workers, record, partial=None, in_flight=1):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_start,
-                                 initargs=(os.getpid(),)) as ex:
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_worker_start, initargs=(os.getpid(),))
+        try:
             futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
             for fut in as_completed(futs):
                 record(fut.result())
+        except BaseException:
+            # Ctrl-C or an error: the workers (which ignore SIGINT, so that a Ctrl-C in the
+            # terminal prints no traceback of theirs) are stopped now, not after their batch
+            _stop_workers(ex)
+            raise
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
     elif in_flight > 1 and len(tasks) > 1:
         _overlapped(tasks, record, partial, in_flight)
     else:
