@@ -561,9 +561,12 @@ class Trial:
         path.write_bytes(data)
         self.sentinels[path] = hashlib.sha256(data).hexdigest()
 
-    def plant_link(self, link: Path, target: Path) -> None:
+    def plant_link(self, link: Path, target: Path, removable: bool = False) -> None:
+        """A symlink to a user folder. ``removable``: the link sits at a name vpbi writes
+        (parts/, report/), where issue 31 has vpbi remove the link itself (never what it
+        points to, whose files are sentinels of their own); it must not be changed."""
         link.symlink_to(target, target_is_directory=True)
-        self.sentinels[link] = f"->{target}"
+        self.sentinels[link] = ("?->" if removable else "->") + str(target)
 
     def plant_results(self, out: Path) -> None:
         """User files in a results folder vpbi made (only then: in a new folder they would
@@ -579,8 +582,10 @@ class Trial:
 
     def check_sentinels(self) -> None:
         for path, want in self.sentinels.items():
-            if want.startswith("->"):
-                ok = path.is_symlink() and f"->{os.readlink(path)}" == want
+            if want.startswith(("->", "?->")):
+                gone_ok = want.startswith("?") and not os.path.lexists(path)
+                ok = gone_ok or (path.is_symlink()
+                                 and f"->{os.readlink(path)}" == want.lstrip("?"))
                 what = "symlink removed or changed"
             else:
                 try:
@@ -962,7 +967,7 @@ def parts_symlink(t: Trial) -> None:
     user = t.dir / "user-parts"
     t.plant(user / "summary" / "part-000001.parquet")
     t.plant(user / "histories" / "part-000002.parquet")
-    t.plant_link(out / "parts", user)
+    t.plant_link(out / "parts", user, removable=True)
     r = t.vpbi(["run", "case.toml", "--out", "out", "--overwrite", "--batch-size",
                 str(batch)])
     if r.rc == 0:
@@ -981,7 +986,7 @@ def report_symlink(t: Trial) -> None:
     user = t.dir / "user-report"
     t.plant(user / "notes.md")
     t.plant(user / "report.md")  # the user's own, named like vpbi's
-    t.plant_link(out / "report", user)
+    t.plant_link(out / "report", user, removable=True)
     rep = t.vpbi(["report", "out", *REPORT_ARGS])
     t.params["report_exit"] = rep.rc
     r = t.vpbi(["run", "case.toml", "--out", "out", "--overwrite", "--batch-size",

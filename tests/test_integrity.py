@@ -229,6 +229,33 @@ def test_an_edited_then_restored_profile_resumes_to_the_clean_result(tmp_path,
     _same(out, clean)
 
 
+def test_a_batch_that_meets_a_changed_file_writes_nothing(tmp_path, monkeypatch):
+    # a worker process reads the profile itself: found changed part way through a batch,
+    # it was a failed row per scenario, and the finished folder kept them after the file
+    # was restored (the campaign's profile-edited trial with --workers 2)
+    import vpbi_cli.run.executor as ex
+    from vpbi_cli.study import readers
+
+    road = tmp_path / "road.csv"
+    _road(road, 0.002)
+    p = write(tmp_path, case_text("false", SWEEP) + '[roughness]\nprofile_file = "road.csv"\n')
+    out = tmp_path / "o"
+    _interrupted(p, out, 1)
+    captured = []
+    monkeypatch.setattr(ex, "_local", lambda tasks, *a, **k: captured.extend(tasks)
+                        or (_ for _ in ()).throw(Interrupt()))
+    with pytest.raises(Interrupt):
+        run_plan(_plan(p), out, resume=True)
+    task = captured[0]
+    _road(road, 0.003)  # edited after the batch's own check, before its first read
+    monkeypatch.setattr(ex, "_check_data_files", lambda task: None)
+    readers.new_snapshot()  # a fresh worker: nothing read yet
+    with pytest.raises(readers.DataFileChanged, match="changed while the run was using it"):
+        ex.run_batch(task)
+    assert not ResultStore(out).part_path("summary", task.batch).exists()
+    readers.new_snapshot()
+
+
 def test_a_pinned_file_is_read_as_pinned_or_refused(tmp_path):
     from vpbi_cli.study import readers
 
@@ -340,6 +367,19 @@ def test_report_refuses_a_table_unlike_the_one_recorded(tmp_path, hist_case, ref
     r = invoke("report", out, "--force")  # not readable even so: exit 2, never 3
     assert r.exit_code == 2 and "histories.parquet" in r.stderr, r.stderr
     assert invoke("report", out, "--no-histories").exit_code == 0
+
+
+def test_report_with_force_copes_with_a_missing_first_realisation(tmp_path):
+    # --force on a summary lacking the row of a value's first realisation: IndexError
+    p = write(tmp_path, case_text("true", SWEEP) + '[roughness]\nclass = "B"\n'
+              'realizations = 2\n')
+    out = tmp_path / "o"
+    run_plan(_plan(p), out, batch_size=4)
+    t = pq.read_table(out / "summary.parquet")
+    pq.write_table(t.filter(pa.compute.not_equal(t.column("case_id"), 0)),
+                   out / "summary.parquet")
+    r = invoke("report", out, "--force")
+    assert r.exit_code == 0 and "warning:" in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("damage", ["truncate", "delete", "flip"])

@@ -329,7 +329,12 @@ def _history_plots(out, hist_path, df, name, col, said):
     pick = [vals[0], vals[len(vals) // 2], vals[-1]] if len(vals) >= 3 else vals
     pick = list(dict.fromkeys(pick))
     rows = df[df["realization"] == df["realization"].min()]
-    ids = {v: int(rows[rows[col] == v]["case_id"].iloc[0]) for v in pick}
+    # each value's first realisation there is (a summary reported with --force may lack
+    # some rows)
+    ids = {}
+    for v in pick:
+        at = df[df[col] == v]
+        ids[v] = int(at[at["realization"] == at["realization"].min()]["case_id"].iloc[0])
     try:
         table = _read_parquet(hist_path, pq.read_table,
                               filters=[("case_id", "in", list(ids.values()))],

@@ -31,7 +31,7 @@ from pathlib import Path
 from .. import __version__
 from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
-from ..study.readers import file_sha256, pin
+from ..study.readers import DataFileChanged, changed_files, file_sha256, pin
 from ..study.checks import LIMITS
 from ..study.schema import CaseError
 from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
@@ -78,6 +78,10 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
     _check_data_files(task)
     items = items_range(task.grid, task.numbering, task.start, task.stop)
     rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file, on_solved)
+    changed = changed_files()
+    if changed:  # a row failed on it, maybe under another message: nothing is written
+        raise DataFileChanged(f"{changed[0]}; the batches solved so far are kept: restore "
+                              f"the file and --resume, or --overwrite")
     store = ResultStore(Path(task.out_dir))
     parts = {"histories": None}
     if hist is not None:
@@ -98,7 +102,7 @@ def _check_data_files(task: BatchTask) -> None:
     for path, sha in task.data_files:
         now = file_sha256(Path(path))
         if now != sha:
-            raise CaseError(f"{path}: changed while the run was using it (SHA-256 "
+            raise DataFileChanged(f"{path}: changed while the run was using it (SHA-256 "
                             f"{sha[:12]} at the start, {now[:12]} now); the batches solved "
                             f"so far are kept: restore the file and --resume, or --overwrite")
 

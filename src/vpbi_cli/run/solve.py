@@ -21,6 +21,7 @@ from ..study.build import (
     with_road,
 )
 from ..study.material import pavement_coefficients
+from ..study.readers import DataFileChanged
 from ..study.schema import CaseError
 from . import columns
 from .tables import history_table
@@ -87,6 +88,8 @@ def _grid_points(items, base_raw: dict, base_dir: Path, file: str, cache: dict) 
         if key not in points:
             try:
                 points[key] = _grid_point(sets, base_raw, base_dir, file, cache)
+            except DataFileChanged:
+                raise  # the run stops: not this grid point's failure
             except SCENARIO_ERRORS as exc:
                 points[key] = exc
         if not isinstance(points[key], BaseException):
@@ -119,6 +122,8 @@ def _solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None
                 raise points[key]
             pc, base, kp, cp = points[key]
             sc = with_road(pc, base, r, base_dir, cache)
+        except DataFileChanged:
+            raise
         except SCENARIO_ERRORS as exc:  # one bad grid point must not stop the rest
             _fail(row, exc)
             rows.append(row)

@@ -34,10 +34,27 @@ CONTENT_BYTES = 256 * 2**20  # bytes of file content kept per process (then read
 PARSED_ITEMS = 32
 
 
+class DataFileChanged(CaseError):
+    """A data file no longer holds the content its run started with: the run stops (exit 2);
+    never a failed scenario, whose row would then stand in a finished folder."""
+
+
+_CHANGED: dict = {}  # real path -> why: pinned files found changed since the last snapshot
+
+
+def changed_files() -> list[str]:
+    """What data_bytes found changed since the last new_snapshot (a batch checks it before
+    writing its parts: an error a model wrapped into a failed scenario must still stop the
+    run)."""
+    with _DATA_LOCK:
+        return list(_CHANGED.values())
+
+
 def new_snapshot(pins: dict | None = None) -> None:
     """Forget what this process pinned: the next read of each file pins its content
     (a new plan), or pin ``pins`` ({path: SHA-256}, what a run started with)."""
     with _DATA_LOCK:
+        _CHANGED.clear()
         _PINNED.clear()
         _CONTENT.clear()
         _PARSED.clear()
@@ -69,7 +86,10 @@ def data_bytes(path: Path, what: str, limit: int, where: str = "") -> tuple[byte
     data = read_user_file(Path(path), what, limit, where)
     now = hashlib.sha256(data).hexdigest()
     if sha is not None and now != sha:
-        raise CaseError(f"{path}: changed while the run was using it (SHA-256 {sha[:12]} at "
+        with _DATA_LOCK:
+            _CHANGED.setdefault(key, f"{path}: changed while the run was using it (SHA-256 "
+                                     f"{sha[:12]} at the start, {now[:12]} now)")
+        raise DataFileChanged(f"{path}: changed while the run was using it (SHA-256 {sha[:12]} at "
                         f"the start, {now[:12]} now); the batches solved so far are kept: "
                         f"restore the file and --resume, or --overwrite")
     with _DATA_LOCK:
@@ -251,7 +271,7 @@ def read_table(path: Path, what: str, where: str) -> Table:
         data, sha = data_bytes(path, what, MAX_MODES_FILE_BYTES)
         return parsed(("table", str(path), what), sha, lambda: _table(str(path), what, data))
     except CaseError as exc:
-        raise CaseError(f"{where}: {exc}") from None
+        raise type(exc)(f"{where}: {exc}") from None
 
 
 def _table(path: str, what: str, data: bytes) -> Table:
