@@ -165,3 +165,13 @@ def test_a_step_too_short_to_count_is_refused_even_with_force(tmp_path, dt):
     r = invoke("run", p, "--out", out, "--set", f"solver.dt={dt}", "--force", "-q")
     _bad_input(r, str(p), "solver.dt = ", "allowed, with or without --force: at most 2^53")
     assert not out.exists()
+
+
+def test_a_span_beyond_any_bridge_is_refused_with_its_key(tmp_path):
+    # span = 1e308 reached the modal model, whose message named no key ("degenerate")
+    p = write(tmp_path, MINIMAL_CASE)
+    r = invoke("validate", p, "--set", "bridge.span=1e308")
+    assert r.exit_code == 2 and "bridge.span" in r.stderr and "5000" in r.stderr
+    r = invoke("validate", p, "--set", "bridge.model=continuous", "--set",
+               "bridge.spans=[20, 1e9]")
+    assert r.exit_code == 2 and "bridge.spans[1]" in r.stderr

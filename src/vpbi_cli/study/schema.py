@@ -74,6 +74,7 @@ def _number_or_auto(value, what: str, integer: bool, lo: float, hi: float | None
 MAX_SPEED = 1000.0  # m/s; above 200 km/h is only a plausibility warning
 MAX_PARTS = 50  # bodies, axles, hinges, layers, traffic entries
 MAX_SPANS = 100
+MAX_SPAN = 5000.0  # m: the longest bridge spans are about 2 km (suspension bridges)
 MAX_FE_ELEMENTS = 2000
 MAX_ROAD_SAMPLES = 2**24  # one generated road period (128 MiB of float64)
 MAX_CASE_BYTES = 10 * 2**20
@@ -458,8 +459,8 @@ class BridgeCfg(_Model):
             raise ValueError(f"unknown bridge model {v!r}; allowed: "
                              f"{', '.join(BRIDGE_MODELS)}")
         return v
-    span: float = Field(default=25.0, gt=0, description="m")
-    spans: Optional[list[float]] = Field(
+    span: float = Field(default=25.0, gt=0, le=MAX_SPAN, description="m")
+    spans: Optional[list[Annotated[float, Field(gt=0, le=MAX_SPAN)]]] = Field(
         default=None, max_length=MAX_SPANS,
         description="m; continuous beam over these spans (FE modes); "
                     "replaces span")
