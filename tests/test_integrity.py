@@ -3,6 +3,7 @@ machine: each test names the failure it guards against. Kill tests use real proc
 signals; corruption tests change bytes in real files."""
 
 import errno
+import hashlib
 import json
 import os
 import shutil
@@ -187,6 +188,66 @@ def test_a_part_changed_after_it_was_recorded_is_solved_again(tmp_path, hist_cas
     _same(out, ref)
 
 
+def test_every_part_found_changed_before_the_merge_is_solved_again_at_once(
+        tmp_path, hist_case, ref, monkeypatch):
+    # the merge found one bad part per pass, and three passes were the whole budget
+    from vpbi_cli.run import executor as ex
+    from vpbi_cli.run import store as store_mod
+
+    real, spoiled = store_mod.ResultStore.bad_parts, []
+
+    def spoil_three(self, parts, histories):
+        if not spoiled:
+            spoiled.append(1)
+            for b in (0, 2, 4):
+                _flip(self.part_path("summary", b))
+            _flip(self.part_path("histories", 3))
+        return real(self, parts, histories)
+
+    solved = []
+    real_batch = ex.run_batch
+    monkeypatch.setattr(store_mod.ResultStore, "bad_parts", spoil_three)
+    monkeypatch.setattr(ex, "run_batch",
+                        lambda task, *a: solved.append(task.batch) or real_batch(task, *a))
+    out = tmp_path / "o"
+    run_plan(_plan(hist_case), out, batch_size=2)
+    assert sorted(solved) == [0, 0, 1, 2, 2, 3, 3, 4, 4]
+    _same(out, ref)
+
+
+def test_a_worker_killed_under_the_run_is_exit_4_with_the_resume_command(tmp_path):
+    # a worker killed by the system (out of memory) was exit 3, "a fault in vpbi"
+    psutil = pytest.importorskip("psutil")
+    p = write(tmp_path, case_text("false", '[sweep]\nspan = { start = 10.0, stop = 48.0, '
+                                            'step = 1.0 }\n'))
+    out = tmp_path / "o"
+    proc = _vpbi("run", p, "--out", out, "--workers", "2", "--batch-size", "2")
+    kids = _started(proc, out, psutil)
+    kids[0].kill()
+    _, err = proc.communicate(timeout=60)
+    err = err.decode()
+    assert proc.returncode == 4 and "a worker process of the run died" in err, err
+    assert "--resume" in err and "Traceback" not in err
+    r = invoke("run", p, "--out", out, "--resume", "-q")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_an_unreadable_summary_is_the_machines_not_damaged_results(tmp_path, ref,
+                                                                   monkeypatch):
+    from vpbi_cli.run import store as store_mod
+
+    real = store_mod.os.open
+
+    def denied(path, flags, *a):
+        if str(path).endswith("summary.parquet"):
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real(path, flags, *a)
+
+    monkeypatch.setattr(store_mod.os, "open", denied)
+    r = invoke("report", ref, "--no-histories")
+    assert r.exit_code == 4 and "errno EACCES" in r.stderr and "--overwrite" not in r.stderr
+
+
 # ------------------------------------------------------------ 2. data files by content
 
 def _road(path: Path, amplitude: float) -> None:
@@ -256,6 +317,47 @@ def test_a_batch_that_meets_a_changed_file_writes_nothing(tmp_path, monkeypatch)
     readers.new_snapshot()
 
 
+def test_a_profile_link_repointed_mid_run_stops_the_run(tmp_path, monkeypatch):
+    # road.csv -> road_a.csv switched to road_b.csv during a run: the batches after it were
+    # solved on road_b (the pin was keyed by the link's target), exit 0
+    import vpbi_cli.run.executor as ex
+
+    _road(tmp_path / "road_a.csv", 0.002)
+    _road(tmp_path / "road_b.csv", 0.004)
+    (tmp_path / "road.csv").symlink_to("road_a.csv")
+    p = write(tmp_path, case_text("false", SWEEP) + '[roughness]\nprofile_file = "road.csv"\n')
+    real, calls = ex.run_batch, []
+
+    def repoint_at_batch_2(task, *rest):
+        calls.append(task.batch)
+        if len(calls) == 3:
+            (tmp_path / "road.csv").unlink()
+            (tmp_path / "road.csv").symlink_to("road_b.csv")
+        return real(task, *rest)
+
+    monkeypatch.setattr(ex, "run_batch", repoint_at_batch_2)
+    r = invoke("run", p, "--out", tmp_path / "o", "--batch-size", "2", "-q")
+    assert r.exit_code == 2 and "changed while the run was using it" in r.stderr, r.stderr
+
+
+def test_a_change_met_by_one_batch_is_not_held_against_the_next(tmp_path):
+    # a long-lived worker (Dask) that once met a changed file refused every later batch
+    from vpbi_cli.study import readers
+
+    f = tmp_path / "road.csv"
+    _road(f, 0.002)
+    readers.new_snapshot()
+    readers.pin({str(f): "0" * 64})
+    readers.watch_changes()
+    with pytest.raises(readers.DataFileChanged):
+        readers.load_profile_file(f)
+    assert readers.changes_seen()
+    readers.pin({str(f): hashlib.sha256(f.read_bytes()).hexdigest()})
+    readers.watch_changes()  # the next batch
+    assert readers.load_profile_file(f) is not None and readers.changes_seen() == []
+    readers.new_snapshot()
+
+
 def test_a_pinned_file_is_read_as_pinned_or_refused(tmp_path):
     from vpbi_cli.study import readers
 
@@ -271,10 +373,12 @@ def test_a_pinned_file_is_read_as_pinned_or_refused(tmp_path):
     second = readers.load_profile_file(f)
     assert not np.array_equal(second.r, first.r)
     sha = readers.data_bytes(f, "profile file", 2**20)[1]
-    readers.new_snapshot({str(f): "0" * 64})  # a run that started with other content
+    readers.new_snapshot()
+    readers.pin({str(f): "0" * 64})  # a run that started with other content
     with pytest.raises(CaseError, match="changed while the run was using it"):
         readers.load_profile_file(f)
-    readers.new_snapshot({str(f): sha})
+    readers.new_snapshot()
+    readers.pin({str(f): sha})
     assert readers.load_profile_file(f) is not None
     readers.new_snapshot()
 
@@ -306,10 +410,29 @@ def test_a_part_no_run_of_the_folder_wrote_is_not_replaced(tmp_path):
     out = tmp_path / "o"
     _interrupted(p, out, 2)
     foreign = ResultStore(out).part_path("summary", 4)
-    pq.write_table(pa.table({"x": [1]}), foreign)  # not vpbi's: no run id
-    r = invoke("run", p, "--out", out, "--resume", "-q")
-    assert r.exit_code == 2 and "part-000004.parquet: not a part vpbi wrote" in r.stderr
-    assert pq.read_table(foreign).column_names == ["x"]
+    pq.write_table(pa.table({"x": [1]}), foreign)  # not vpbi's: no stamp
+    before = {q: q.read_bytes() for q in out.rglob("*") if q.is_file()}
+    for how in ("--resume", "--overwrite"):  # refused before anything is removed
+        r = invoke("run", p, "--out", out, how, "-q")
+        assert r.exit_code == 2 and "part-000004.parquet: not a part vpbi wrote" in r.stderr
+        assert {q: q.read_bytes() for q in out.rglob("*") if q.is_file()} == before
+    foreign.unlink()
+    assert invoke("run", p, "--out", out, "--resume", "-q").exit_code == 0
+
+
+def test_parts_an_earlier_vpbi_left_unrecorded_are_vpbis(tmp_path):
+    # a part with vpbi's stamp but no run id (written by the vpbi before run ids, or by a
+    # run killed before recording it) was refused as not vpbi's
+    p = write(tmp_path, case_text("false", SWEEP))
+    out = tmp_path / "o"
+    _interrupted(p, out, 2)
+    store = ResultStore(out)
+    part = store.part_path("summary", 4)
+    t = pq.read_table(store.part_path("summary", 0))
+    meta = {k: v for k, v in t.schema.metadata.items() if k != b"vpbi.run"}
+    pq.write_table(t.replace_schema_metadata(meta), part)
+    assert invoke("run", p, "--out", out, "--resume", "-q").exit_code == 0
+    assert not (out / "parts").exists()
 
 
 # ------------------------------------------------------------ 4. corruption
@@ -430,27 +553,38 @@ def test_a_folder_with_only_the_lock_and_a_temporary_manifest_is_vpbis(tmp_path)
 # ------------------------------------------------------------ 6. the machine's faults
 
 def _enospc_on_write(monkeypatch, after: int):
-    """pq.write_table fails as a full disk does (pyarrow's message, no errno attribute)
-    from the after-th call on."""
+    """Writes fail as on a full disk from the after-th file vpbi writes on (at the flush,
+    where the kernel says so)."""
     from vpbi_cli.run import store as store_mod
 
-    real, calls = store_mod.pq.write_table, []
+    real, calls = store_mod.os.fsync, []
 
-    def full(table, where, **kw):
+    def full(fd):
         calls.append(1)
         if len(calls) > after:
-            raise OSError("Error writing bytes to file. Detail: [errno 28] No space left "
-                          "on device")
-        return real(table, where, **kw)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd)
 
-    monkeypatch.setattr(store_mod.pq, "write_table", full)
+    monkeypatch.setattr(store_mod.os, "fsync", full)
+
+
+def test_pyarrow_errors_without_an_errno_are_the_environments():
+    from vpbi_cli.run.store import environment_errno, writing
+
+    exc = OSError("Error writing bytes to file. Detail: [errno 28] No space left on device")
+    assert environment_errno(exc) == errno.ENOSPC
+    assert environment_errno(OSError("[errno 2] No such file")) is None
+    with pytest.raises(OSError) as got:
+        with writing("/r/summary.parquet"):
+            raise exc
+    assert got.value.errno == errno.ENOSPC and got.value.filename == "/r/summary.parquet"
 
 
 def test_a_full_disk_is_exit_4_naming_the_path_and_resumes(tmp_path, hist_case, ref,
                                                           monkeypatch):
     # ENOSPC, EFBIG and EACCES were exit 3, "this is a fault in vpbi"
     out = tmp_path / "o"
-    _enospc_on_write(monkeypatch, 4)
+    _enospc_on_write(monkeypatch, 3)  # the manifest, case.toml, a part; then a part fails
     r = invoke("run", hist_case, "--out", out, "--batch-size", "2")
     assert r.exit_code == 4, r.stderr
     assert "errno ENOSPC" in r.stderr and "part-" in r.stderr and "--resume" in r.stderr
@@ -571,7 +705,7 @@ def test_deleting_the_lock_file_does_not_let_a_second_run_in(tmp_path):
 
 
 def test_a_run_stops_when_its_folder_is_replaced(tmp_path):
-    from vpbi_cli.run.store import IntegrityError
+    from vpbi_cli.run.store import EnvironmentFault
 
     out = tmp_path / "o"
     out.mkdir()
@@ -580,7 +714,7 @@ def test_a_run_stops_when_its_folder_is_replaced(tmp_path):
         lock.check()
         out.rename(tmp_path / "moved")
         out.mkdir()
-        with pytest.raises(IntegrityError, match="removed or replaced"):
+        with pytest.raises(EnvironmentFault, match="removed or\\s+replaced"):
             lock.check()
     finally:
         lock.release()

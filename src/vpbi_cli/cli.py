@@ -94,7 +94,7 @@ def _environment_error(exc: OSError, code: int, as_json: bool, then: str = ""):
     name = errno_mod.errorcode.get(code, str(code))
     where = exc.filename or "a file vpbi writes"
     detail = exc.strerror or os.strerror(code)
-    hint = ENVIRONMENT_HINTS.get(name, "see the error above")
+    hint = getattr(exc, "hint", None) or ENVIRONMENT_HINTS.get(name, "see the error above")
     msg = f"{where}: {detail} (errno {name}); this is the machine's, not vpbi's: {hint}"
     _err(msg + (f"; {then}" if then else ""))
     if as_json:
@@ -921,10 +921,7 @@ def main():  # console-script entry point
     os.environ.pop("VPBI_UTF8_RESTART", None)  # (the child processes start afresh)
     _never_raise_on_print()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import signal
-
-    if hasattr(signal, "SIGXFSZ"):  # over a file-size limit: EFBIG (exit 4), not a kill
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    # (Python ignores SIGXFSZ: a write over the file-size limit is EFBIG, exit 4)
     app()
 
 

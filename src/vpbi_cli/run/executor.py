@@ -16,6 +16,7 @@ straight to disk, and the final merge streams the parts row group by row group.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import copy
 import gc
@@ -31,7 +32,8 @@ from pathlib import Path
 from .. import __version__
 from ..study.build import build_scenario, point_case, resolved_case_dict
 from ..study.grid import Grid
-from ..study.readers import DataFileChanged, changed_files, file_sha256, pin
+from ..study.readers import (DataFileChanged, changed_message, changes_seen, file_sha256,
+                             pin, watch_changes)
 from ..study.checks import LIMITS
 from ..study.schema import CaseError
 from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
@@ -39,7 +41,8 @@ from .plan import (Plan, batch_memory, check_batch_memory, fitting_batch_size,
 from .columns import summary_units
 from .solve import solve_items
 from .tables import rows_table
-from .store import (SUMMARY, BadPart, IntegrityError, ResultStore, read_checked,
+from .store import (SUMMARY, BadPart, EnvironmentFault, IntegrityError, ResultStore,
+                    read_checked,
                     parquet_from, run_stamp, stamped, with_units)
 
 EXECUTORS = ("local", "dask")
@@ -77,11 +80,11 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
     pin(dict(task.data_files))  # this batch uses the content the run started with
     _check_data_files(task)
     items = items_range(task.grid, task.numbering, task.start, task.stop)
+    watch_changes()
     rows, hist = solve_items(items, task.base_raw, task.base_dir, task.file, on_solved)
-    changed = changed_files()
+    changed = changes_seen()
     if changed:  # a row failed on it, maybe under another message: nothing is written
-        raise DataFileChanged(f"{changed[0]}; the batches solved so far are kept: restore "
-                              f"the file and --resume, or --overwrite")
+        raise DataFileChanged(changed[0])
     store = ResultStore(Path(task.out_dir))
     parts = {"histories": None}
     if hist is not None:
@@ -89,8 +92,10 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
             "histories", task.batch,
             stamped(with_units(hist, {}, "history"), task.stamp, task.run_id))
     table = with_units(rows_table(rows), task.units)
+    # (a worker process does not keep its parts: only the run's own process merges)
     parts["summary"] = store.write_part("summary", task.batch,
-                                        stamped(table, task.stamp, task.run_id))
+                                        stamped(table, task.stamp, task.run_id),
+                                        keep=not task.single_thread)
     failed = sum(1 for r in rows if r["status"] != "ok")
     return {"batch": task.batch, "rows": len(rows), "failed": failed, "run": task.run_id,
             "parts": parts}
@@ -102,9 +107,7 @@ def _check_data_files(task: BatchTask) -> None:
     for path, sha in task.data_files:
         now = file_sha256(Path(path))
         if now != sha:
-            raise DataFileChanged(f"{path}: changed while the run was using it (SHA-256 "
-                            f"{sha[:12]} at the start, {now[:12]} now); the batches solved "
-                            f"so far are kept: restore the file and --resume, or --overwrite")
+            raise DataFileChanged(changed_message(path, sha, now))
 
 
 def _worker_start(parent: int) -> None:
@@ -137,6 +140,17 @@ def _worker_start(parent: int) -> None:
 PARENT_POLL_S = 0.5
 
 
+def _worker_lost() -> EnvironmentFault:
+    """A worker process died under the run (killed by the system for memory, or by a
+    signal): the machine's doing, and the batches saved so far are kept."""
+    import errno
+
+    return EnvironmentFault(errno.ECHILD, "a worker process of the run died (killed by the "
+                            "system for memory, or by a signal)", "the run's workers",
+                            "check the machine's memory (fewer --workers, a smaller "
+                            "--batch-size), then --resume")
+
+
 def _stop_workers(pool) -> None:
     """Terminate a process pool's workers (SIGTERM): a batch they were solving is dropped
     before its parts are written (parts are written whole or not at all)."""
@@ -166,13 +180,18 @@ def _local(tasks, workers, record, partial=None, in_flight=1):
     if workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
 
         ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                  initializer=_worker_start, initargs=(os.getpid(),))
         try:
             futs = [ex.submit(_run_batch_in_process, t) for t in tasks]
             for fut in as_completed(futs):
-                record(fut.result())
+                try:
+                    meta = fut.result()
+                except BrokenProcessPool:
+                    raise _worker_lost() from None
+                record(meta)
         except BaseException:
             # Ctrl-C or an error: the workers (which ignore SIGINT, so that a Ctrl-C in the
             # terminal prints no traceback of theirs) are stopped now, not after their batch
@@ -327,9 +346,16 @@ def _dask(client, tasks, record):
                           retries=1) for t in tasks]
     try:
         for fut in as_completed(futs):
-            record(fut.result())
+            try:
+                meta = fut.result()
+            except Exception as exc:  # noqa: BLE001
+                if type(exc).__name__ == "KilledWorker":  # distributed's, without its import
+                    raise _worker_lost() from None
+                raise
+            record(meta)
     except BaseException:
-        # no task may go on writing parts once this run has let go of the folder
+        # tasks not started are dropped; one already running may still write its parts,
+        # which no later run takes for its own (they name this run's id)
         client.cancel(futs)
         raise
 
@@ -423,11 +449,12 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     def bounds(b):
         return b * batch_size, min((b + 1) * batch_size, n)
 
-    if resume and man.get("status") == "complete" and man.get("run_id") \
-            and not store.verify_tables(man):
+    if resume and man.get("status") == "complete" and (
+            not store.verify_tables(man) if man.get("run_id") else
+            store.legacy_complete(n, histories)):
         store.remove_parts(man)  # left by a clean-up that was cut short
         return _outcome(out_dir, n, n_batches, n_batches, t0, man.get("rows", {}),
-                        man["tables"][SUMMARY])
+                        (man.get("tables") or {}).get(SUMMARY))
     stamp = run_stamp(resolved, plan.data_files)
     run_id = uuid.uuid4().hex
     runs = [r for r in man.get("runs", []) if man.get("run_id")] + [run_id]
@@ -518,8 +545,14 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     t_solve = time.time()
     todo = [b for b in range(n_batches) if b not in parts]
     skipped = n_batches - len(todo)
+    solved = collections.Counter()  # times each batch was handed out to be solved
     tables = None
-    for attempt in range(SOLVE_TRIES):
+    while tables is None:
+        again = [b for b in todo if solved[b] >= SOLVE_TRIES]
+        if again:
+            raise IntegrityError(f"{out_dir}: batches {again[:10]} have no complete parts "
+                                 f"after being solved {SOLVE_TRIES} times")
+        solved.update(todo)
         tasks = [task(b) for b in todo]
         if tasks:
             if client is not None:
@@ -527,20 +560,21 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
             else:
                 _local(tasks, min(workers, len(tasks)), record,
                        partial if progress else None, in_flight)
+        # a part found wrong as it was recorded, or changed on disk since: solved again
+        bad = store.bad_parts(parts, histories)
+        forget(bad)
         todo = [b for b in range(n_batches) if b not in parts]
         if todo:
-            continue  # a part was wrong as it was recorded: solved again
+            if bad:
+                store.write_manifest(manifest, lock)
+            continue
         t_solved = time.time()
         try:
             tables = store.finalize(parts, units, histories, n)
-            break
-        except BadPart as exc:  # changed on disk since it was recorded
-            forget([exc.batch])
+        except BadPart as exc:  # changed between the check and the merge
+            forget(exc.batches)
             store.write_manifest(manifest, lock)
-            todo = [exc.batch]
-    if tables is None:
-        raise IntegrityError(f"{out_dir}: batches {todo[:10]} have no complete parts after "
-                             f"being solved {SOLVE_TRIES} times")
+            todo = exc.batches
     manifest["timings"] = {"solve_s": round(t_solved - t_solve, 3),
                            "total_s": round(time.time() - t0, 3)}
     manifest["batches_done"] = list(range(n_batches))

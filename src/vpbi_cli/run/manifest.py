@@ -3,7 +3,8 @@
 It is read with the same discipline as a case file: a manifest that is not what vpbi
 writes (edited by hand, truncated, of another version's format) is refused with the key
 path and what is allowed (CaseError, exit 2), never taken at its word and never a
-traceback further on. Keys this version does not know are kept as they are.
+traceback further on. Keys this version does not know are allowed on reading (a later
+vpbi's manifest reads); a run writes the manifest afresh from what it knows.
 """
 
 from __future__ import annotations

@@ -12,8 +12,9 @@ results/<study>/
 
 vpbi writes only into a new or empty folder (nothing in it but vpbi's own lock and
 temporary files) or one holding its own manifest.json, and removes only files it wrote:
-the final tables and parts its manifest lists, parts that name a run of this folder, its
-temporary files, never anything through a symbolic link.
+its own files by name (the final tables, manifest.json, case.toml, its temporary files),
+the parts its manifest lists or that carry its stamp, the report files a report listed,
+and never anything through a symbolic link.
 
 Every file is written to a temporary name in the same folder and renamed into place, so a
 reader never sees half a file and an interrupted run leaves only whole parts behind. Every
@@ -97,19 +98,12 @@ PARQUET_OPTIONS = {"write_page_checksum": True}  # CRC of every page, checked on
 def atomic_write_table(path: Path, table: pa.Table) -> dict:
     """Write ``table`` to ``path`` (temporary file, then rename). Returns its record:
     {"sha256", "rows", "bytes"} of the file as written."""
-    path = Path(path)
-    with writing(path):
-        fd, tmp = _tmp_beside(path)
-        os.close(fd)
-        try:
-            pq.write_table(table, tmp, **PARQUET_OPTIONS)
-            record = {**file_digest(tmp), "rows": table.num_rows}
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-    return record
+    sink = pa.BufferOutputStream()  # hashed as written: the file is not read back
+    pq.write_table(table, sink, **PARQUET_OPTIONS)
+    data = sink.getvalue()
+    atomic_write_bytes(path, data)
+    return {"sha256": hashlib.sha256(data).hexdigest(), "bytes": data.size,
+            "rows": table.num_rows}
 
 
 def file_digest(path) -> dict:
@@ -125,12 +119,21 @@ def file_digest(path) -> dict:
 def read_checked(path: Path, record: dict | None) -> bytes:
     """The bytes of a vpbi-written file (never through a symbolic link), read once; with a
     ``record``, they must be the ones recorded (size and SHA-256), else IntegrityError."""
+    return _read_checked(path, record)[0]
+
+
+def _read_checked(path: Path, record: dict | None) -> tuple[bytes, tuple]:
+    """read_checked's bytes, and the identity of the file they were read from."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
     except OSError as exc:
-        raise IntegrityError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        if environment_errno(exc) is not None:
+            raise  # unreadable here (permissions): the machine's, not a damaged file
+        what = "a symbolic link" if os.path.islink(path) else exc.strerror or exc
+        raise IntegrityError(f"{path}: cannot be read ({what})") from None
     with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode):
             raise IntegrityError(f"{path}: not a regular file")
         data = fh.read()
     if record is not None:
@@ -140,7 +143,7 @@ def read_checked(path: Path, record: dict | None) -> bytes:
         if hashlib.sha256(data).hexdigest() != record.get("sha256"):
             raise IntegrityError(f"{path}: its SHA-256 is not the one recorded when it was "
                                  f"written (the file was changed or damaged)")
-    return data
+    return data, _identity_of(st)
 
 
 def parquet_from(data: bytes, columns=None) -> pa.Table:
@@ -160,11 +163,23 @@ def environment_errno(exc: BaseException) -> int | None:
     ('[errno 28] No space left on device'); else None."""
     if not isinstance(exc, OSError):
         return None
+    if isinstance(exc, EnvironmentFault):
+        return exc.errno
     code = exc.errno
     if code is None:
         m = re.search(r"\[errno (\d+)\]", str(exc), re.IGNORECASE)
         code = int(m.group(1)) if m else None
     return code if code in ENVIRONMENT_ERRNOS else None
+
+
+class EnvironmentFault(OSError):
+    """Something of the machine's that is not a refused write: the results folder moved or
+    replaced during the run, a worker process killed (out of memory). Exit 4, as the other
+    environment errors, with its own advice (``hint``)."""
+
+    def __init__(self, code: int, message: str, path, hint: str):
+        super().__init__(code, message, str(path))
+        self.hint = hint
 
 
 class writing:
@@ -223,12 +238,14 @@ class FolderLock:
         import fcntl
         import socket
 
-        dir_fd = _open_folder(self.root)
+        dir_fd = _lock_target(self.root)
         for attempt in range(LOCK_TRIES):
             try:
                 fcntl.flock(dir_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
-            except OSError:
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                    raise
                 # another run's holder() probe holds a shared lock for microseconds: only a
                 # lock held through every try is another run's
                 if attempt == LOCK_TRIES - 1:
@@ -250,7 +267,7 @@ class FolderLock:
             raise
         self.stale = _read_fd(fd) or None
         self.dir_fd, self.fd = dir_fd, fd
-        self._identity = _inode(os.fstat(dir_fd))
+        self._identity = _inode(os.stat(self.root))
         with writing(self.path):
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
@@ -272,7 +289,7 @@ class FolderLock:
         import fcntl
 
         try:
-            dir_fd = _open_folder(self.root)
+            dir_fd = _lock_target(self.root)
         except (OSError, CaseError):
             return None
         try:
@@ -293,8 +310,9 @@ class FolderLock:
         except OSError:
             now = None
         if now != self._identity:
-            raise IntegrityError(f"{self.root}: the results folder was removed or replaced "
-                                 f"while this run was using it; the run stops")
+            raise EnvironmentFault(errno.ESTALE, "the results folder was moved, removed or "
+                                   "replaced while this run was using it; the run stops",
+                                   self.root, "put the folder back, then --resume")
 
     def release(self) -> None:
         if self.dir_fd is not None:
@@ -320,6 +338,25 @@ def _inode(st) -> tuple:
 
 def _open_folder(root: Path) -> int:
     return os.open(root, os.O_RDONLY | os.O_DIRECTORY)
+
+
+def _lock_target(root: Path) -> int:
+    """The descriptor the run's flock is taken on: the folder itself, where the file system
+    can lock a folder (a lock that deleting .vpbi.lock cannot undo), else (NFS emulates
+    flock with locks that need a file open for writing) a descriptor of its own of the
+    lock file; check() still sees the folder replaced."""
+    import fcntl
+
+    fd = _open_folder(root)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return fd
+    except OSError as exc:
+        if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+            return fd  # it can lock: somebody holds it
+        os.close(fd)
+    return _open_lock_file(Path(root) / LOCK, os.O_RDWR | os.O_CREAT)
 
 
 def _open_lock_file(path: Path, flags: int) -> int:
@@ -353,6 +390,7 @@ class ResultStore:
     def __init__(self, root: Path):
         self.root = Path(root)
         self.parts = self.root / PARTS
+        self._checked: dict = {}  # part path -> identity of the file verify_batch hashed
 
     # -- ownership ---------------------------------------------------------------------
     def state(self) -> str:
@@ -418,12 +456,12 @@ class ResultStore:
         --overwrite, drop stale temporary files, make sure no folder vpbi writes into is
         a symbolic link. Returns the manifest to continue from ({} if new)."""
         man = self.check(overwrite, resume, resolved, data_files, locked=True)
+        self._refuse_foreign_parts()  # before anything is removed: the folder stays as it is
         if man is None and self.state() == "vpbi":
             self._clear()  # check() allowed it: --overwrite
         self.root.mkdir(parents=True, exist_ok=True)
         self.clean_tmp()
         self._unlink_folder_links()
-        self._refuse_foreign_parts(man or {})
         return man or {}
 
     def lock(self) -> FolderLock:
@@ -450,9 +488,16 @@ class ResultStore:
             if folder.is_symlink():
                 folder.unlink()
 
-    def _refuse_foreign_parts(self, man: dict) -> None:
-        """A file at a part's name that no run of this folder wrote would be replaced by
-        this run: refused (CaseError) rather than replaced."""
+    def _refuse_foreign_parts(self) -> None:
+        """A file at a part's name that vpbi did not write would be replaced by this run:
+        refused (CaseError) rather than replaced. (Behind a link nothing is replaced: the
+        link itself is removed.)"""
+        if self.parts.is_symlink():
+            return
+        try:
+            man = self.read_manifest() or {}
+        except CaseError:
+            man = {}
         for kind in ("summary", "histories"):
             folder = self.parts / kind
             if folder.is_symlink() or not folder.is_dir():
@@ -463,10 +508,13 @@ class ResultStore:
                                     f"its manifest wrote it); vpbi does not replace files "
                                     f"it did not write: move it away")
 
-    def _is_ours(self, p: Path, kind: str, man: dict) -> bool:
-        """A part file this folder's runs wrote: a regular file (not a link) at a part's
-        name, listed in the manifest, or naming a run of the manifest (a run killed after
-        writing a part, before recording it)."""
+    @staticmethod
+    def _is_ours(p: Path, kind: str, man: dict) -> bool:
+        """A part file vpbi wrote in this folder: a regular file (not a link) at a part's
+        name in vpbi's own parts folder, that the manifest lists (a damaged part may no
+        longer read) or that carries vpbi's stamp (a part written but not yet recorded when
+        its run was killed, one of an earlier vpbi, or a late one of a killed run's
+        worker). A user's file at such a name is neither."""
         try:
             if not stat.S_ISREG(os.lstat(p).st_mode):
                 return False
@@ -476,18 +524,16 @@ class ResultStore:
         rec = (man.get("parts") or {}).get(str(batch))
         if isinstance(rec, dict) and rec.get(kind) is not None:
             return True
-        if batch in (man.get("batches_done") or []) and not man.get("run_id"):
-            return True  # a manifest of an earlier vpbi (no part records)
-        run = _meta_of(p).get(RUN_KEY, b"").decode("utf-8", "replace")
-        runs = man.get("runs")
-        return bool(run) and (runs is None or run in runs)
+        if batch in (man.get("batches_done") or []):
+            return True
+        return STAMP_KEY in _meta_of(p)
 
     def _clear(self):
         """--overwrite: remove vpbi's own files only; other files in the folder stay."""
         try:
-            man = self.read_manifest()
+            man = self.read_manifest() or {}
         except CaseError:
-            man = {"runs": None}  # not as written: parts that name any vpbi run are vpbi's
+            man = {}  # not as written: the parts that carry vpbi's stamp are vpbi's
         self._unlink_folder_links()
         # the manifest last: an interrupted clear leaves a folder that is still vpbi's
         self.remove_parts(man)
@@ -513,7 +559,7 @@ class ResultStore:
             try:
                 man = self.read_manifest() or {}
             except CaseError:
-                man = {"runs": None}
+                man = {}
         if self.parts.is_symlink():
             return
         for kind in ("summary", "histories"):
@@ -536,10 +582,15 @@ class ResultStore:
         return read_manifest(p).model_dump(exclude_none=False)
 
     def write_manifest(self, manifest: dict, lock: "FolderLock | None" = None) -> None:
+        """Written after every batch: compact while the run goes on (json's C encoder: an
+        indented dump is pure Python, 0.1 s for the 1.5 MiB manifest of 3900 batches),
+        indented once it is complete."""
         if lock is not None:
             lock.check()
-        atomic_write_bytes(self.root / MANIFEST,
-                           json.dumps(manifest, indent=2, default=str).encode())
+        text = (json.dumps(manifest, indent=1, default=str)
+                if manifest.get("status") == "complete" else
+                json.dumps(manifest, separators=(",", ":"), default=str))
+        atomic_write_bytes(self.root / MANIFEST, text.encode())
 
     def write_case_toml(self, text: str) -> None:
         atomic_write_bytes(self.root / CASE_TOML, text.encode("utf-8"))
@@ -548,20 +599,21 @@ class ResultStore:
     def part_path(self, kind: str, batch: int) -> Path:
         return self.parts / kind / f"part-{batch:06d}.parquet"
 
-    def write_part(self, kind: str, batch: int, table: pa.Table) -> dict:
+    def write_part(self, kind: str, batch: int, table: pa.Table, keep: bool = True) -> dict:
         """Atomic: a batch solved twice (a worker lost and its task rerun) replaces its part
         with identical rows, so no row is ever duplicated. Returns the part's record
         {"sha256", "rows", "bytes"}. A summary part is also kept in memory for the merge
-        (_remember_part)."""
+        (_remember_part), where ``keep``: by the process that merges."""
         path = self.part_path(kind, batch)
         for folder in (self.parts, path.parent):
             if folder.is_symlink():
-                raise IntegrityError(f"{folder}: a symbolic link appeared where vpbi writes "
-                                     f"its parts; the run stops")
+                raise EnvironmentFault(errno.ESTALE, "a symbolic link appeared where vpbi "
+                                       "writes its parts; the run stops", folder,
+                                       "remove the link, then --resume")
         with writing(path.parent):
             path.parent.mkdir(parents=True, exist_ok=True)
         record = atomic_write_table(path, table)
-        if kind == "summary":
+        if kind == "summary" and keep:
             _remember_part(path, table, record["sha256"])
         return record
 
@@ -581,14 +633,14 @@ class ResultStore:
             if self.parts.is_symlink() or s_path.parent.is_symlink():
                 raise IntegrityError("parts behind a symbolic link")
             s = _table_checked(s_path, record.get("summary"), ["case_id", "status"], stamp,
-                               record["run"])
+                               record["run"], self._checked)
             ids = s.column("case_id").to_pylist()
             if ids != list(range(start, stop)):
                 raise IntegrityError("rows of another batch")
             ok = {c for c, st in zip(ids, s.column("status").to_pylist()) if st == "ok"}
             if histories and ok:
                 h = _table_checked(h_path, record.get("histories"), ["case_id"], stamp,
-                                   record["run"]).column("case_id")
+                                   record["run"], self._checked).column("case_id")
                 if set(pa.compute.unique(h).to_pylist()) != ok:
                     raise IntegrityError("histories of other scenarios")
             return record
@@ -600,11 +652,12 @@ class ResultStore:
 
     def finalize(self, parts: dict, units: dict, histories: bool, n_scenarios: int) -> dict:
         """Merge the parts (``parts``: batch -> record, every batch of the plan) into
-        summary.parquet / histories.parquet (streamed; the parts stay until the manifest
-        says complete). Every part is used only while its bytes are the recorded ones
-        (else BadPart, naming the batch, to be solved again); the summary must hold every
-        scenario once (else IntegrityError); nothing final is replaced then. Checks the
-        free space first. Returns {table name: record}."""
+        summary.parquet / histories.parquet, streamed a part at a time (the parts stay
+        until the manifest says complete). A part is used only while its bytes are the
+        recorded ones (else BadPart, naming the batches, to be solved again: bad_parts
+        checks them all first); the summary must hold every scenario once (else
+        IntegrityError); nothing final is replaced then. Checks the free space first.
+        Returns {table name: record}."""
         order = sorted(parts)
         kinds = [("summary", SUMMARY)] + ([("histories", HISTORIES)] if histories else [])
         jobs = []
@@ -613,54 +666,84 @@ class ResultStore:
             files = [f for f in files if f[2] is not None]
             if files:
                 jobs.append((kind, name, files))
-        self._check_space([rec for _, _, files in jobs for _, _, rec in files])
+        self._check_space({kind: [rec for _, _, rec in files] for kind, _, files in jobs})
         return {name: self._merge(files, self.root / name, units,
                                   n_scenarios if kind == "summary" else None)
                 for kind, name, files in jobs}
 
-    def _check_space(self, records: list) -> None:
+    def bad_parts(self, parts: dict, histories: bool) -> list[int]:
+        """The batches whose parts are not (any longer) the bytes recorded: a part still
+        the file verify_batch hashed (the same identity), else its size and SHA-256
+        (streamed)."""
+        bad = []
+        for b in sorted(parts):
+            for kind in ("summary",) + (("histories",) if histories else ()):
+                rec = parts[b].get(kind)
+                if rec is None:
+                    continue
+                path = self.part_path(kind, b)
+                try:
+                    if self._checked.get(str(path)) == _file_identity(path):
+                        continue
+                except OSError:
+                    pass
+                try:
+                    _digest_matches(path, rec)
+                except IntegrityError:
+                    bad.append(b)
+                    break
+        return bad
+
+    def _check_space(self, records: dict) -> None:
         """The merge writes the final tables beside the parts, which stay until the merged
-        tables are in place: it needs about as much free space as the parts hold, and a
-        file-size limit above the largest table (ENOSPC / EFBIG before any byte is
-        written)."""
+        tables are in place: it needs about as much free space as the parts hold (ENOSPC
+        before any byte is written), and a file-size limit above the largest table
+        (EFBIG)."""
         import resource
 
-        need = sum(r["bytes"] for r in records) + 2**20
+        sizes = [sum(r["bytes"] for r in recs) for recs in records.values()]
+        need = sum(sizes) + 2**20
         free = shutil.disk_usage(self.root).free
         if free < need:
             raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)}: the final merge needs "
                           f"about {need / 2**20:,.1f} MiB, {free / 2**20:,.1f} MiB are free",
                           str(self.root))
         soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-        if soft != resource.RLIM_INFINITY and soft < need:
-            raise OSError(errno.EFBIG, f"{os.strerror(errno.EFBIG)}: the final tables may "
-                          f"take up to {need / 2**20:,.1f} MiB, over the file-size limit "
+        largest = max(sizes, default=0)
+        if soft != resource.RLIM_INFINITY and soft < largest:
+            raise OSError(errno.EFBIG, f"{os.strerror(errno.EFBIG)}: a final table may take "
+                          f"up to {largest / 2**20:,.1f} MiB, over the file-size limit "
                           f"(ulimit -f) of {soft / 2**20:,.1f} MiB", str(self.root))
 
     def _merge(self, files, target: Path, units: dict, expect_rows: int | None) -> dict:
-        """files: (batch, path, record) in batch order."""
+        """files: (batch, path, record) in batch order. The union of the parts' columns
+        from their footers first (a batch whose scenarios all failed may lack some), then
+        each part read, checked against its record and written, one at a time."""
         fd, tmp = _tmp_beside(target)
         os.close(fd)
         rows = 0
         try:
             with writing(target):
-                tables = [(b, f, self._part_table(b, f, rec)) for b, f, rec in files]
-                # union of the parts' columns (a batch whose failed scenarios lack some)
-                fields = {}
-                for _, _, t in tables:
-                    for fld in t.schema:
+                fields, meta = {}, None
+                for b, f, rec in files:
+                    sch = self._part_schema(b, f, rec)
+                    meta = sch.metadata if meta is None else meta
+                    for fld in sch:
                         if fld.name not in fields or pa.types.is_null(fields[fld.name].type):
                             fields[fld.name] = fld
-                meta = {k: v for k, v in (tables[0][2].schema.metadata or {}).items()
-                        if k not in (STAMP_KEY, RUN_KEY)}
+                meta = {k: v for k, v in (meta or {}).items() if k not in (STAMP_KEY, RUN_KEY)}
                 schema = pa.schema(list(fields.values()), metadata=meta)
                 writer = pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS)
                 next_id = 0
-                for b, f, t in tables:
+                for b, f, rec in files:
+                    t = self._part_table(b, f, rec)
                     for fld in schema:
                         if fld.name not in t.column_names:
                             t = t.append_column(fld, pa.nulls(t.num_rows, fld.type))
-                    t = t.select(schema.names).cast(schema)
+                    try:
+                        t = t.select(schema.names).cast(schema)
+                    except (ValueError, KeyError, pa.ArrowException) as exc:
+                        raise BadPart([b], f"{f}: {exc}") from None
                     if expect_rows is not None:
                         ids = t.column("case_id").to_pylist()
                         if ids != list(range(next_id, next_id + len(ids))):
@@ -669,6 +752,7 @@ class ResultStore:
                         next_id += len(ids)
                     writer.write_table(t)
                     rows += t.num_rows
+                    del t
                 writer.close()
                 if expect_rows is not None and rows != expect_rows:
                     raise IntegrityError(f"{target.name}: {rows} rows merged, the plan has "
@@ -681,6 +765,17 @@ class ResultStore:
             raise
         return record
 
+    def _part_schema(self, batch: int, path: Path, record: dict) -> pa.Schema:
+        kept = _kept_part(path, record["sha256"], take=False)
+        if kept is not None:
+            return kept.schema
+        try:
+            if os.path.islink(path):
+                raise IntegrityError(f"{path}: a symbolic link")
+            return pq.read_schema(path)
+        except (IntegrityError, OSError, pa.ArrowException) as exc:
+            raise BadPart([batch], f"{exc}") from None
+
     def _part_table(self, batch: int, path: Path, record: dict) -> pa.Table:
         """A part for the merge: the table this process wrote there while the file is
         still that one, else its bytes, which must be the recorded ones (BadPart)."""
@@ -689,24 +784,36 @@ class ResultStore:
             return kept
         try:
             return parquet_from(read_checked(path, record))
-        except (IntegrityError, OSError, pa.ArrowException) as exc:
-            raise BadPart(batch, f"{exc}") from None
+        except (IntegrityError, pa.ArrowException) as exc:
+            raise BadPart([batch], f"{exc}") from None
 
-    def verify_tables(self, man: dict, names=None) -> list[str]:
+    def legacy_complete(self, n_scenarios: int, histories: bool) -> bool:
+        """A complete folder of a vpbi that recorded no checksums: complete while its
+        summary holds case_id 0..n-1 once each and its histories table reads (as that vpbi
+        checked); else it is solved again."""
+        try:
+            ids = parquet_from(read_checked(self.root / SUMMARY, None), ["case_id"])
+            if ids.column("case_id").to_pylist() != list(range(n_scenarios)):
+                return False
+            if histories:
+                with pq.ParquetFile(self.root / HISTORIES) as pf:
+                    pf.metadata  # noqa: B018 (the footer reads)
+            return True
+        except (OSError, ValueError, KeyError, IntegrityError, pa.ArrowException):
+            return False
+
+    def verify_tables(self, man: dict) -> list[str]:
         """The problems of the final tables against the manifest's records (missing,
-        another size or SHA-256, other rows); [] when they are as written."""
+        another size or SHA-256); [] when they are as written."""
         problems = []
         tables = man.get("tables") or {}
-        wanted = names or ([SUMMARY] + ([HISTORIES] if man.get("rows", {}).get("histories")
-                                        or HISTORIES in tables else []))
+        wanted = [SUMMARY] + ([HISTORIES] if HISTORIES in tables else [])
         for name in wanted:
-            rec = tables.get(name)
-            if rec is None:
+            if name not in tables:
                 problems.append(f"{self.root / name}: not recorded in the manifest")
                 continue
             try:
-                read_checked(self.root / name, rec) if name == SUMMARY else \
-                    _digest_matches(self.root / name, rec)
+                _digest_matches(self.root / name, tables[name])
             except IntegrityError as exc:
                 problems.append(str(exc))
         return problems
@@ -717,9 +824,11 @@ def _digest_matches(path: Path, rec: dict) -> None:
     a histories table may be larger than memory)."""
     try:
         if os.path.islink(path):
-            raise IntegrityError(f"{path}: a symbolic link, not the table vpbi wrote")
+            raise IntegrityError(f"{path}: a symbolic link, not the file vpbi wrote")
         got = file_digest(path)
     except OSError as exc:
+        if environment_errno(exc) is not None:
+            raise  # unreadable here (permissions): the machine's, not a damaged file
         raise IntegrityError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     if got["bytes"] != rec["bytes"]:
         raise IntegrityError(f"{path}: {got['bytes']} bytes, {rec['bytes']} recorded "
@@ -729,10 +838,12 @@ def _digest_matches(path: Path, rec: dict) -> None:
                              f"written (the file was changed or damaged)")
 
 
-def _table_checked(path: Path, record: dict | None, columns, stamp: str, run: str):
+def _table_checked(path: Path, record: dict | None, columns, stamp: str, run: str,
+                   checked: dict):
     if record is None:
         raise IntegrityError(f"{path}: no record")
-    t = parquet_from(read_checked(path, record), columns)
+    data, identity = _read_checked(path, record)
+    t = parquet_from(data, columns)
     meta = t.schema.metadata or {}
     if meta.get(STAMP_KEY, b"").decode() != stamp:
         raise IntegrityError(f"{path}: a part of another case")
@@ -740,16 +851,17 @@ def _table_checked(path: Path, record: dict | None, columns, stamp: str, run: st
         raise IntegrityError(f"{path}: a part of another run")
     if t.num_rows != record.get("rows"):
         raise IntegrityError(f"{path}: rows not as recorded")
+    checked[str(path)] = identity
     return t
 
 
 class BadPart(RuntimeError):
-    """A part that is not as recorded when the merge comes to it: its batch is solved
-    again."""
+    """Parts that are not as recorded when the merge comes to them: their batches are
+    solved again."""
 
-    def __init__(self, batch: int, why: str):
-        super().__init__(f"batch {batch}: {why}")
-        self.batch = batch
+    def __init__(self, batches: list, why: str):
+        super().__init__(f"batches {batches}: {why}")
+        self.batches = list(batches)
 
 
 STAMP_KEY = b"vpbi.stamp"  # the run's case and data fingerprint (run_stamp)
@@ -770,7 +882,12 @@ _KEPT_LOCK = threading.Lock()
 
 
 def _file_identity(path: Path) -> tuple:
-    st = os.lstat(path)
+    return _identity_of(os.lstat(path))
+
+
+def _identity_of(st) -> tuple:
+    """A file as it is on disk: a rename onto it or a write into it changes one of these
+    (the change time cannot be set back by a user)."""
     return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_mode
 
 
@@ -782,11 +899,11 @@ def _remember_part(path: Path, table: pa.Table, sha256: str = "") -> None:
             _KEPT.popitem(last=False)
 
 
-def _kept_part(path: Path, sha256: str = "") -> pa.Table | None:
+def _kept_part(path: Path, sha256: str = "", take: bool = True) -> pa.Table | None:
     """The table written to path by this process, if path still holds it and it was
-    written with content ``sha256``; forgotten."""
+    written with content ``sha256``; forgotten once taken (``take``)."""
     with _KEPT_LOCK:
-        hit = _KEPT.pop(str(path), None)
+        hit = _KEPT.pop(str(path), None) if take else _KEPT.get(str(path))
     try:
         return (hit[2] if hit is not None and hit[0] == _file_identity(path)
                 and hit[1] == sha256 else None)
@@ -912,7 +1029,7 @@ def checked_results(root: Path, histories: bool, force: bool = False):
     try:
         data = read_checked(summary, rec)
     except IntegrityError as exc:
-        if not force or not summary.is_file():
+        if not force or not summary.is_file() or summary.is_symlink():
             raise CaseError(_refusal([str(exc)] + problems, force)) from None
         problems.append(str(exc))
         data = read_checked(summary, None)
@@ -936,7 +1053,7 @@ def _row_problems(path: Path, data: bytes, man: dict) -> list[str]:
     except (OSError, KeyError, ValueError, pa.ArrowException) as exc:
         return [f"{path}: not a readable vpbi summary ({exc})"]
     n = (man.get("grid") or {}).get("scenarios", len(ids))
-    if ids != list(range(n)):
+    if len(ids) != n or ids != list(range(n)):
         dup = len(ids) - len(set(ids))
         return [f"{path}: {len(ids)} rows" + (f" ({dup} repeated)" if dup else "")
                 + f" where the run has {n} scenarios with case_id 0 to {n - 1} once each"]

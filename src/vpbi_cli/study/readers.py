@@ -26,7 +26,7 @@ from .schema import Case, CaseError, read_user_file
 
 # ------------------------------------------------------------ data file content
 
-_PINNED: dict[str, str] = {}  # real path -> SHA-256 of the content this process uses
+_PINNED: dict[str, str] = {}  # absolute path -> SHA-256 of the content this process uses
 _CONTENT: OrderedDict = OrderedDict()  # SHA-256 -> bytes, of pinned files, oldest first
 _PARSED: OrderedDict = OrderedDict()  # (kind, SHA-256, ...) -> what was parsed from them
 _DATA_LOCK = threading.Lock()  # two batches in flight read on two threads
@@ -39,27 +39,41 @@ class DataFileChanged(CaseError):
     never a failed scenario, whose row would then stand in a finished folder."""
 
 
-_CHANGED: dict = {}  # real path -> why: pinned files found changed since the last snapshot
+def changed_message(path, then: str, now: str) -> str:
+    return (f"{path}: changed while the run was using it (SHA-256 {then[:12]} at the "
+            f"start, {now[:12]} now); the batches solved so far are kept: restore the file "
+            f"and --resume, or --overwrite")
 
 
-def changed_files() -> list[str]:
-    """What data_bytes found changed since the last new_snapshot (a batch checks it before
+_WATCH = threading.local()  # .found: the changes a batch on this thread has met
+
+
+def watch_changes() -> None:
+    """From now on this thread's reads note a pinned file found changed (a batch, before
+    it solves: see changes_seen)."""
+    _WATCH.found = []
+
+
+def changes_seen() -> list[str]:
+    """What this thread's reads found changed since watch_changes (a batch checks it before
     writing its parts: an error a model wrapped into a failed scenario must still stop the
     run)."""
-    with _DATA_LOCK:
-        return list(_CHANGED.values())
+    return list(getattr(_WATCH, "found", []))
 
 
-def new_snapshot(pins: dict | None = None) -> None:
-    """Forget what this process pinned: the next read of each file pins its content
-    (a new plan), or pin ``pins`` ({path: SHA-256}, what a run started with)."""
+def _key(path) -> str:
+    """A data file's key: its absolute path as the case names it, links not resolved (a
+    link repointed during a run is then a changed file, not another file)."""
+    return os.path.abspath(path)
+
+
+def new_snapshot() -> None:
+    """Forget what this process pinned: the next read of each file pins its content (a
+    new plan)."""
     with _DATA_LOCK:
-        _CHANGED.clear()
         _PINNED.clear()
         _CONTENT.clear()
         _PARSED.clear()
-        for path, sha in (pins or {}).items():
-            _PINNED[os.path.realpath(path)] = sha
 
 
 def pin(pins: dict) -> None:
@@ -68,15 +82,15 @@ def pin(pins: dict) -> None:
     by content."""
     with _DATA_LOCK:
         for path, sha in pins.items():
-            _PINNED[os.path.realpath(path)] = sha
+            _PINNED[_key(path)] = sha
 
 
 def data_bytes(path: Path, what: str, limit: int, where: str = "") -> tuple[bytes, str]:
     """(bytes, SHA-256) of a data file, the content this process has pinned for it; the
     first read pins it. A file whose content is no longer the pinned one is refused
-    (CaseError): the run that pinned it must not take the new content for part of its
-    work."""
-    key = os.path.realpath(path)
+    (DataFileChanged): the run that pinned it must not take the new content for part of
+    its work."""
+    key = _key(path)
     with _DATA_LOCK:
         sha = _PINNED.get(key)
         data = _CONTENT.get(sha) if sha is not None else None
@@ -85,20 +99,17 @@ def data_bytes(path: Path, what: str, limit: int, where: str = "") -> tuple[byte
             return data, sha
     data = read_user_file(Path(path), what, limit, where)
     now = hashlib.sha256(data).hexdigest()
-    if sha is not None and now != sha:
-        with _DATA_LOCK:
-            _CHANGED.setdefault(key, f"{path}: changed while the run was using it (SHA-256 "
-                                     f"{sha[:12]} at the start, {now[:12]} now)")
-        raise DataFileChanged(f"{path}: changed while the run was using it (SHA-256 {sha[:12]} at "
-                        f"the start, {now[:12]} now); the batches solved so far are kept: "
-                        f"restore the file and --resume, or --overwrite")
     with _DATA_LOCK:
-        _PINNED.setdefault(key, now)
-        if _PINNED[key] == now:
+        sha = _PINNED.setdefault(key, now)  # (another thread may have pinned it meanwhile)
+        if sha == now:
             _CONTENT[now] = data
             while len(_CONTENT) > 1 and sum(map(len, _CONTENT.values())) > CONTENT_BYTES:
                 _CONTENT.popitem(last=False)
-    return data, now
+            return data, now
+    message = changed_message(path, sha, now)
+    if hasattr(_WATCH, "found"):
+        _WATCH.found.append(message)
+    raise DataFileChanged(message)
 
 
 def parsed(key: tuple, sha: str, parse: Callable[[], object]):
@@ -222,6 +233,7 @@ def _sha256_of(path: str, identity) -> str:
     key = (path, identity)
     with _DATA_LOCK:
         if identity is not None and key in _HASHED:
+            _HASHED.move_to_end(key)
             return _HASHED[key]
     sha = hashlib.sha256(read_user_file(Path(path), "data file",
                                         MAX_PROFILE_BYTES)).hexdigest()
@@ -233,8 +245,9 @@ def _sha256_of(path: str, identity) -> str:
 
 
 def _absolute(path: str, base_dir: Path) -> str:
+    """The absolute path of a case's data file, links not resolved (data_bytes' key)."""
     p = Path(path)
-    return str(p if p.is_absolute() else (base_dir / p).resolve())
+    return os.path.abspath(p if p.is_absolute() else base_dir / p)
 
 
 # ------------------------------------------------------------ bridges from a modes file
