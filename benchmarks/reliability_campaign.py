@@ -957,42 +957,43 @@ def lock_deleted(t: Trial) -> None:
     t.expect_reference(out, owner, batch, last)
 
 
-def parts_symlink(t: Trial) -> None:
+def _linked_folder(t: Trial, name: str, files: list[str]):
+    """A complete run of case A whose ``name`` folder (parts, report) is a symlink to a
+    user folder holding ``files``; returns (batch, out)."""
     batch = t.rng.choice(BATCHES)
     write_case(t.dir, "A")
     out = t.dir / "out"
     t.params = dict(case="A", batch=batch)
     t.complete_run("A", batch)
     t.plant_results(out)
-    user = t.dir / "user-parts"
-    t.plant(user / "summary" / "part-000001.parquet")
-    t.plant(user / "histories" / "part-000002.parquet")
-    t.plant_link(out / "parts", user, removable=True)
+    user = t.dir / f"user-{name}"
+    for f in files:
+        t.plant(user / f)
+    t.plant_link(out / name, user, removable=True)
+    return batch, out
+
+
+def _overwrite_then_expect(t: Trial, batch: int, out: Path, name: str) -> None:
     r = t.vpbi(["run", "case.toml", "--out", "out", "--overwrite", "--batch-size",
                 str(batch)])
     if r.rc == 0:
         t.expect_reference(out, "A", batch, r)
-    elif r.rc == 2 and "parts" not in r.err:
-        t.note("exit 2 without naming parts")
+    elif r.rc == 2 and name not in r.err:
+        t.note(f"exit 2 without naming {name}")
+
+
+def parts_symlink(t: Trial) -> None:
+    batch, out = _linked_folder(t, "parts", ["summary/part-000001.parquet",
+                                             "histories/part-000002.parquet"])
+    _overwrite_then_expect(t, batch, out, "parts")
 
 
 def report_symlink(t: Trial) -> None:
-    batch = t.rng.choice(BATCHES)
-    write_case(t.dir, "A")
-    out = t.dir / "out"
-    t.params = dict(case="A", batch=batch)
-    t.complete_run("A", batch)
-    t.plant_results(out)
-    user = t.dir / "user-report"
-    t.plant(user / "notes.md")
-    t.plant(user / "report.md")  # the user's own, named like vpbi's
-    t.plant_link(out / "report", user, removable=True)
+    # notes.md, and the user's own report.md, named like vpbi's
+    batch, out = _linked_folder(t, "report", ["notes.md", "report.md"])
     rep = t.vpbi(["report", "out", *REPORT_ARGS])
     t.params["report_exit"] = rep.rc
-    r = t.vpbi(["run", "case.toml", "--out", "out", "--overwrite", "--batch-size",
-                str(batch)])
-    if r.rc == 0:
-        t.expect_reference(out, "A", batch, r)
+    _overwrite_then_expect(t, batch, out, "report")
 
 
 def profile_edited(t: Trial) -> None:

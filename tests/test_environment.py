@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 import vpbi_cli
+from conftest import MINIMAL_CASE
 from vpbi_cli.core import _cache_stamp
 
 REPO = Path(__file__).resolve().parents[1]
@@ -210,23 +211,10 @@ def test_unencodable_characters_on_stdout_never_raise(monkeypatch):
 
 # --- item 10: planning memory bounded by the distinct values, not the grid ---------------
 
-BOUNDED_CASE = """
-[study]
-name = "bounded"
-[vehicle]
-speed_kmh = 72.0
-[bridge]
-span = 20.0
-modes = 4
-[solver]
-dt = 0.001
-approach_length = "auto"
-[output]
-histories = false
-[sweep]
-Kp = {{ start = 1.0e9, stop = 2.0e10, num = {n_kp} }}
-speed_kmh = {{ start = 40.0, stop = 120.0, num = {n_speed} }}
-"""
+BOUNDED_CASE = (MINIMAL_CASE.replace('name = "mini"', 'name = "bounded"')
+                + 'approach_length = "auto"\n[output]\nhistories = false\n[sweep]\n'
+                'Kp = {{ start = 1.0e9, stop = 2.0e10, num = {n_kp} }}\n'
+                'speed_kmh = {{ start = 40.0, stop = 120.0, num = {n_speed} }}\n')
 
 
 def _plan_recording_cache(tmp_path, monkeypatch, n_kp, n_speed):
