@@ -718,3 +718,15 @@ def test_a_run_stops_when_its_folder_is_replaced(tmp_path):
             lock.check()
     finally:
         lock.release()
+
+
+def test_ctrl_c_while_the_command_starts_is_one_line_and_exit_130(tmp_path):
+    # a Ctrl-C in the first half second (the imports) printed a KeyboardInterrupt
+    # traceback and the process died of SIGINT (exit -2)
+    p = write(tmp_path, case_text("false", SWEEP))
+    for delay in (0.05, 0.15):
+        proc = _vpbi("run", p, "--out", tmp_path / f"o{delay}")
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130 and "Traceback" not in err.decode(), err.decode()

@@ -1,19 +1,33 @@
 """The `vpbi` command. Each command: load -> call -> print. Exit codes: 0 ok, 1 some
 scenarios failed (recorded with reasons) or a convergence check failed, 2 bad input, 3 an
 internal error (a log file holds the traceback), 4 the machine refused a write (disk full,
-file-size limit, no permission: the path and the errno are named), 130 interrupted. Machine-readable output
-(--json) on stdout; progress and warnings on stderr only."""
+file-size limit, no permission: the path and the errno are named), 130 interrupted.
+Machine-readable output (--json) on stdout; progress and warnings on stderr only."""
 
 from __future__ import annotations
 
-import enum
-import functools
-import gc
-import json
 import os
-import shlex
+import signal
 import sys
-import tempfile
+
+
+def _quiet_interrupt(signum, frame):  # Ctrl-C while the command's modules are imported
+    os.write(2, b"error: interrupted\n")
+    os._exit(130)
+
+
+# the command (not a program importing this module): a Ctrl-C during the imports below
+# (half a second: numpy, pyarrow, typer) is exit 130 with one line, not a traceback; main()
+# hands Ctrl-C back to Python (KeyboardInterrupt, which every command handles)
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "vpbi":
+    signal.signal(signal.SIGINT, _quiet_interrupt)
+
+import enum  # noqa: E402  (after the Ctrl-C handler above)
+import functools  # noqa: E402
+import gc  # noqa: E402
+import json  # noqa: E402
+import shlex  # noqa: E402
+import tempfile  # noqa: E402
 import time
 import traceback
 from pathlib import Path
@@ -922,6 +936,7 @@ def main():  # console-script entry point
     _never_raise_on_print()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # (Python ignores SIGXFSZ: a write over the file-size limit is EFBIG, exit 4)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # from here: KeyboardInterrupt
     app()
 
 
