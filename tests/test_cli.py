@@ -362,3 +362,20 @@ def test_the_cli_runs_without_click_installed(tmp_path):
     no = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True)
     assert no.returncode == 2 and "Traceback" not in no.stderr, no.stdout + no.stderr
     assert "bridge.span" in no.stderr
+
+
+def test_the_command_line_starts_without_the_schema_or_numba():
+    # `vpbi --help` took 0.64 s: importing the CLI imported the case schema, which imported
+    # every model and numba; now they load only where a command needs them (0.1 s)
+    import subprocess
+    import sys
+
+    code = ("import sys, vpbi_cli.cli; "
+            "print(sorted(m for m in ('numba', 'vpbi_cli.study.schema', 'pyarrow', 'pandas') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+    r = subprocess.run([sys.executable, "-m", "vpbi_cli.cli", "--help"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and "run" in r.stdout and "report" in r.stdout

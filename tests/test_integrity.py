@@ -722,11 +722,18 @@ def test_a_run_stops_when_its_folder_is_replaced(tmp_path):
 
 def test_ctrl_c_while_the_command_starts_is_one_line_and_exit_130(tmp_path):
     # a Ctrl-C in the first half second (the imports) printed a KeyboardInterrupt
-    # traceback and the process died of SIGINT (exit -2)
+    # traceback and the process died of SIGINT (exit -2). (A signal in the interpreter's
+    # own first milliseconds, before Python sets any handler, still kills it silently:
+    # exit -2 with nothing printed, which only a loaded machine lets a test hit.)
     p = write(tmp_path, case_text("false", SWEEP))
-    for delay in (0.05, 0.15):
+    codes = []
+    for delay in (0.05, 0.1, 0.2, 0.3):
         proc = _vpbi("run", p, "--out", tmp_path / f"o{delay}")
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 130 and "Traceback" not in err.decode(), err.decode()
+        err = err.decode()
+        assert "Traceback" not in err, err
+        assert proc.returncode == 130 or (proc.returncode == -2 and not err), err
+        codes.append(proc.returncode)
+    assert 130 in codes

@@ -37,7 +37,7 @@ import typer
 
 from . import __version__
 from .fmt import count
-from .study.schema import Case, CaseError, load_case
+from .errors import CaseError
 from .textio import read_utf8, utf8, write_utf8
 
 app = typer.Typer(add_completion=True, no_args_is_help=True, rich_markup_mode=None,
@@ -250,6 +250,7 @@ def run(
     from .run.executor import default_batch_size, run_plan
     from .run.executor import dry_run as plan_dry_run
     from .run.plan import make_plan
+    from .study.schema import load_case
 
     executor = executor.value
     loaded = load_case(case_file, set_)
@@ -438,6 +439,7 @@ def validate(
     """Check the case (schema and physics), report grid size, estimated work and output size;
     no solve (with --convergence: a convergence check on a few points)."""
     from .run.plan import STEPS_PER_SECOND, make_plan
+    from .study.schema import load_case
 
     loaded = load_case(case_file, set_)
     plan = make_plan(loaded, force, _plan_progress(quiet))
@@ -719,6 +721,7 @@ def modes(
     from .study.build import bridge_from, point_case, resolve_auto, resolved_base
     from .study.grid import build_grid
     from .study.readers import check_bridge_inputs
+    from .study.schema import load_case
 
     loaded = load_case(case_file, set_)
     targets = [p for p in (out, influence, moments) if p is not None]
@@ -800,6 +803,8 @@ def _check_new_file(path: Path, replace: bool, how: str) -> None:
 @app.command()
 def schema():
     """Print the JSON Schema of case files (for editor completion)."""
+    from .study.schema import Case
+
     typer.echo(json.dumps(Case.model_json_schema(by_alias=True), indent=2))
 
 

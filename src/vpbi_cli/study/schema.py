@@ -34,6 +34,7 @@ from pydantic import (
 )
 
 from ..core.contracts import BRIDGE_MODELS, VEHICLE_MODELS, discover
+from ..errors import CaseError  # noqa: F401  (its home; imported from here by most modules)
 from ..core.roughness import SAMPLES_PER_WAVELENGTH, road_period, road_samples
 from ..fmt import count as fmt_count
 
@@ -41,10 +42,6 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
-
-
-class CaseError(Exception):
-    """Bad input: the message is complete and meant for the user (exit code 2)."""
 
 
 class _Model(BaseModel):
