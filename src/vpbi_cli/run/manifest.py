@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ..study.schema import CaseError, read_user_file
 
-MAX_MANIFEST_BYTES = 64 * 2**20
+MAX_MANIFEST_BYTES = 512 * 2**20  # about 300 B a batch recorded: 1.7 million batches
 SHA256 = r"^[0-9a-f]{64}$"
 
 
