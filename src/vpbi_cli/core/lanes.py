@@ -66,12 +66,14 @@ STATUS_FALLBACK = -1  # lane handed back to the general kernel
 def eligible(B) -> np.ndarray:
     """(S,) True where scenario s of the packed batch B belongs to the lane family: every
     contact a spring on a vehicle DOF, on the road at t = 0, on the closed-form simply
-    supported beam."""
+    supported beam, at constant speed (a vehicle that brakes or speeds up is the general
+    kernel's)."""
     S, NC = B.ckind.shape
     real = np.arange(NC)[None, :] < B.nc[:, None]  # the padded contacts aside
     springs = ((B.ckind == 0) | ~real).all(axis=1)
     on_road = (B.act0 | ~real).all(axis=1)
-    return (B.nc >= 1) & springs & on_road & (B.shape_kind == 0) & (B.nv >= 1)
+    steady = (B.cacc == 0.0).all(axis=1)
+    return (B.nc >= 1) & springs & on_road & (B.shape_kind == 0) & (B.nv >= 1) & steady
 
 
 def lane_groups(B, which) -> np.ndarray:

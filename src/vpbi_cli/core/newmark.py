@@ -23,7 +23,10 @@ Spring contact (pavement k_p, c_p on DOF j):  F̃ = k(ũ_j - Φ·q̃ + r̄) + c(
    α = γΔt c + βΔt² k,  V = α Φ + βΔt² c Φ'.
 Rigid contact (mass m on the deck, constant force W):
    F̃ = W + m(v² r̄'' - 2 Φ'·q̇̃ - Φ''·q̃),  α = 0,  V = m(Φ + 2γΔt Φ' + βΔt² Φ'').
-Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along the moving patch).
+Here Φ' = v dφ̄/dx_c and Φ'' = v² d²φ̄/dx_c² (time derivatives along the moving patch);
+a contact whose speed changes (cacc ≠ 0: braking, speeding up) adds ẍ dφ̄/dx_c to Φ'' and
+ẍ dr̄/dx_c to the road's r̄'' term, with v its speed at the step (docs/theory.md
+"Variable speed").
 """
 
 from __future__ import annotations
@@ -131,6 +134,28 @@ def _profile_at(xs, r, slope, cum, p0, p1, x, a, v, jj, i):
     va, sa, ia, jj[i, 0] = _pl_at(xs, r, slope, cum, p0, p1, x - 0.5 * a, jj[i, 0])
     vb, sb, ib, jj[i, 1] = _pl_at(xs, r, slope, cum, p0, p1, x + 0.5 * a, jj[i, 1])
     return (ib - ia) / a, v * (vb - va) / a, v * v * (sb - sa) / a
+
+
+@njit(cache=True, inline="always")
+def _moving(x0, v0, a, t_a, t_s, t):
+    """(x [m], v [m/s], ẍ [m/s²]) at time t of a contact that starts at x0 with speed v0 and
+    from t_a changes speed at the rate a until it stops at t_s (core/kinematics.py: the
+    same law; it stays where it stopped)."""
+    te = min(t, t_s)
+    tau = max(te - t_a, 0.0)
+    x = x0 + v0 * te + 0.5 * a * tau * tau
+    if t >= t_s:
+        return x, 0.0, 0.0
+    if t < t_a:
+        return x, v0, 0.0
+    return x, v0 + a * tau, a
+
+
+@njit(cache=True, inline="always")
+def _road_moving(xs, r, slope, cum, p0, p1, x, a, v, acc, jj, i):
+    """_profile_at for a contact whose speed changes: (r̄, v r̄', v² r̄'' + ẍ r̄')."""
+    rr, d1, d2 = _profile_at(xs, r, slope, cum, p0, p1, x, a, 1.0, jj, i)
+    return rr, v * d1, v * v * d2 + acc * d1
 
 
 @njit(cache=True, inline="always")
@@ -422,7 +447,8 @@ def newmark_kernel(B, todo, Sinv, Sok, airborne, stats, hist, status, on_done=No
     where scorr[s] is False (the plain modal response, for comparisons).
     Road profile: samples pxs/pr[prof_start[s]:prof_end[s]]
     (prof_start < 0: smooth). Contact i is at cx0[s, i] + cvel[s, i]·t (cvel signed:
-    vehicles may travel in -x).
+    vehicles may travel in -x) until cta[s, i]; from then its signed acceleration cacc[s, i]
+    acts until it stops at cts[s, i] (_moving).
     Per-scenario padded inputs are sliced to that scenario's sizes.
     Outputs: stats[s, ch] = (max, min, t_max, t_min) over every step (vehicle and contact
     channels: over the steps with a patch on the deck [0, span[s]]), hist rows at every
@@ -445,6 +471,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
     Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb = B.Mv, B.Cv, B.Kv, B.fv, B.Svv, B.Mb, B.Cb, B.Kb
     ckind, cdof, ck, cc, cm, cw = B.ckind, B.cdof, B.ck, B.cc, B.cm, B.cw
     clen, rlen, cx0, cvel = B.clen, B.rlen, B.cx0, B.cvel
+    cacc, cta, cts = B.cacc, B.cta, B.cts
     shape_kind, span, tab_off, PHI, DPHI, D2PHI = (B.shape_kind, B.span, B.tab_off, B.PHI,
                                                    B.DPHI, B.D2PHI)
     prof_start, prof_end, pxs, pr, pslope, pcum = (B.prof_start, B.prof_end, B.pxs, B.pr,
@@ -538,8 +565,14 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
         RM = np.zeros((nc, no))  # the bridge starts unloaded)
         # contact forces and kinematics at t = 0 (bridge at rest and unloaded)
         for i in range(nc):
-            rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
-                                      rlen[s, i], cvel[s, i], jj, i)
+            if cacc[s, i] == 0.0:
+                rr, dr, d2r = _profile_at(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
+                                          rlen[s, i], cvel[s, i], jj, i)
+            else:
+                _, vel, acc = _moving(cx0[s, i], cvel[s, i], cacc[s, i], cta[s, i],
+                                      cts[s, i], 0.0)
+                rr, dr, d2r = _road_moving(pxs, pr, pslope, pcum, pa, pb, cx0[s, i],
+                                           rlen[s, i], vel, acc, jj, i)
             if ckind[s, i] == 0:
                 j = cdof[s, i]
                 d[i] = u_v[j] + rr
@@ -597,11 +630,27 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                 for i in range(nc):
                     need2 = ckind[s, i] == 1
                     vel = cvel[s, i]
-                    xi = cx0[s, i] + vel * tk
+                    var = cacc[s, i] != 0.0  # its speed changes (the tables hold it too)
+                    acc = 0.0
+                    if var:
+                        xi, vel, acc = _moving(cx0[s, i], vel, cacc[s, i], cta[s, i],
+                                               cts[s, i], tk)
+                    else:
+                        xi = cx0[s, i] + vel * tk
                     on_i[i] = xi + 0.5 * clen[s, i] >= 0.0 and xi - 0.5 * clen[s, i] <= span[s]
                     if on_i[i]:
                         on_deck = True
-                    if shape_kind[s] == 0:
+                    if shape_kind[s] == 0 and var:
+                        # the angle a step moves the ends by changes: evaluated directly
+                        tr[0, i], tr[1, i], tr[2, i], tr[3, i] = _ends_trig(
+                            1, xi, clen[s, i], k1, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+                        _sine_patch_ends(xi, clen[s, i], span[s], nb, PH[i], DPH[i], D2PH[i],
+                                         1.0, 1.0, need2, tr, i, sL, cL)
+                        for n in range(nb):
+                            d1 = DPH[i, n]
+                            DPH[i, n] = vel * d1
+                            D2PH[i, n] = vel * vel * D2PH[i, n] + acc * d1
+                    elif shape_kind[s] == 0:
                         tr[0, i], tr[1, i], tr[2, i], tr[3, i] = _ends_trig(
                             k, xi, clen[s, i], k1, dlt[0, i], dlt[1, i], tr[0, i], tr[1, i],
                             tr[2, i], tr[3, i])
@@ -613,8 +662,12 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                             PH[i, n] = PHI[row, i, n]
                             DPH[i, n] = DPHI[row, i, n]
                             D2PH[i, n] = D2PHI[row, i, n] if need2 else 0.0
-                    RBi[i], DRBi[i], D2RBi[i] = _profile_at(pxs, pr, pslope, pcum, pa, pb, xi,
-                                                            rlen[s, i], vel, jj, i)
+                    if var:
+                        RBi[i], DRBi[i], D2RBi[i] = _road_moving(
+                            pxs, pr, pslope, pcum, pa, pb, xi, rlen[s, i], vel, acc, jj, i)
+                    else:
+                        RBi[i], DRBi[i], D2RBi[i] = _profile_at(
+                            pxs, pr, pslope, pcum, pa, pb, xi, rlen[s, i], vel, jj, i)
                     if scorr[s]:
                         _static_residual(s, i, nb, no, k, xi, clen[s, i], shape_kind, span, flex,
                                          obs_x, tab_off, WS, MS, obs, Kb, PH, RW, RM)

@@ -16,7 +16,9 @@ concatenated with offsets. SI units; vertical quantities positive downward. Fiel
 - per contact (S, NC): ckind (0 spring, 1 rigid), cdof (vehicle DOF on the spring), ck [N/m],
   cc [N s/m], cm [kg], cw [N] (a rigid contact's weight), clen [m] patch length, rlen [m]
   the length it averages the road over (Profile.road_length: the patch, or at a point the
-  road's own window or the contact's travel in one step), cx0 [m] centre at t = 0, cvel [m/s] signed speed;
+  road's own window or the contact's travel in one step at its top speed), cx0 [m] centre
+  at t = 0, cvel [m/s] signed speed at t = 0, cacc [m/s²] signed acceleration from cta [s]
+  until it stops at cts [s] (inf: never; core/kinematics.py);
 - shape_kind (S,): 0 closed-form simply supported beam of span[s] [m], evaluated in the
   kernel; 1 tables PHI, DPHI, D2PHI (rows from tab_off[s], (T, NC, NB): patch-averaged shape
   and its first and second time derivatives along the moving patch), WS, MS (T, NC, NO):
@@ -138,7 +140,7 @@ def _owners(scenarios, key) -> tuple:
     return owner, list(first.values())
 
 
-Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
+Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel cacc cta cts shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
 Outputs = namedtuple("Outputs", "airborne stats hist status")
 
 
@@ -206,6 +208,7 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         if not tabled[s]:
             continue
         key = (id(sc.bridge), steps[s], sc.dt, tuple(sc.x0s), tuple(sc.speeds),
+               tuple(sc.accels), tuple(sc.accel_times),
                tuple(c.length for c in sc.vehicle.contacts), tuple(pts[s][0]),
                sc.static_correction)
         if key in groups:
@@ -231,6 +234,9 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     rlen = np.zeros((S, NC))  # length each contact averages the road over (roughness.py)
     cx0 = np.zeros((S, NC))
     cvel = np.zeros((S, NC))
+    cacc = np.zeros((S, NC))
+    cta = np.zeros((S, NC))
+    cts = np.full((S, NC), np.inf)
     # road profiles: each distinct Profile object is stored once
     prof_start = np.full(S, -1, dtype=np.int64)
     prof_end = np.full(S, -1, dtype=np.int64)
@@ -246,11 +252,15 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     for s, sc in enumerate(scenarios):
         cx0[s, :nc[s]] = sc.x0s
         cvel[s, :nc[s]] = sc.speeds
+        if sc.accelerating:
+            cacc[s, :nc[s]] = sc.accels
+            cta[s, :nc[s]] = sc.accel_times
+            cts[s, :nc[s]] = sc.stop_times
     # the road under each patch at t = 0, for the start states
     for s, sc in enumerate(scenarios):
         if sc.profile is not None:
             rlen[s, :nc[s]] = [sc.profile.road_length(c.length, abs(v) * sc.dt)
-                               for c, v in zip(sc.vehicle.contacts, sc.speeds.tolist())]
+                               for c, v in zip(sc.vehicle.contacts, sc.top_speeds.tolist())]
     RB0, DRB0 = _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, cx0, rlen, cvel, nc)
     u0[:], v0[:], a0[:], act0[:] = _start_states(scenarios, RB0, DRB0, NV, NC)
 
@@ -311,12 +321,17 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         sc = scenarios[s]
         br, b_ = sc.bridge, nb[s]
         sl = slice(tab_off[s], tab_off[s] + steps[s] + 1)
-        xs = sc.contact_positions(np.arange(steps[s] + 1) * sc.dt)
+        t = np.arange(steps[s] + 1) * sc.dt
+        xs = sc.contact_positions(t)
         for i, con in enumerate(sc.vehicle.contacts):
             d2_view = D2PHI[sl, i, :b_] if any_rigid else np.empty((xs.shape[0], b_))
             vi = sc.speeds[i]
-            br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_], DPHI[sl, i, :b_],
-                                  d2_view, vi, vi * vi)
+            if sc.accelerating:
+                _variable_speed_shapes(br, sc, t, xs, i, PHI[sl, i, :b_], DPHI[sl, i, :b_],
+                                       d2_view)
+            else:
+                br.patch_average_into(xs[:, i], con.length, PHI[sl, i, :b_],
+                                      DPHI[sl, i, :b_], d2_view, vi, vi * vi)
             if sc.static_correction:
                 br.static_patch_into(xs[:, i], con.length, pts[s][0], WS[sl, i, :no[s]],
                                      MS[sl, i, :no[s]])
@@ -340,6 +355,16 @@ def pack(scenarios, record, decim, hcol) -> Batch:
             arr[copies] = arr[owner[copies]]
     return Batch(**{name: np.ascontiguousarray(val) for name, val in locals().items()
                     if name in Batch._fields})
+
+
+def _variable_speed_shapes(br, sc, t, xs, i, phi, dphi, d2phi) -> None:
+    """Tabled shapes of contact i whose speed changes: φ̄, v φ̄' and v² φ̄'' + ẍ φ̄' at each
+    step (the derivatives along x first, then the chain rule with the step's v and ẍ)."""
+    br.patch_average_into(xs[:, i], sc.vehicle.contacts[i].length, phi, dphi, d2phi, 1.0, 1.0)
+    v = sc.contact_velocities(t)[:, i][:, None]
+    acc = sc.contact_accelerations(t)[:, i][:, None]
+    d2phi[:] = v * v * d2phi + acc * dphi
+    dphi *= v
 
 
 def vehicle_inverse(B, which) -> tuple[np.ndarray, np.ndarray]:

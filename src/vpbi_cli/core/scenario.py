@@ -5,8 +5,10 @@ the kernels (core/solver.py solves).
 
 Kinematics: at t = 0 the front of the leading patch is at x = -approach_length, so the
 leading contact point is at x0 = -approach - a0/2; contact i is ``offset_i`` behind it,
-x_i(t) = x0 + v t - offset_i (v > 0, travel in +x). The run ends when the rear of the last
-patch has left the deck, plus ``free_vibration`` seconds.
+x_i(t) = x0 + v t - offset_i (v > 0, travel in +x). A vehicle may speed up or brake at a
+constant rate from a given point on (core/kinematics.py). The run ends when the rear of the
+last patch has left the deck, or when the last vehicle has stopped plus
+kinematics.STOPPED_RECORD, then ``free_vibration`` seconds.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kinematics
 from .roughness import Profile
 from .vehicles import Vehicle
 
@@ -42,6 +45,10 @@ class Scenario:
     decimate: int = 1
     contact_x0: tuple | None = None  # m, per-contact centre at t = 0 (traffic); else derived
     contact_speed: tuple | None = None  # m/s, per-contact signed speed (traffic)
+    acceleration: float = 0.0  # m/s² along the travel (negative: braking), constant from
+    brake_at: float = 0.0  # m along the deck: where the front of the leading patch is then
+    contact_accel: tuple | None = None  # m/s², per-contact signed acceleration (traffic)
+    contact_accel_time: tuple | None = None  # s, per contact: when its acceleration starts
     static_correction: bool = True  # add the quasi-static share of the modes left out to
     # deflection and moment (docs/theory.md "Static correction"); False: the modal sum alone
     metrics: tuple = ()  # optional metrics to compute besides the defaults (core/metrics)
@@ -59,6 +66,8 @@ class Scenario:
             raise ValueError("approach_length and free_vibration must be >= 0")
         if self.decimate < 1:
             raise ValueError("decimate must be >= 1")
+        if not math.isfinite(self.acceleration):
+            raise ValueError(f"acceleration must be finite, got {self.acceleration}")
 
     @property
     def x0(self) -> float:
@@ -82,12 +91,60 @@ class Scenario:
         return np.full(self.vehicle.n_contacts, float(self.speed))
 
     @functools.cached_property
+    def accels(self) -> np.ndarray:
+        """(nc,) signed accelerations [m/s²] (+ along +x) once they have started."""
+        if self.contact_accel is not None:
+            return np.asarray(self.contact_accel, dtype=float)
+        return np.full(self.vehicle.n_contacts, float(self.acceleration))
+
+    @functools.cached_property
+    def accel_times(self) -> np.ndarray:
+        """(nc,) when each contact's acceleration starts [s]: for one vehicle, when the
+        front of its leading patch reaches brake_at (it starts at x0s[0] + a0/2)."""
+        if self.contact_accel_time is not None:
+            return np.asarray(self.contact_accel_time, dtype=float)
+        front = float(self.x0s[0]) + 0.5 * self.vehicle.contacts[0].length
+        t_a = max((self.brake_at - front) / float(self.speed), 0.0)
+        return np.full(self.vehicle.n_contacts, t_a)
+
+    @functools.cached_property
+    def stop_times(self) -> np.ndarray:
+        """(nc,) when each contact stops [s] (inf: it never does)."""
+        return kinematics.stop_time(self.speeds, self.accels, self.accel_times)
+
+    @functools.cached_property
+    def accelerating(self) -> bool:
+        """True where some contact changes speed (the kernels' variable-speed path)."""
+        return bool(np.any(self.accels != 0.0))
+
+    def time_at(self, i: int, x: float) -> float:
+        """When contact i's centre reaches x [m] along its travel (inf: never; its start
+        if it is past already)."""
+        v, a = float(self.speeds[i]), float(self.accels[i])
+        d = (x - float(self.x0s[i])) * (1.0 if v > 0 else -1.0)
+        if d <= 0.0:
+            return 0.0
+        return kinematics.time_to_travel(v, a * (1.0 if v > 0 else -1.0),
+                                         float(self.accel_times[i]), d)
+
+    @functools.cached_property
     def exit_time(self) -> float:
-        """Time at which the last patch has wholly left the deck [s]."""
+        """Time at which the last patch has wholly left the deck [s], or where a vehicle
+        stops before, its stop plus kinematics.STOPPED_RECORD."""
         L = self.bridge.length
+        if not self.accelerating:
+            t = 0.0
+            for c, x0, v in zip(self.vehicle.contacts, self.x0s, self.speeds):
+                t = max(t, (L + 0.5 * c.length - x0) / v if v > 0
+                        else (x0 + 0.5 * c.length) / -v)
+            return t
         t = 0.0
-        for c, x0, v in zip(self.vehicle.contacts, self.x0s, self.speeds):
-            t = max(t, (L + 0.5 * c.length - x0) / v if v > 0 else (x0 + 0.5 * c.length) / -v)
+        for i, c in enumerate(self.vehicle.contacts):
+            out = L + 0.5 * c.length if self.speeds[i] > 0 else -0.5 * c.length
+            t_out = self.time_at(i, out)
+            if math.isinf(t_out):
+                t_out = float(self.stop_times[i]) + kinematics.STOPPED_RECORD
+            t = max(t, t_out)
         return t
 
     @functools.cached_property
@@ -97,7 +154,27 @@ class Scenario:
 
     def contact_positions(self, t) -> np.ndarray:
         """(T, nc) centre of each contact patch at times t [m]."""
+        if self.accelerating:
+            return kinematics.positions(self.x0s, self.speeds, self.accels,
+                                        self.accel_times, self.stop_times, t)
         return self.x0s[None, :] + np.asarray(t, dtype=float)[:, None] * self.speeds[None, :]
+
+    def contact_velocities(self, t) -> np.ndarray:
+        """(T, nc) signed speed of each contact at times t [m/s]."""
+        return kinematics.velocities(self.speeds, self.accels, self.accel_times,
+                                     self.stop_times, t)
+
+    def contact_accelerations(self, t) -> np.ndarray:
+        """(T, nc) signed acceleration of each contact at times t [m/s²]."""
+        return kinematics.accelerations(self.accels, self.accel_times, self.stop_times, t)
+
+    @functools.cached_property
+    def top_speeds(self) -> np.ndarray:
+        """(nc,) the highest |speed| [m/s] of each contact over the run."""
+        if not self.accelerating:
+            return np.abs(self.speeds)
+        v_end = self.contact_velocities(np.array([self.n_steps * self.dt]))[0]
+        return np.maximum(np.abs(self.speeds), np.abs(v_end))
 
     def x_range(self) -> tuple[float, float]:
         """Span of x that any patch touches during the run (for generating profiles)."""
@@ -107,8 +184,9 @@ class Scenario:
     def _x_range(self) -> tuple[float, float]:
         t_end = self.n_steps * self.dt
         lo, hi = math.inf, -math.inf
-        for c, x0, v in zip(self.vehicle.contacts, self.x0s.tolist(), self.speeds.tolist()):
-            for x in (x0, x0 + t_end * v):
+        x_end = self.contact_positions(np.array([t_end]))[0].tolist()
+        for c, x0, x1 in zip(self.vehicle.contacts, self.x0s.tolist(), x_end):
+            for x in (x0, x1):
                 lo, hi = min(lo, x - 0.5 * c.length), max(hi, x + 0.5 * c.length)
         return lo, hi
 

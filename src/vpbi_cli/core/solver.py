@@ -401,7 +401,7 @@ def solve(scenarios, metrics=None, on_progress=None):
             if sc.record_history:
                 every = sc.decimate // decim[s]
                 tt = t[::every]
-                res.history = {"t": tt, "x": sc.x0s[0] + sc.speeds[0] * tt,
+                res.history = {"t": tt, "x": sc.contact_positions(tt)[:, 0],
                                **{c: rows[::every, hcol[j]].copy()
                                   for c, j in zip(names, idx)}}
         results.append(res)
