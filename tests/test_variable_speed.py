@@ -255,3 +255,103 @@ def test_kinematics_helpers_agree():
     # it stops after 6 + 225/4 = 62.25 m: beyond that, never
     assert kinematics.time_to_travel(15.0, -2.0, 0.4, 62.3) == np.inf
     assert kinematics.positions(x0, v0, a, t_a, t_s, [100.0])[0, 0] == pytest.approx(59.25)
+
+
+# ------------------------------------------------------------------ through the case file
+
+from typer.testing import CliRunner  # noqa: E402
+
+import pandas as pd  # noqa: E402
+
+from vpbi_cli.cli import app  # noqa: E402
+
+CASE = """
+[study]
+name = "brake"
+[bridge]
+span = 30.0
+modes = 6
+[roughness]
+class = "B"
+seed = 4
+[solver]
+dt = 0.002
+approach_length = 20.0
+[output]
+histories = false
+"""
+QCAR = 'model = "quarter_car"\nspeed_kmh = 72.0\n'
+
+
+def _run(tmp_path, text, name, *extra):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(CASE + text)
+    out = tmp_path / f"{name}_out"
+    r = CliRunner().invoke(app, ["run", str(p), "--out", str(out), "-q", *extra])
+    assert r.exit_code == 0, r.stdout + r.stderr
+    return pd.read_parquet(out / "summary.parquet")
+
+
+def _peaks(df):
+    return df[[c for c in df.columns if c.startswith(("max_", "min_")) or c in ("daf",)]]
+
+
+def test_a_swept_deceleration_runs_point_by_point_as_the_scenario_alone(tmp_path):
+    """vehicle.acceleration and vehicle.brake_at swept in a case: each row equals the
+    core Scenario with the same acceleration solved alone (the point-by-point plan builds
+    exactly that), and a = 0 equals the same case without the keys."""
+    from vpbi_cli.study.build import build_scenario
+    from vpbi_cli.study.schema import load_case
+
+    swept = _run(tmp_path, "[vehicle]\n" + QCAR + """
+[sweep]
+"vehicle.acceleration" = [0.0, -4.0]
+"vehicle.brake_at" = [0.0, 10.0]
+""", "swept")
+    assert list(swept["vehicle.acceleration"]) == [0.0, 0.0, -4.0, -4.0]
+    plain = _run(tmp_path, "[vehicle]\n" + QCAR, "plain")
+    cols = _peaks(plain).columns
+    pd.testing.assert_frame_equal(swept.loc[[0], cols].reset_index(drop=True),
+                                  plain[cols], rtol=1e-12)
+    p = tmp_path / "one.toml"
+    p.write_text(CASE + "[vehicle]\n" + QCAR + "acceleration = -4.0\nbrake_at = 10.0\n")
+    sc = build_scenario(load_case(p).case, 0, tmp_path, {})
+    assert sc.accelerating and sc.brake_at == 10.0
+    res = solve([sc])[0]
+    for c in cols:
+        assert swept[c][3] == pytest.approx(res.peaks[c], rel=1e-12, nan_ok=True), c
+    # braking at 4 m/s² from 20 m/s over 30 m + the truck: slower on the deck, so more
+    # steps than the constant-speed crossing
+    assert sc.n_steps > build_scenario(load_case(p).case.model_copy(update={
+        "vehicle": load_case(p).case.vehicle.model_copy(update={"acceleration": 0.0})}),
+        0, tmp_path, {}).n_steps
+
+
+def test_a_braking_vehicle_in_traffic_equals_it_alone(tmp_path):
+    """One [[traffic]] entry braking equals the same [vehicle] braking (a traffic scenario
+    of one vehicle is the vehicle: combine's start, speed, acceleration and its start)."""
+    one = _run(tmp_path, "[vehicle]\n" + QCAR + "acceleration = -3.0\nbrake_at = 5.0\n",
+               "alone")
+    traffic = _run(tmp_path, "[[traffic]]\n" + QCAR + "acceleration = -3.0\nbrake_at = 5.0\n",
+                   "traffic")
+    cols = _peaks(one).columns
+    pd.testing.assert_frame_equal(one[cols], traffic[cols], rtol=1e-9)
+
+
+def test_bad_and_implausible_accelerations(tmp_path):
+    """Beyond ±50 m/s² or a negative brake_at: exit 2 naming the key and the bound; a
+    deceleration beyond tyre grip (−12 m/s²): valid, with a warning that says why."""
+    runner = CliRunner()
+    for text, key in (("acceleration = -80.0\n", "vehicle.acceleration"),
+                      ("brake_at = -1.0\n", "vehicle.brake_at")):
+        p = tmp_path / "bad.toml"
+        p.write_text(CASE + "[vehicle]\n" + QCAR + text)
+        r = runner.invoke(app, ["validate", str(p)])
+        assert r.exit_code == 2, r.stdout + r.stderr
+        assert key in r.stderr + r.stdout
+        assert "Traceback" not in r.stderr + r.stdout
+    p = tmp_path / "grip.toml"
+    p.write_text(CASE + "[vehicle]\n" + QCAR + "acceleration = -12.0\n")
+    r = runner.invoke(app, ["validate", str(p)])
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert "vehicle.acceleration: -12 m/s^2 is below -10 m/s^2; tyre grip" in r.stderr

@@ -22,13 +22,17 @@ class TrafficVehicle:
     """vehicle, speed [m/s] > 0, direction +1 (enters at x = 0) or -1 (enters at x = L),
     entry_time [s]: when the front of its leading patch reaches its entry support (after the
     common approach run-up of the scenario); entry_offset [m]: how much further back than
-    the common run-up it starts (the two add: offset + speed * entry_time)."""
+    the common run-up it starts (the two add: offset + speed * entry_time);
+    acceleration [m/s²] along its travel (negative: braking), constant from when the front
+    of its leading patch is brake_at [m] past its entry support (core/kinematics.py)."""
 
     vehicle: Vehicle
     speed: float
     direction: int = 1
     entry_time: float = 0.0
     entry_offset: float = 0.0
+    acceleration: float = 0.0
+    brake_at: float = 0.0
 
     def __post_init__(self):
         if self.direction not in (1, -1):
@@ -40,20 +44,24 @@ class TrafficVehicle:
 
 
 def combine(items, bridge_length: float, approach_length: float = 0.0):
-    """(Vehicle, contact_x0 tuple, contact_speed tuple) for a list of TrafficVehicle."""
+    """(Vehicle, contact_x0, contact_speed, contact_accel, contact_accel_time) tuples for a
+    list of TrafficVehicle."""
     if not items:
         raise ValueError("traffic needs at least one vehicle")
     veh = _combined(tuple(it.vehicle for it in items))
-    x0s, vs = [], []
+    x0s, vs, accs, t_as = [], [], [], []
     for it in items:
         a0 = it.vehicle.contacts[0].length
         run_up = approach_length + it.entry_offset + it.speed * it.entry_time
         lead = (-run_up - 0.5 * a0 if it.direction > 0
                 else bridge_length + run_up + 0.5 * a0)
+        t_a = max(run_up + it.brake_at, 0.0) / it.speed
         for c in it.vehicle.contacts:
             x0s.append(lead - it.direction * c.offset)
             vs.append(it.direction * it.speed)
-    return veh, tuple(x0s), tuple(vs)
+            accs.append(it.direction * it.acceleration)
+            t_as.append(t_a)
+    return veh, tuple(x0s), tuple(vs), tuple(accs), tuple(t_as)
 
 
 # the last few combined vehicles, by the identity of their parts: a sweep builds one
@@ -126,5 +134,7 @@ def _rename(name: str, k: int, c0: int) -> str:
 
 def traffic_scenario(bridge, items, **kw) -> Scenario:
     """A Scenario with several vehicles; kw as Scenario (dt, profile, approach_length ...)."""
-    veh, x0s, vs = combine(items, bridge.length, kw.get("approach_length", 0.0))
-    return Scenario(bridge, veh, items[0].speed, contact_x0=x0s, contact_speed=vs, **kw)
+    veh, x0s, vs, accs, t_as = combine(items, bridge.length, kw.get("approach_length", 0.0))
+    varying = {} if not any(accs) else {"contact_accel": accs, "contact_accel_time": t_as}
+    return Scenario(bridge, veh, items[0].speed, contact_x0=x0s, contact_speed=vs,
+                    **varying, **kw)

@@ -204,7 +204,7 @@ def _resolved(study: Study, g: np.ndarray, force: bool) -> Points:
     """The records of grid points g: in columns (study/points.resolve), or point by point
     for a [[traffic]] case; a point a model fails on is reported by the scalar path."""
     try:
-        return resolve(study, g) if study.case.traffic is None else \
+        return resolve(study, g) if not study.pointwise else \
             resolve_each(study, g)
     except PointError as exc:
         scalar_check(study, exc.g, force)  # raises the point's own message
@@ -392,7 +392,7 @@ def shape_facts(study: Study, rec: Points) -> ShapeFacts:
     """ShapeFacts of each record, from one scenario per distinct bridge, mode count,
     vehicle structure, output and roughness section (a [[traffic]] case: per point)."""
     var = rec.var
-    if study.case.traffic is None:
+    if not study.pointwise:
         keys = np.stack([var["bridge"], rec.modes, study.structures()[rec.vehicle],
                          var["output"], var["roughness"]], 1)
     else:

@@ -85,7 +85,7 @@ def resolve_points(study, g):
     from ..study.points import PointError, resolve, resolve_each
 
     try:
-        return resolve(study, g) if study.case.traffic is None else resolve_each(study, g)
+        return resolve(study, g) if not study.pointwise else resolve_each(study, g)
     except PointError as exc:
         raise exc.exc from None
 
@@ -214,7 +214,9 @@ def truncated(sc, steps: int):
         cut = dataclasses.replace(sc, approach_length=0.0)
     else:
         ahead = sc.approach_length / sc.speed  # s the leading patch takes to the deck
-        cut = dataclasses.replace(sc, contact_x0=tuple(sc.x0s + sc.speeds * ahead))
+        moved = {} if not sc.accelerating else {"contact_accel_time": tuple(
+            np.maximum(sc.accel_times - ahead, 0.0))}
+        cut = dataclasses.replace(sc, contact_x0=tuple(sc.x0s + sc.speeds * ahead), **moved)
     cut.__dict__["n_steps"] = min(abs(int(steps)), sc.n_steps)
     return cut
 

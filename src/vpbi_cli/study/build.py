@@ -21,12 +21,14 @@ from ..core.resolution import (
     road_frequency,
     vehicle_roots,
 )
+from ..core.kinematics import top_speed
 from ..core.roughness import iso8608_profile
 from ..core.scenario import Scenario, acceleration_cutoff
 from ..core.traffic import TrafficVehicle, traffic_scenario
 from ..core.vehicles import RIGID, SPRING
 from .grid import FILE_AXES, build_grid, set_path
 from .models import BRIDGE_MODELS, PAVEMENT_MODELS, VEHICLE_MODELS
+from .models.settings import MOTION_KEYS
 from .readers import _absolute, _cached_profile, load_profile_file
 from .schema import Case, LoadedCase, validate_dict
 
@@ -173,8 +175,9 @@ def _modes_below(probe, omega_cap: float) -> int:
 
 
 def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
-    """Per vehicle section: (speed [m/s], its roots' rates [Hz] (vehicle_rates), has a rigid
-    contact, shortest patch [m], its roots λ [1/s])."""
+    """Per vehicle section: (its highest speed [m/s] over the run (top_speed), its roots'
+    rates [Hz] (vehicle_rates), has a rigid contact, shortest patch [m], its roots λ
+    [1/s])."""
     out = []
     for v in (case.traffic if case.traffic else [case.vehicle]):
         # keyed like vehicle_cached: what the vehicle is built from, its speed left out
@@ -190,8 +193,21 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
                           any(c.kind == RIGID and c.mass > 0 for c in veh.contacts),
                           min((c.length for c in veh.contacts), default=0.0) if feels
                           else None, roots)
-        out.append((v.speed_ms(), *cache[key]))
+        out.append((_top_speed(case, v, base_dir, cache), *cache[key]))
     return out
+
+
+def _top_speed(case: Case, v, base_dir: Path, cache: dict) -> float:
+    """The highest speed [m/s] of vehicle section v over its crossing: its speed, or where
+    it speeds up, the speed it has when its last patch leaves the deck (the step, the
+    run-up and the road's resolution follow it: docs/theory.md "Variable speed")."""
+    if v.acceleration <= 0.0:
+        return v.speed_ms()
+    veh = (vehicle_from(case, v, base_dir) if case.traffic
+           else vehicle_cached(case, base_dir, cache))
+    span = _probe_bridge(case, cache, base_dir).length
+    travel = max(span - v.brake_at, 0.0) + veh.length + veh.contacts[0].length
+    return top_speed(v.speed_ms(), v.acceleration, travel)
 
 
 def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) -> float:
@@ -275,7 +291,7 @@ def _vehicle_key(case: Case, v, base_dir: Path) -> tuple:
     """What vehicle_from(case, v) is built from (vehicle_cached: why exclude_unset, why
     not the speed)."""
     return (str(base_dir),
-            v.model_dump_json(exclude_unset=True, exclude={"speed", "speed_kmh"}),
+            v.model_dump_json(exclude_unset=True, exclude=MOTION_KEYS),
             case.pavement.model_dump_json(exclude_unset=True))
 
 
@@ -294,8 +310,10 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
                               metrics=tuple(o.metrics), decimate=o.decimate,
                               fatigue=fatigue, output_points=pts, output_labels=labels)
     else:
-        sc = Scenario(bridge, vehicle_cached(case, base_dir, cache), case.vehicle.speed_ms(),
+        v = case.vehicle
+        sc = Scenario(bridge, vehicle_cached(case, base_dir, cache), v.speed_ms(),
                       None, s.dt, approach_length=s.approach_length,
+                      acceleration=v.acceleration, brake_at=v.brake_at,
                       unilateral=s.contact == "unilateral",
                       free_vibration=s.free_vibration, output_points=pts,
                       output_labels=labels, record_history=o.histories,
@@ -360,7 +378,8 @@ def traffic_items(case: Case, base_dir: Path = Path(".")) -> list:
         for j in range(v.count):
             items.append(TrafficVehicle(veh, v.speed_ms(), 1 if v.direction == "+x" else -1,
                                         v.entry_time,
-                                        v.entry_offset + j * (veh.length + v.gap)))
+                                        v.entry_offset + j * (veh.length + v.gap),
+                                        v.acceleration, v.brake_at))
     return items
 
 

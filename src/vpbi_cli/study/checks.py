@@ -184,6 +184,8 @@ PLAUSIBLE = {
     "mass": (10.0, 1e5, "kg", "a body or axle is about 30 kg to 40 t"),
     "suspension_stiffness": (1e3, 1e8, "N/m", "a suspension is about 1e4 to 1e7 N/m"),
     "tire_stiffness": (1e4, 1e9, "N/m", "a tyre is about 1e5 to 1e7 N/m"),
+    "acceleration": (-10.0, 5.0, "m/s^2", "tyre grip limits braking to about 8 m/s^2 "
+                     "(0.8 g) on dry asphalt, and a laden truck speeds up at under 2 m/s^2"),
     "mass_per_length": (100.0, 1e6, "kg/m", "a deck is about 1 to 100 t/m"),
     "flexural_rigidity": (1e7, 1e14, "N m^2", "a deck's EI is about 1e8 to 1e13 N m^2"),
 }
@@ -202,7 +204,8 @@ def implausible_values(sec: str, section) -> list[str]:
         return []
     found = []
     if names is None:  # a vehicle: its own keys, then its bodies' and axles'
-        names = ("body_mass", "axle_mass", "suspension_stiffness", "tire_stiffness")
+        names = ("body_mass", "axle_mass", "suspension_stiffness", "tire_stiffness",
+                 "acceleration")
         for part in ("bodies", "axles"):
             for i, item in enumerate(getattr(section, part, None) or []):
                 found += _outside(f"{sec}.{part}[{i}]", item,

@@ -44,6 +44,7 @@ from .build import (
 from .grid import Grid, column_value, set_path
 from .material import pavement_coefficients
 from .models import BRIDGE_MODELS, PAVEMENT_MODELS, VEHICLE_MODELS
+from .models.settings import MOTION_KEYS
 from .schema import Case, CaseError, validate_dict, validate_section
 
 # the model sections, validated by their model's class (schema.validate_section)
@@ -111,6 +112,10 @@ class Study:
         road = [a for a in grid.axes[len(grid.axes) - grid.sample:] if a.name == ROAD]
         # a sampling design's road number per point (study/sample.py), None without
         self.road = np.array([v[0] for v in road[0].values], dtype=np.int64) if road else None
+        # resolved point by point through the scalar path (resolve_each): [[traffic]], and
+        # a vehicle whose speed changes (the columns' kinematics are constant-speed ones)
+        self.pointwise = case.traffic is not None or case.vehicle.acceleration != 0.0 or any(
+            p.endswith(".acceleration") for a in grid.axes for p in a.paths)
         self._memo: dict = {}  # name -> {key: value} of resolve's per-distinct results
 
     def memo(self, name: str) -> dict:
@@ -303,7 +308,7 @@ class Study:
         if got is None:
             sec = self.section(name, var)
             got = memo[var] = sec.model_dump_json(
-                exclude_unset=True, **({"exclude": {"speed", "speed_kmh"}}
+                exclude_unset=True, **({"exclude": MOTION_KEYS}
                                        if name == "vehicle" else {}))
         return got
 
@@ -617,8 +622,9 @@ def _coefficients(study, pv: int) -> tuple:
 
 
 def resolve_each(study: Study, g: np.ndarray) -> Points:
-    """The records of a [[traffic]] case's grid points, point by point through the scalar
-    path (each vehicle of a row has its own speed and place; traffic grids are small).
+    """The records of a [[traffic]] case's grid points, or of a vehicle that changes speed
+    (Study.pointwise), point by point through the scalar path (each vehicle of a row has its
+    own speed and place; such grids are small).
     Raises the first point's error, as the columns would; keeps each point's warnings."""
     from .checks import scalar_point
 
@@ -679,7 +685,7 @@ def scenario(study: Study, rec: Points, i: int, record_history: bool | None = No
              cache: dict | None = None) -> Scenario:
     """The Scenario (without its road) of record i: the bridge, the vehicle object and the
     resolved speed, step and run-up. ``cache`` keeps the output points per bridge."""
-    if study.case.traffic is not None:
+    if study.pointwise:
         return _scalar_scenario(study, point_case(study, rec, i), record_history)
     bv, sv, ov = (int(rec.var[s][i]) for s in ("bridge", "solver", "output"))
     s, o = study.section("solver", sv), study.section("output", ov)

@@ -111,8 +111,13 @@ class Context:
         on, off = math.inf, -math.inf
         for i in idx:
             a, x0, v = sc.vehicle.contacts[i].length, sc.x0s[i], sc.speeds[i]
-            t_in = ((-0.5 * a - x0) / v) if v > 0 else ((x0 - L - 0.5 * a) / -v)
-            t_out = ((L + 0.5 * a - x0) / v) if v > 0 else ((x0 + 0.5 * a) / -v)
+            if sc.accelerating:  # (a vehicle that stops on the deck stays on it)
+                t_in = sc.time_at(i, -0.5 * a if v > 0 else L + 0.5 * a)
+                t_out = min(sc.time_at(i, L + 0.5 * a if v > 0 else -0.5 * a),
+                            sc.exit_time)
+            else:
+                t_in = ((-0.5 * a - x0) / v) if v > 0 else ((x0 - L - 0.5 * a) / -v)
+                t_out = ((L + 0.5 * a - x0) / v) if v > 0 else ((x0 + 0.5 * a) / -v)
             on, off = min(on, max(t_in, 0.0)), max(off, t_out)
         return on, off
 

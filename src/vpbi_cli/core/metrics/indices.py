@@ -35,9 +35,13 @@ def _deflection_under(bridge, loads, x_obs, pos) -> np.ndarray:
 
 
 def path_travel(scenario) -> np.ndarray:
-    """(nc,) signed distance [m] each load travels over the run, v_i T, rounded to 1e-9 m:
-    with the start positions, the loads and the bridge, all that static_reference depends
-    on (it samples the run by its fraction, not by time)."""
+    """(nc,) signed distance [m] each load travels over the run, v_i T (a vehicle that
+    changes speed: to where it is at T, or where it stopped), rounded to 1e-9 m: with the
+    start positions, the loads and the bridge, all that static_reference depends on (it
+    samples the run by its fraction, not by time)."""
+    if scenario.accelerating:
+        end = scenario.contact_positions(np.array([scenario.exit_time]))[0]
+        return _rounded_travel(end - scenario.x0s)
     return _rounded_travel(scenario.speeds * scenario.exit_time)
 
 
@@ -110,7 +114,8 @@ class StaticAndDaf:
         # on the speed only through path_travel). The keys' parts are made for all the
         # contexts at once (one rounding, path_travel's row by row; loads per vehicle).
         scs = [ctx.sc for ctx in ctxs]
-        if len({sc.speeds.size for sc in scs}) == 1:
+        if len({sc.speeds.size for sc in scs}) == 1 and not any(sc.accelerating
+                                                                for sc in scs):
             travels = _rounded_travel(np.array([sc.speeds * sc.exit_time for sc in scs]))
         else:
             travels = [path_travel(sc) for sc in scs]  # [m], signed

@@ -18,6 +18,7 @@ from pydantic_core import PydanticUndefined
 
 # bounds that keep one scenario's set-up small (no multi-GiB eigen-problem or road)
 MAX_SPEED = 1000.0  # m/s; above 200 km/h is only a plausibility warning
+MAX_ACCELERATION = 50.0  # m/s^2; beyond tyre grip (about 1 g) is a plausibility warning
 MAX_PARTS = 50  # bodies, axles, hinges, layers, traffic entries
 MAX_SPANS = 100
 MAX_SPAN = 5000.0  # m: the longest bridge spans are about 2 km (suspension bridges)
@@ -139,6 +140,18 @@ DampingRatio = Annotated[Union[float, list[float]], BeforeValidator(_ratio_or_ra
 Speed = Annotated[Optional[float], Key(gt=0, le=MAX_SPEED, description="m/s", unit="m/s")]
 SpeedKmh = Annotated[Optional[float], Key(gt=0, le=MAX_SPEED * 3.6, description="km/h",
                                           unit="km/h")]
+# a changing speed (docs/theory.md "Variable speed"): the rate, and where it starts
+Acceleration = Annotated[float, Key(
+    ge=-MAX_ACCELERATION, le=MAX_ACCELERATION, unit="m/s^2",
+    description="m/s^2 along the travel, negative to brake (default 0: constant speed); "
+                "constant from brake_at until the vehicle stops, where it then stays")]
+BrakeAt = Annotated[float, Key(
+    ge=0, le=MAX_SPAN * MAX_SPANS, unit="m",
+    description="m past the entry support: where the front of the leading patch is when "
+                "the acceleration starts (default 0: as it enters the deck)")]
+# the keys of [vehicle] that say how it moves, not what it is: a vehicle model is built
+# from the others (study/build._vehicle_key)
+MOTION_KEYS = frozenset({"speed", "speed_kmh", "acceleration", "brake_at"})
 
 
 def one_damping_ratio(s, message: str) -> None:

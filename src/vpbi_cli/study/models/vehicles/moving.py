@@ -8,7 +8,7 @@ from typing import Literal, Optional
 from pydantic import Field
 
 from .. import register_vehicle
-from ..settings import Key, MAX_MASS, Speed, SpeedKmh, VehicleSettings
+from ..settings import Acceleration, BrakeAt, Key, MAX_MASS, Speed, SpeedKmh, VehicleSettings
 
 MOVING_MASS_DEFAULT = 5150.0  # kg, the quarter truck's sprung and unsprung masses
 
@@ -17,6 +17,8 @@ class MovingForceSettings(VehicleSettings):
     model: Literal["moving_force"] = "moving_force"
     speed: Speed = None
     speed_kmh: SpeedKmh = None
+    acceleration: Acceleration = 0.0
+    brake_at: BrakeAt = 0.0
     body_mass: Optional[float] = Key(default=None, gt=0, le=MAX_MASS,
                                      description="kg; the load is its weight; default 5150",
                                      unit="kg")
@@ -26,6 +28,8 @@ class MovingMassSettings(VehicleSettings):
     model: Literal["moving_mass"] = "moving_mass"
     speed: Speed = None
     speed_kmh: SpeedKmh = None
+    acceleration: Acceleration = 0.0
+    brake_at: BrakeAt = 0.0
     body_mass: Optional[float] = Key(default=None, gt=0, le=MAX_MASS,
                                      description="kg; total mass; default 5150", unit="kg")
 

@@ -10,8 +10,8 @@ from typing import Literal, Optional
 from pydantic import Field, model_validator
 
 from .. import register_vehicle
-from ..settings import (Key, MAX_DAMPING, MAX_MASS, MAX_PARTS, MAX_STIFFNESS, Settings, Speed,
-                        SpeedKmh, VehicleSettings)
+from ..settings import (Acceleration, BrakeAt, Key, MAX_DAMPING, MAX_MASS, MAX_PARTS,
+                        MAX_STIFFNESS, Settings, Speed, SpeedKmh, VehicleSettings)
 
 PLANAR_PRESETS = ("hs20", "three_axle", "five_axle")
 AXLE_SCALARS = ("axle_mass", "suspension_stiffness", "suspension_damping", "tire_stiffness",
@@ -73,6 +73,8 @@ class PlanarSettings(VehicleSettings):
                     "override")
     speed: Speed = None
     speed_kmh: SpeedKmh = None
+    acceleration: Acceleration = 0.0
+    brake_at: BrakeAt = 0.0
     axle_mass: Optional[float] = Key(default=None, gt=0, le=MAX_MASS,
                                      description="kg, unsprung mass of every axle", unit="kg")
     suspension_stiffness: Optional[float] = Key(default=None, gt=0, le=MAX_STIFFNESS,

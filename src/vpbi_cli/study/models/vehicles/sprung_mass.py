@@ -8,13 +8,16 @@ from typing import Literal, Optional
 from pydantic import Field
 
 from .. import register_vehicle
-from ..settings import Key, MAX_DAMPING, MAX_MASS, MAX_STIFFNESS, Speed, SpeedKmh, VehicleSettings
+from ..settings import (Acceleration, BrakeAt, Key, MAX_DAMPING, MAX_MASS, MAX_STIFFNESS, Speed,
+                        SpeedKmh, VehicleSettings)
 
 
 class SprungMassSettings(VehicleSettings):
     model: Literal["sprung_mass"] = "sprung_mass"
     speed: Speed = None
     speed_kmh: SpeedKmh = None
+    acceleration: Acceleration = 0.0
+    brake_at: BrakeAt = 0.0
     body_mass: Optional[float] = Key(
         default=None, gt=0, le=MAX_MASS,
         description="kg; sprung mass; default 4500 (Long-span arch bridge study n.d.)", unit="kg")
