@@ -158,6 +158,43 @@ def test_multi_axis_slice_and_at(tmp_path):
     assert r.exit_code == 2 and "not an axis" in r.stderr
 
 
+def test_a_two_axis_grid_gets_one_line_per_value_of_the_second(tmp_path, monkeypatch):
+    """span × speed_kmh: per metric 'span_by_speed_kmh__<metric>.png', whose lines are the
+    means of the summary's rows at each (span, speed) (captured from the figure's data);
+    listed under "Along span". A one-axis study, or --axis, draws none."""
+    from vpbi_cli.report import plots
+
+    case = tmp_path / "grid.toml"
+    case.write_text('[study]\nname = "grid"\n[vehicle]\nspeed_kmh = 60.0\n'
+                    '[bridge]\nmodes = 4\n[roughness]\nclass = "B"\nrealizations = 2\n'
+                    '[solver]\ndt = 0.002\n[output]\nhistories = false\n'
+                    '[sweep]\nspan = [15.0, 20.0, 25.0]\nspeed_kmh = [40.0, 80.0]\n')
+    out = tmp_path / "res"
+    assert invoke("run", case, "--out", out, "-q").exit_code == 0
+    drawn, real = [], plots.family_plot
+
+    def capture(path, axis, by, metric, agg, note=""):
+        drawn.append((Path(path).name, axis, by, metric, agg.copy()))
+        return real(path, axis, by, metric, agg, note)
+
+    monkeypatch.setattr(plots, "family_plot", capture)
+    assert invoke("report", out).exit_code == 0
+    assert {d[0] for d in drawn} >= {"span_by_speed_kmh__daf.png",
+                                     "span_by_speed_kmh__max_midspan_displacement.png"}
+    summary = pd.read_parquet(out / "summary.parquet")
+    means = summary.groupby(["span", "speed_kmh"])["daf"].mean()
+    (_, _, _, _, agg), = [d for d in drawn if d[3] == "daf"]
+    for _, row in agg.iterrows():
+        assert row["daf"] == means[(row["span"], row["speed_kmh"])]
+    assert len(agg) == 6
+    md = (out / "report" / "report.md").read_text()
+    assert md.index("span_by_speed_kmh__daf.png") > md.index("## Along span")
+    assert (out / "report" / "span_by_speed_kmh__daf.pdf").exists()
+    drawn.clear()
+    assert invoke("report", out, "--axis", "span").exit_code == 0
+    assert drawn == []
+
+
 def test_report_messages_exit_2(tmp_path):
     r = invoke("report", tmp_path / "missing")
     assert r.exit_code == 2 and "not found" in r.stderr

@@ -230,6 +230,8 @@ def make_report(results: Path, out: Path | None = None, axis: str | None = None,
         if histories:
             sec["history_plots"] = _history_plots(out, hist_path, sec)
             files += sec["history_plots"]
+    if axis is None:
+        files += _family_plots(summary, sections, groups, fixed, given, metrics, out)
     fits_df = pd.DataFrame([_flat(f) for f in all_fits])
     fits_df.to_csv(out / "fits.csv", index=False, encoding="utf-8")
     write_utf8(out / "fits.json", json.dumps([f.as_dict() for f in all_fits], indent=2,
@@ -344,6 +346,34 @@ def _sample_report(res, summary, ok, metrics, design: dict | None, out, fmt: str
     _write_listing(out, files)
     return {"study": res.study, "out_dir": str(out), "files": files, "best": [],
             "warnings": res.warnings}
+
+
+FAMILY_LINES = 8  # at most this many lines in one figure (values of the second axis)
+
+
+def _family_plots(summary, sections, groups, fixed, given, metrics, out) -> list:
+    """On a grid of two numeric axes (the second with at most FAMILY_LINES values), per
+    metric the means along the first with one line per value of the second:
+    '<first>_by_<second>__<metric>.png', listed with the first axis's plots."""
+    swept = [g for g in groups if REALIZATIONS not in g]
+    if len(swept) != 2 or len(sections) != 2 or any(len(g) != 1 for g in swept):
+        return []
+    (first,), (second,) = (tuple(g.values()) for g in swept)
+    cols = [first, second]
+    if not all(pd.api.types.is_numeric_dtype(summary[c]) for c in cols) \
+            or summary[second].nunique() > FAMILY_LINES:
+        return []
+    df, said = _slice(summary, {first: first, second: second}, fixed, groups, given)
+    df = df[df["status"] == "ok"]
+    agg = df.groupby(cols, sort=True)[metrics].mean().reset_index()
+    n_real = int(df.groupby(cols).size().max()) if len(df) else 0
+    note = "; ".join(said + ([f"means of {n_real} road realisations"] if n_real > 1 else []))
+    files = []
+    for m in metrics:
+        png = f"{slug(first)}_by_{slug(second)}__{m}.png"
+        files += plots.family_plot(out / png, first, second, m, agg, note)
+        sections[0]["plots"].append(png)
+    return files
 
 
 def _code_columns(df: pd.DataFrame) -> list:

@@ -136,6 +136,22 @@ def trend_plot(path, axis, metric, agg, fits, note="") -> list[str]:
         return _save(fig, path)
 
 
+def family_plot(path, axis, by, metric, agg, note="") -> list[str]:
+    """The metric (mean over realisations) against one axis, one line per value of a second
+    axis: how the two act together (a 2-D grid's interaction), the legend at the right."""
+    ylab, scale = columns.label(metric)
+    with plt.rc_context(STYLE):
+        fig, (ax,) = _figure(COLUMN_WIDTH + 1.2, 2.8)
+        for value, rows in agg.groupby(by, sort=True):
+            ax.plot(rows[axis].to_numpy(dtype=float), rows[metric].to_numpy(dtype=float) * scale,
+                    "o-", label=value_text(by, value))
+        ax.set_xlabel(columns.label(axis)[0])
+        ax.set_ylabel(_wrapped_label(ylab, 2.2, 8))
+        _legend_right(ax)
+        _note(fig, note)
+        return _save(fig, path)
+
+
 def bar_plot(path, axis, metric, agg, note="") -> list[str]:
     """Means per value of a choice axis, ± std over realisations where there are several."""
     ylab, scale = columns.label(metric)
