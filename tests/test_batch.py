@@ -356,13 +356,18 @@ def test_fixed_set_solve_equals_the_full_elimination():
     against _assemble + _solve_small (the whole (nv + nc) system by Gaussian elimination)
     on random systems of a truck's shape:
     9 vehicle DOFs, three spring contacts on three of them and one rigid contact (no vehicle
-    DOF), 9 modes; internal tyres (tyre_a >= 0) and a contact that cannot leave the road."""
+    DOF), 9 modes; internal tyres (tyre_a >= 0) and a contact that cannot leave the road.
+    Then two such trucks side by side (block-diagonal Svv, as traffic packs them) with the
+    second truck's patches off the deck (φ̄ = 0, V = 0): the block-wise sums (pack.dof_blocks,
+    contact_blocks, G only between patches on the deck) against the full elimination."""
     from numba import njit
 
     from vpbi_cli.core import newmark as nm
+    from vpbi_cli.core.pack import contact_blocks, dof_blocks
 
     @njit
-    def both(Svv, Sinv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, tyre_a, ft_pred, at_):
+    def both(Svv, Sinv, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, tyre_a, ft_pred, at_,
+             vblk, cblk, on_i):
         nv, nc, nb = Svv.shape[1], V.shape[0], V.shape[1]
         n = nv + nc
         A = np.zeros((n, n))
@@ -376,7 +381,7 @@ def test_fixed_set_solve_equals_the_full_elimination():
         x2 = np.zeros(n)
         ok2 = nm._solve_fixed_set(0, nv, nb, nc, x2, rv, hk, V, Dinv, PH, Ft, alpha, ckind,
                                   cdof, Sinv, W, np.zeros((nc, nc)), np.zeros((nc, nc)),
-                                  np.zeros(n))
+                                  np.zeros(n), vblk, cblk, on_i)
         return ok1 and ok2 and nm._all_on(0, nc, act, tyre_a), x, x2
 
     rng = np.random.default_rng(5)
@@ -393,10 +398,34 @@ def test_fixed_set_solve_equals_the_full_elimination():
         V = rng.normal(size=(nc, nb)) * 1e3
         PH = rng.normal(size=(nc, nb)) * 1e-2
         Dinv = rng.uniform(1e-4, 1e-2, nb)
+        one = np.array([[[0, nv]] * nv]), np.array([[[0, nc]] * nc])
         args = (Svv, np.linalg.inv(Svv[0]), rng.normal(size=nv) * 1e4, rng.normal(size=nc), V, Dinv, PH,
                 rng.normal(size=nc) * 1e4, alpha, ckind, cdof, tyre_a, np.zeros(nc),
-                np.zeros(nc))
+                np.zeros(nc), *one, np.ones(nc, dtype=np.bool_))
         ok, full, fixed = both(*args)
+        assert ok
+        np.testing.assert_allclose(fixed, full, rtol=1e-11, atol=1e-11 * np.abs(full).max())
+        # two trucks: the second on the approach
+        Svv2 = np.zeros((1, 2 * nv, 2 * nv))
+        Svv2[0, :nv, :nv] = Svv[0]
+        Svv2[0, nv:, nv:] = Svv[0][::-1, ::-1]
+        kind2, dof2 = np.hstack([ckind, ckind]), np.hstack([cdof, cdof + nv])
+        dof2[0, -1] = 0
+        tyre2 = np.hstack([tyre_a, np.where(tyre_a >= 0, tyre_a + nv, tyre_a)])
+        on = np.array([True] * nc + [False] * nc)
+        V2, PH2 = np.vstack([V, 0 * V]), np.vstack([PH, 0 * PH])
+        from vpbi_cli.core.vehicles import Contact
+
+        contacts = tuple(Contact(int(k), dof=int(d) if k == 0 else -1)
+                         for k, d in zip(kind2[0], dof2[0]))
+        vblk = dof_blocks(Svv2[0])
+        assert vblk[0].tolist() == [0, nv] and vblk[-1].tolist() == [nv, 2 * nv]
+        cblk = contact_blocks(type("V", (), {"contacts": contacts})(), vblk)
+        args2 = (Svv2, np.linalg.inv(Svv2[0]), rng.normal(size=2 * nv) * 1e4,
+                 rng.normal(size=2 * nc), V2, Dinv, PH2, rng.normal(size=2 * nc) * 1e4,
+                 np.hstack([alpha, alpha]), kind2, dof2, tyre2, np.zeros(2 * nc),
+                 np.zeros(2 * nc), vblk[None], cblk[None], on)
+        ok, full, fixed = both(*args2)
         assert ok
         np.testing.assert_allclose(fixed, full, rtol=1e-11, atol=1e-11 * np.abs(full).max())
 

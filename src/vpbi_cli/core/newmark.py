@@ -241,13 +241,13 @@ def _row_terms(coef, nv, nc, nl):
 
 
 @njit(cache=True, inline="always")
-def _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb):
+def _carry(s, nv, nb, nc, mu, ca, cb, Mv, vblk, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb):
     """After a generalized-α step: B_{n+1} = c_a (M a)_{n+1} + c_b B_n. A moving mass (rigid
     contact) is mass too: its inertia m φ̄ φ̄ᵀ q̈ is scaled by μ in the step (V), so its part
     of (M a) is added here and the contact force is restored to the physical one."""
     for j in range(nv):
         acc = 0.0
-        for m in range(nv):
+        for m in range(vblk[s, j, 0], vblk[s, j, 1]):
             acc += Mv[s, j, m] * a_v[m]
         Bv[j] = ca * acc + cb * Bv[j]
     for n in range(nb):
@@ -338,13 +338,16 @@ def _contact_block(s, nc, Sinv, ckind, cdof, W):
 
 @njit(cache=True, inline="always")
 def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cdof, Sinv, W,
-                     Gm, Mz, y):
+                     Gm, Mz, y, vblk, cblk, on_i):
     """The small system of _assemble with every tyre on the road, by its vehicle block's
     constant inverse Sinv (pack.vehicle_inverse; W from _contact_block): ü_v = y + S_vv⁻¹ E z with y = S_vv⁻¹ (r̃_v − E F̃)
     (E: the spring contacts' DOF columns), and the nc × nc system
     (I + G − G α W) z = h + G F̃ + G α Eᵀ y for z = Vᵀ q̈. Solution into x as _solve_small
     leaves it; False where that system is singular. A 12-unknown elimination a step
-    (a truck with contact plates) cost half of the step; this costs a fifth of it."""
+    (a truck with contact plates) cost half of the step; this costs a fifth of it.
+    Sums run over what can be nonzero: a DOF's row over its block (vblk), W over a
+    contact's block (cblk), G only between patches on the deck (on_i; off it φ̄ = 0): in
+    traffic, the vehicles on the approach cost their own DOFs only."""
     for i in range(nv):
         x[i] = rv[i]
     for i in range(nc):
@@ -352,12 +355,15 @@ def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cd
             x[cdof[s, i]] -= Ft[i]
     for r in range(nv):
         acc = 0.0
-        for c in range(nv):
+        for c in range(vblk[s, r, 0], vblk[s, r, 1]):
             acc += Sinv[r, c] * x[c]
         y[r] = acc
     for k in range(nc):
         rhs = hk[k]
         for i in range(nc):
+            if not (on_i[k] and on_i[i]):
+                Gm[k, i] = 0.0
+                continue
             gki = 0.0
             for n in range(nb):
                 gki += V[k, n] * Dinv[n] * PH[i, n]
@@ -369,7 +375,7 @@ def _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft, alpha, ckind, cd
     for k in range(nc):
         for m in range(nc):
             acc = Gm[k, m] + (1.0 if k == m else 0.0)
-            for i in range(nc):
+            for i in range(cblk[s, m, 0], cblk[s, m, 1]):
                 acc -= Gm[k, i] * alpha[i] * W[i, m]
             Mz[k, m] = acc
     # z into x[nv:], solved in place on its own rows
@@ -469,6 +475,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
      nl_arr) = (B.step_off, B.hist_off, B.dt, B.gamma, B.beta, B.acoef, B.decim, B.nv, B.nb,
                 B.nc, B.no, B.nl)
     Mv, Cv, Kv, fv, Svv, Mb, Cb, Kb = B.Mv, B.Cv, B.Kv, B.fv, B.Svv, B.Mb, B.Cb, B.Kb
+    vblk, cblk = B.vblk, B.cblk
     ckind, cdof, ck, cc, cm, cw = B.ckind, B.cdof, B.ck, B.cc, B.cm, B.cw
     clen, rlen, cx0, cvel = B.clen, B.rlen, B.cx0, B.cvel
     cacc, cta, cts = B.cacc, B.cta, B.cts
@@ -621,7 +628,7 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                     rb[n] = -Cb[s, n] * qdt[n] - Kb[s, n] * qt[n] - Bb[n]
                 for j in range(nv):
                     acc = fv[s, j] - Bv[j]
-                    for m in range(nv):
+                    for m in range(vblk[s, j, 0], vblk[s, j, 1]):  # (zero outside)
                         acc -= Cv[s, j, m] * vt_v[m] + Kv[s, j, m] * ut_v[m]
                     rv[j] = acc
                 # mode shapes and profile under each patch at t_k
@@ -716,7 +723,8 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                 for sweep in range(nc + 2):
                     if fixed and _all_on(s, nc, act, tyre_a):
                         if not _solve_fixed_set(s, nv, nb, nc, x, rv, hk, V, Dinv, PH, Ft,
-                                                alpha, ckind, cdof, Sinv, Wf, Gm, Mz, yf):
+                                                alpha, ckind, cdof, Sinv, Wf, Gm, Mz, yf,
+                                                vblk, cblk, on_i):
                             st = 2
                             break
                     else:
@@ -764,7 +772,8 @@ def integrate_scenarios(B, todo, Sinv_all, Sok, airborne, stats, hist, status):
                 if st != 0:
                     break
                 if galpha:
-                    _carry(s, nv, nb, nc, mu, ca, cb, Mv, Mb, ckind, cm, PH, a_v, qdd, F, Bv, Bb)
+                    _carry(s, nv, nb, nc, mu, ca, cb, Mv, vblk, Mb, ckind, cm, PH, a_v, qdd, F,
+                           Bv, Bb)
                 # Newmark correctors
                 bh2 = b * h * h
                 gh = g * h

@@ -11,7 +11,10 @@ concatenated with offsets. SI units; vertical quantities positive downward. Fiel
   start at hist_off[s], one every decim[s] steps when record[s]; channel c goes to column
   hcol[c] (-1: not kept);
 - nv, nb, nc, no, nl (S,): the true sizes; Mv, Cv, Kv (S, NV, NV), fv (S, NV) gravity load,
-  Svv (S, NV, NV) the constant vehicle block of the step matrix; Mb, Cb, Kb (S, NB) modal
+  Svv (S, NV, NV) the constant vehicle block of the step matrix; vblk (S, NV, 2): the
+  range [lo, hi) of DOFs DOF j is coupled with (its vehicle's, in traffic: the matrices are
+  block-diagonal, zero outside it), cblk (S, NC, 2) likewise the contacts that share
+  vehicle DOFs with contact i (dof_blocks, contact_blocks); Mb, Cb, Kb (S, NB) modal
   mass, damping, stiffness;
 - per contact (S, NC): ckind (0 spring, 1 rigid), cdof (vehicle DOF on the spring), ck [N/m],
   cc [N s/m], cm [kg], cw [N] (a rigid contact's weight), clen [m] patch length, rlen [m]
@@ -140,7 +143,7 @@ def _owners(scenarios, key) -> tuple:
     return owner, list(first.values())
 
 
-Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel cacc cta cts shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
+Batch = namedtuple("Batch", 'step_off hist_off dt gamma beta acoef decim nv nb nc no nl Mv Cv Kv fv Svv vblk cblk Mb Cb Kb ckind cdof ck cc cm cw clen rlen cx0 cvel cacc cta cts shape_kind span tab_off PHI DPHI D2PHI prof_start prof_end pxs pr pslope pcum u0 v0 a0 obs scorr flex obs_x WS MS Lout uni tyre_a tyre_k tyre_c tout act0 record hcol')
 Outputs = namedtuple("Outputs", "airborne stats hist status")
 
 
@@ -178,6 +181,8 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     Cv = np.zeros((S, NV, NV))
     Kv = np.zeros((S, NV, NV))
     Svv = np.zeros((S, NV, NV))
+    vblk = np.zeros((S, NV, 2), dtype=np.int64)
+    cblk = np.zeros((S, NC, 2), dtype=np.int64)
     fv = np.zeros((S, NV))
     u0 = np.zeros((S, NV))
     v0 = np.zeros((S, NV))
@@ -294,6 +299,8 @@ def pack(scenarios, record, decim, hcol) -> Batch:
                 S_vv = S_vv.copy()
                 S_vv[con.dof, con.dof] += alpha
         Svv[s, :v_, :v_] = S_vv
+        vblk[s, :v_] = dof_blocks(veh.mass, veh.damping, veh.stiffness)
+        cblk[s, :c_] = contact_blocks(veh, vblk[s, :v_])
         for r, row in enumerate(veh.outputs.values()):
             # re-pack the row from (3 nv + 3 nc) into the padded (3 NV + 3 NC) layout
             for blk in range(3):
@@ -347,7 +354,7 @@ def pack(scenarios, record, decim, hcol) -> Batch:
         for r, name in enumerate(sc.vehicle.outputs):
             if name.startswith("tire_force_"):
                 tout[s, r] = int(name.rsplit("_", 1)[1])
-    for owner, arrays in ((vowner, (Mv, Cv, Kv, fv, Svv, clen, ckind, cdof, ck, cc, cm, cw,
+    for owner, arrays in ((vowner, (Mv, Cv, Kv, fv, Svv, vblk, cblk, clen, ckind, cdof, ck, cc, cm, cw,
                                     Lout, tyre_a, tyre_k, tyre_c, tout)),
                           (bowner, (Mb, Cb, Kb, obs_x, obs))):
         copies = np.flatnonzero(owner != np.arange(S))
@@ -355,6 +362,50 @@ def pack(scenarios, record, decim, hcol) -> Batch:
             arr[copies] = arr[owner[copies]]
     return Batch(**{name: np.ascontiguousarray(val) for name, val in locals().items()
                     if name in Batch._fields})
+
+
+def dof_blocks(*mats) -> np.ndarray:
+    """(n, 2): for each DOF the range [lo, hi) of the contiguous block of DOFs it is coupled
+    with through any of the (n, n) matrices (nonzero entries, directly or through others):
+    the vehicles of a traffic scenario, whose matrices are block-diagonal. The kernels sum
+    a DOF's row over its block only: the terms left out are exact zeros (the inverse of a
+    block-diagonal matrix is zero outside its blocks too), so the sums keep their bits."""
+    n = mats[0].shape[0]
+    out = np.zeros((n, 2), dtype=np.int64)
+    if n == 0:
+        return out
+    nz = np.zeros((n, n), dtype=bool)
+    for m in mats:
+        nz |= m != 0
+    nz |= nz.T
+    # the last DOF each row reaches (the structure is symmetric, so no later row reaches
+    # back before the block a sweep has closed)
+    hi = np.where(nz.any(axis=1), n - 1 - np.argmax(nz[:, ::-1], axis=1), np.arange(n))
+    start, reach = 0, -1
+    for j in range(n):
+        reach = max(reach, int(hi[j]), j)
+        if reach == j:  # nothing at or before j reaches past it: a block ends here
+            out[start:j + 1] = (start, j + 1)
+            start = j + 1
+    return out
+
+
+def contact_blocks(veh, vblk) -> np.ndarray:
+    """(nc, 2): for each contact the range [lo, hi) of the contacts on DOFs of its block
+    (the vehicle's own contacts in traffic, contiguous there); a contact without a DOF (a
+    moving force or mass) is a block of its own; all contacts where those of one block do
+    not stand together."""
+    nc = len(veh.contacts)
+    block = np.array([vblk[c.dof, 0] if c.dof >= 0 else -1 - i
+                      for i, c in enumerate(veh.contacts)], dtype=np.int64)
+    out = np.zeros((nc, 2), dtype=np.int64)
+    for i in range(nc):
+        same = np.flatnonzero(block == block[i])
+        if same[-1] - same[0] + 1 != same.size:
+            out[:] = (0, nc)
+            return out
+        out[i] = (same[0], same[-1] + 1)
+    return out
 
 
 def _variable_speed_shapes(br, sc, t, xs, i, phi, dphi, d2phi) -> None:
