@@ -309,6 +309,10 @@ def test_a_swept_deceleration_runs_point_by_point_as_the_scenario_alone(tmp_path
 "vehicle.brake_at" = [0.0, 10.0]
 """, "swept")
     assert list(swept["vehicle.acceleration"]) == [0.0, 0.0, -4.0, -4.0]
+    # the dry run calibrates such a study too (its cost classes: model, preset, braking)
+    r = CliRunner().invoke(app, ["run", str(tmp_path / "swept.toml"), "--dry-run",
+                                 "--out", str(tmp_path / "dry")])
+    assert r.exit_code == 0 and "estimated solve time" in r.stdout, r.stdout + r.stderr
     plain = _run(tmp_path, "[vehicle]\n" + QCAR, "plain")
     cols = _peaks(plain).columns
     pd.testing.assert_frame_equal(swept.loc[[0], cols].reset_index(drop=True),

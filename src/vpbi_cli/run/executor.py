@@ -625,13 +625,23 @@ CALIBRATION_BUDGET_S = 6.0  # after this, classes not timed take the timed ones'
 def cost_classes(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     """(class of each grid point, its steps per grid point) — the grid points whose
     scenarios cost alike per step: the same bridge variant and mode count, vehicle
-    structure ([[traffic]]: traffic variant) and output points."""
+    structure ([[traffic]]: traffic variant; a vehicle that changes speed, planned point by
+    point: its model and preset, and whether it does) and output points."""
     from ..study.points import _distinct_rows
 
     study, rec = plan.study, plan.points
     var = rec.var
-    veh = (var["traffic"] if study.case.traffic is not None
-           else study.structures()[rec.vehicle])
+    if study.case.traffic is not None:
+        veh = var["traffic"]
+    elif study.pointwise:  # (no vehicle objects in the study: built per point)
+        kinds: dict = {}
+        for v in np.unique(var["vehicle"]).tolist():
+            sec = study.section("vehicle", v)
+            kinds[v] = (sec.model, getattr(sec, "preset", None), sec.acceleration != 0.0)
+        ids = {k: n for n, k in enumerate(dict.fromkeys(kinds.values()))}
+        veh = np.array([ids[kinds[v]] for v in var["vehicle"].tolist()], dtype=np.int64)
+    else:
+        veh = study.structures()[rec.vehicle]
     # a closed-form simple span costs by its mode count alone (any span: the lanes of one
     # group may hold different spans); other bridges by their variant (FE tables, modes files)
     closed = {b: _closed_form(study.section("bridge", b))
