@@ -196,3 +196,32 @@ def test_statistics_intervals_hold_the_true_values_of_a_known_distribution():
     assert row["std_lo"] <= ref.std() <= row["std_hi"]
     for q in (5, 50, 95):
         assert row[f"q{q:02d}_lo"] <= ref.ppf(q / 100) <= row[f"q{q:02d}_hi"], q
+
+
+def test_a_sample_plans_the_records_and_warnings_of_the_sweep_of_its_values(tmp_path):
+    """A design's points are planned as a [sweep] zip of the same values is (issue 35: one
+    path, in columns): the same records, step counts and warnings, and the counts of the
+    points that earn them (K_p below the plausible 1e8 N/m³, speeds above 200 km/h)."""
+    from vpbi_cli.run.plan import make_plan
+    from vpbi_cli.study.points import _COLUMNS
+
+    more = ('span = {dist = "uniform", loc = 15, scale = 30}\n'
+            'Kp = {dist = "uniform", loc = 1e7, scale = 1e9}')
+    text = CASE.format(n=40, method="random", more=more, sweep="", cls="smooth").replace(
+        "loc = 40, scale = 80", "loc = 40, scale = 200")
+    sampled = make_plan(load_case(write(tmp_path, text, "sampled.toml")))
+    grid = sampled.grid
+    lists = {name: [v[0] for v in grid.axis(name).values] for name in ("speed_kmh", "span",
+                                                                         "Kp")}
+    zip_text = text[:text.index("[sample]")] + "[sweep]\ncombine = \"zip\"\n" + "".join(
+        f"{k} = [{', '.join(repr(x) for x in v)}]\n" for k, v in lists.items())
+    swept = make_plan(load_case(write(tmp_path, zip_text, "swept.toml")))
+    a, b = sampled.points, swept.points
+    for name in _COLUMNS[1:]:  # (the vehicle numbers are the study's own)
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert sampled.total_steps == swept.total_steps
+    words = [w.replace("sampled.toml: point", "swept.toml: sweep point")
+             for w in sampled.warnings]
+    assert words == swept.warnings
+    assert any("pavement.stiffness" in w for w in words)  # the draws below 1e8 N/m³
+    assert any("200" in w and "speed" in w for w in words)

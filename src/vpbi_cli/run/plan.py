@@ -16,8 +16,8 @@ from ..study.checks import LIMITS, _check_limit, scalar_check, point_warning, sc
 from ..study.grid import Grid, build_grid
 from ..study.points import (PointError, Points, Study, _distinct_rows, resolve, resolve_each,
                             scenario)
-from ..study.readers import (_check_profile_file, check_bridge_inputs, data_file_hashes,
-                             new_snapshot)
+from ..study.readers import (_check_profile_file, bridge_inputs_check, check_bridge_inputs,
+                             data_file_hashes, new_snapshot)
 from ..study.schema import CaseError, LoadedCase
 
 # The estimate of `vpbi validate` (no kernel is loaded to time one): CPU ns per
@@ -169,8 +169,9 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     plan.study = study
     study.validate_all()
     for bv in range(study.count("bridge")):
-        check_bridge_inputs(study.case_at({"bridge": bv}), loaded.base_dir,
-                            study.where(study.first_point("bridge", bv)))
+        if bridge_inputs_check(study.section("bridge", bv)) is not None:
+            check_bridge_inputs(study.case_at({"bridge": bv}), loaded.base_dir,
+                                study.where(study.first_point("bridge", bv)))
     tally = _Tally(loaded.notes)
     parts = []
     for lo in range(0, grid.size, PLAN_CHUNK):

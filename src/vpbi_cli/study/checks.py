@@ -194,20 +194,52 @@ PLAUSIBLE_SECTIONS = {"pavement": ("stiffness", "damping"),
 def implausible_values(sec: str, section) -> list[str]:
     """'key.path: value unit is below/above bound; what it usually is' for each value of a
     [pavement], [bridge], [vehicle] or [[traffic]] section (with its bodies and axles)
-    outside PLAUSIBLE. A pavement with layers derives K_p and C_p (dma_warnings checks its
-    data); a rigid one has none."""
-    names = PLAUSIBLE_SECTIONS.get(sec.split("[")[0], None)
-    if sec == "pavement" and (getattr(section, "model", "") == "rigid"
-                              or getattr(section, "material", None) is not None):
-        return []
+    outside PLAUSIBLE (the keys plausible_keys names)."""
+    return _outside(sec, section, plausible_keys(sec, section)) + _parts_outside(sec, section)
+
+
+def _parts_outside(sec: str, section) -> list[str]:
+    """implausible_values of a vehicle's bodies and axles ([] for another section)."""
     found = []
-    if names is None:  # a vehicle: its own keys, then its bodies' and axles'
-        names = ("body_mass", "axle_mass", "suspension_stiffness", "tire_stiffness")
+    if sec.split("[")[0] not in PLAUSIBLE_SECTIONS:
         for part in ("bodies", "axles"):
             for i, item in enumerate(getattr(section, part, None) or []):
                 found += _outside(f"{sec}.{part}[{i}]", item,
                                   ("mass", "suspension_stiffness", "tire_stiffness"))
-    return _outside(sec, section, names) + found
+    return found
+
+
+def plausible_keys(sec: str, section) -> tuple:
+    """The keys of a section's own table that implausible_values checks: none on a
+    pavement with layers (dma_warnings checks its data) or a rigid one (no K_p, C_p)."""
+    names = PLAUSIBLE_SECTIONS.get(sec.split("[")[0], None)
+    if sec == "pavement" and (getattr(section, "model", "") == "rigid"
+                              or getattr(section, "material", None) is not None):
+        return ()
+    return names if names is not None else VEHICLE_PLAUSIBLE
+
+
+VEHICLE_PLAUSIBLE = ("body_mass", "axle_mass", "suspension_stiffness", "tire_stiffness")
+
+
+def implausible_mask(study, sec: str, var: np.ndarray) -> np.ndarray:
+    """Whether implausible_values finds a value of section ``sec`` at each of its variants
+    ``var``. Where the axes on it set numbers of its own table only, every variant shares
+    the rest of the first one's, and the swept numbers are compared with their bounds as
+    columns; else one section at a time."""
+    keys = study.numeric_leaves(sec)
+    if keys is None:
+        return _by(var, {u: bool(implausible_values(sec, study.section(sec, u)))
+                         for u in np.unique(var).tolist()}, bool)
+    first = study.section(sec, 0)
+    checked = plausible_keys(sec, first)
+    rest = [k for k in checked if k not in keys]
+    bad = np.full(var.shape, bool(_outside(sec, first, rest) or _parts_outside(sec, first)))
+    for key in (k for k in keys if k in checked):
+        lo, hi = PLAUSIBLE[key][:2]
+        x = study.leaf_values(sec, key, var)
+        bad |= ~((lo <= x) & (x <= hi))
+    return bad
 
 
 def _outside(where: str, table, names) -> list[str]:
@@ -358,7 +390,7 @@ def screen(study, rec, step_limit: float | None):
     records, in columns: the conditions of physics_checks, check_countable_steps and the
     steps_per_scenario limit (None: --force), and the plan's warnings (WARNING_KEYS
     order). The messages are the scalar path's (scalar_check, point_warning)."""
-    from .points import _per_unique
+    from .points import _per_unique, bridge_facts
 
     n = len(rec)
     g = rec.g
@@ -378,12 +410,8 @@ def screen(study, rec, step_limit: float | None):
     bv, sv, ov, pv = var["bridge"], var["solver"], var["output"], var["pavement"]
     sol = {v: study.section("solver", v) for v in np.unique(sv).tolist()}
 
-    def bridge_facts(b, m):
-        with np.errstate(all="ignore"):
-            br = study.bridge(b, m)
-            return float(br.omega.max()), shortest_span(br), float(br.length)
-
-    facts, inv = _per_unique(np.stack([bv, rec.modes], 1), bridge_facts, g,
+    facts, inv = _per_unique(np.stack([bv, rec.modes], 1),
+                             lambda b, m: bridge_facts(study, b, m), g,
                              study.memo("bridge-facts"))
     omega_max, short, length = (np.array([f[k] for f in facts])[inv] for k in range(3))
     with np.errstate(all="ignore"):
@@ -415,8 +443,7 @@ def screen(study, rec, step_limit: float | None):
                                     study.memo("dt-vehicle"))
             dt_vehicle[at] = np.asarray(hits, dtype=bool)[inv]
         speed = v * 3.6 > PLAUSIBLE_SPEED_KMH
-    plausible = {sec: _by(var[sec], {u: bool(implausible_values(sec, study.section(sec, u)))
-                                     for u in np.unique(var[sec]).tolist()}, bool)
+    plausible = {sec: implausible_mask(study, sec, var[sec])
                  for sec in ("pavement", "bridge", "vehicle")}
     memo = study.memo("dma")
     dma = _by(pv, {p: memo[p] if p in memo else memo.setdefault(p, len(dma_warnings(

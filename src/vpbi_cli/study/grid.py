@@ -536,10 +536,15 @@ def set_path(raw: dict, path: str, value) -> None:
                 lst.append({})
             nxt.append(lst[int(idx)])
         nodes = nxt
-    key = parts[-1]
     for node in nodes:
-        node[key] = copy.deepcopy(value)
-        if key == "speed":
-            node.pop("speed_kmh", None)
-        elif key == "speed_kmh":
-            node.pop("speed", None)
+        set_leaf(node, parts[-1], value)
+
+
+def set_leaf(table: dict, key: str, value) -> None:
+    """Set ``key`` of one raw table to (a copy of) ``value``; a speed set replaces the
+    other unit's (speed and speed_kmh exclude each other)."""
+    table[key] = value if type(value) in (int, float, str, bool) else copy.deepcopy(value)
+    if key == "speed":
+        table.pop("speed_kmh", None)
+    elif key == "speed_kmh":
+        table.pop("speed", None)

@@ -41,7 +41,7 @@ from .build import (
     output_points,
     vehicle_from,
 )
-from .grid import Grid, column_value, set_path
+from .grid import Grid, _path_kind, column_value, set_leaf, set_path
 from .material import pavement_coefficients
 from .models import BRIDGE_MODELS, PAVEMENT_MODELS, VEHICLE_MODELS
 from .schema import Case, CaseError, validate_dict, validate_section
@@ -225,18 +225,24 @@ class Study:
                 self._memo.pop(name, None)
 
     def _validate(self, name: str, var: int):
-        axes = self.axes_of[name]
-        wrap = {name: copy_tree(self.raw[name])} if name in self.raw else {}
-        blocks = self.blocks_of[name]
-        digit = dict(zip(blocks, np.unravel_index(var, tuple(self.bshape[b] for b in blocks))))
-        for k in axes:
-            axis = self.grid.axes[k]
-            for path, value in zip(axis.paths, axis.values[int(digit[self.block_of[k]])]):
-                if section_of(path) == name:
-                    set_path(wrap, path, value)
+        digit = self._digits(name, var)
+        sets = [(path, value) for k in self.axes_of[name]
+                for path, value in zip(self.grid.axes[k].paths,
+                                       self.grid.axes[k].values[digit[self.block_of[k]]])
+                if section_of(path) == name]
+        leaves = self._leaf_keys(name)
+        if leaves is not None:  # keys of the section's own table: its tables shared
+            sec = dict(self._base_section(name))
+            for path, value in sets:
+                set_leaf(sec, leaves[path], value)
+            wrap = {name: sec}
+        else:
+            wrap = {name: copy_tree(self.raw[name])} if name in self.raw else {}
+            for path, value in sets:
+                set_path(wrap, path, value)
         registry = SECTION_MODELS.get(name)
-        if registry is not None and name in wrap and self._sampled(name):
-            try:  # a sampled section by its model's class, as the case's validator does
+        if registry is not None and name in wrap and self._alone(name):
+            try:  # a model section by its model's class, as the case's validator does
                 return validate_section(registry, wrap[name])
             except ValidationError:
                 pass  # validated as a whole case below, for the message's key paths
@@ -249,13 +255,107 @@ class Study:
         case = validate_dict(wrap, self.where(self.first_point(name, var)))
         return getattr(case, name)
 
-    def _sampled(self, name: str) -> bool:
-        """Whether a sampling design's input sets a key of section ``name`` (and no axis
-        sets its model, so that its class is the case's)."""
-        axes = self.axes_of.get(name, ())
-        first = len(self.shape) - self.grid.sample
-        return any(k >= first for k in axes) and not any(
-            p == f"{name}.model" for k in axes for p in self.grid.axes[k].paths)
+    def _digits(self, name: str, var: int) -> dict:
+        """{block: index of its values} of variant ``var`` of section ``name`` (the
+        variant read in mixed radix over the section's blocks, as ``variants`` numbers
+        them; in Python integers: one variant at a time)."""
+        blocks = self.blocks_of[name]
+        digits = {}
+        for b in reversed(blocks):
+            var, digits[b] = divmod(var, self.bshape[b])
+        return digits
+
+    def _leaf_keys(self, name: str) -> dict | None:
+        """{path: key} where every axis of section ``name`` sets a key of the section's
+        own table ("bridge.span", not "vehicle.axles[0].mass"), else None (kept)."""
+        memo = self.memo("leaf-keys")
+        if name not in memo:
+            paths = [p for k in self.axes_of[name] for p in self.grid.axes[k].paths
+                     if section_of(p) == name]
+            flat = all(p.count(".") == 1 and "[" not in p for p in paths)
+            memo[name] = {p: p.split(".", 1)[1] for p in paths} if flat else None
+        return memo[name]
+
+    def _base_section(self, name: str) -> dict:
+        """The case's own table of section ``name`` (copied once; {} where it has none):
+        each variant copies its top level and sets its keys there, and pydantic reads the
+        tables below without changing them."""
+        memo = self.memo("base-section")
+        if name not in memo:
+            memo[name] = copy_tree(self.raw[name]) if name in self.raw else {}
+        return memo[name]
+
+    def leaf_values(self, name: str, key: str, var: np.ndarray) -> np.ndarray | None:
+        """The values an axis gives ``key`` of section ``name``'s own table at its
+        variants ``var``, as a numpy column (the key's unit); None where no axis sets it
+        there. The same numbers the validated sections hold (a numeric key keeps the value
+        it is given)."""
+        leaves = self._leaf_keys(name) if name in self.axes_of else None
+        if not leaves:
+            return None
+        blocks = self.blocks_of[name]
+        digits = np.unravel_index(np.asarray(var, dtype=np.int64),
+                                  tuple(self.bshape[b] for b in blocks))
+        digit = dict(zip(blocks, digits))
+        for k in self.axes_of[name]:
+            for j, path in enumerate(self.grid.axes[k].paths):
+                if leaves.get(path) == key:
+                    return self._axis_column(k, j)[digit[self.block_of[k]]]
+        return None
+
+    def numeric_leaves(self, name: str) -> tuple | None:
+        """The keys of section ``name``'s own table its axes set, where they set numbers
+        only ("bridge.span", not "bridge.spans" or "pavement.model"); None otherwise (or
+        where no axis sets the section)."""
+        memo = self.memo("numeric-leaves")
+        if name not in memo:
+            leaves = self._leaf_keys(name) if name in self.axes_of else None
+            numeric = leaves is not None and all(
+                _path_kind(p, self.case) in ("number", "integer") for p in leaves)
+            memo[name] = tuple(leaves.values()) if numeric else None
+        return memo[name]
+
+    def _axis_column(self, k: int, j: int) -> np.ndarray:
+        """Entry j of every value of axis k, as one numpy array (made once)."""
+        memo = self.memo("axis-columns")
+        if (k, j) not in memo:
+            memo[(k, j)] = np.asarray([v[j] for v in self.grid.axes[k].values])
+        return memo[(k, j)]
+
+    def speeds(self, vv: np.ndarray) -> np.ndarray:
+        """The speed [m/s] of each vehicle variant of ``vv`` (VehicleSettings.speed_ms):
+        from the axis's column where an axis sets it, else one section at a time."""
+        ms = self.leaf_values("vehicle", "speed", vv)
+        if ms is not None:
+            return ms.astype(float)
+        kmh = self.leaf_values("vehicle", "speed_kmh", vv)
+        if kmh is not None:
+            return kmh.astype(float) / 3.6
+        vv = np.asarray(vv, dtype=np.int64)
+        return _lookup(vv, {v: self.section("vehicle", v).speed_ms()
+                            for v in np.unique(vv).tolist()})
+
+    def vehicle_class(self, vv: np.ndarray) -> np.ndarray:
+        """Per vehicle variant of ``vv``, the variant whose vehicle it builds: variant 0
+        where the axes on [vehicle] set only its speed (which a vehicle is built without:
+        study/build._vehicle_key), else itself."""
+        vv = np.asarray(vv, dtype=np.int64)
+        return np.zeros_like(vv) if self._speed_only() else vv
+
+    def _speed_only(self) -> bool:
+        leaves = self._leaf_keys("vehicle") if "vehicle" in self.axes_of else None
+        return bool(leaves) and set(leaves.values()) <= {"speed", "speed_kmh"}
+
+    def _alone(self, name: str) -> bool:
+        """Whether model section ``name`` is validated by its model's class alone (the
+        case's own validator for it, study/schema._section): no axis sets its model, and
+        no [[traffic]] (whose exclusion of [vehicle] only the whole case checks)."""
+        memo = self.memo("alone")
+        if name not in memo:
+            memo[name] = self.case.traffic is None and not any(
+                p == f"{name}.model" for k in self.axes_of.get(name, ())
+                for p in self.grid.axes[k].paths)
+        return memo[name]
 
     def case_at(self, var: dict) -> Case:
         """The case of a point given its sections' variants ({section: variant})."""
@@ -269,7 +369,9 @@ class Study:
         key = (int(bv), int(modes))
         got = self._bridges.get(key)
         if got is None:
-            b = self.section("bridge", bv).model_copy(update={"modes": int(modes)})
+            b = self.section("bridge", bv)
+            if b.modes != int(modes):  # (a copy costs more than building a simple span)
+                b = b.model_copy(update={"modes": int(modes)})
             got = bridge_cached(self.case.model_copy(update={"bridge": b}), self.cache,
                                 self.base_dir)
             if len(self._bridges) >= self.LIMITS["bridges"]:  # rebuilt if asked again
@@ -281,6 +383,7 @@ class Study:
         """Index into ``vehicles`` of the vehicle of vehicle variant vv on pavement variant
         pv: equal vehicles (study/build._vehicle_key: a vehicle is built from everything of
         [vehicle] but its speed, and [pavement]) are one object."""
+        vv = 0 if self._speed_only() else vv  # (vehicle_class)
         got = self._vehicles.get((vv, pv))
         if got is None:
             key = (str(self.base_dir), self._key_part("vehicle", vv),
@@ -459,10 +562,9 @@ def resolve(study: Study, g: np.ndarray) -> Points:
     sec = study.section
     # per variant: the few facts each section contributes
     sol = {v: sec("solver", v) for v in np.unique(sv).tolist()}
-    veh_speed = {v: sec("vehicle", v).speed_ms() for v in np.unique(vv).tolist()}
-    speed = _lookup(vv, veh_speed)
-    pair, inv = _per_unique(np.stack([vv, pv], 1), study.vehicle_index, g,
-                            study.memo("vehicle"))
+    speed = study.speeds(vv)
+    pair, inv = _per_unique(np.stack([study.vehicle_class(vv), pv], 1), study.vehicle_index,
+                            g, study.memo("vehicle"))
     u = np.asarray(pair, dtype=np.int64)[inv]
     facts = [study.facts(k) for k in range(len(study.vehicles))]
 
@@ -510,10 +612,10 @@ def resolve(study: Study, g: np.ndarray) -> Points:
                                      study.memo("dt"))
             dt[pts] = np.asarray(steps)[inv]
 
-    lengths, inv = _per_unique(np.stack([bv, modes], 1),
-                               lambda b, m: float(study.bridge(b, m).length), g,
-                               study.memo("length"))
-    span = np.asarray(lengths)[inv]
+    facts_b, inv = _per_unique(np.stack([bv, modes], 1),
+                               lambda b, m: bridge_facts(study, b, m), g,
+                               study.memo("bridge-facts"))
+    span = np.array([f[2] for f in facts_b])[inv]
     free = _lookup(sv, {v: s.free_vibration for v, s in sol.items()})
     kin = _kinematics(u, speed, approach, dt, free, span, facts)
     memo = study.memo("coefficients")
@@ -524,6 +626,17 @@ def resolve(study: Study, g: np.ndarray) -> Points:
     return Points(g, var, u, speed, approach, dt, modes, span, *kin, K_p, C_p,
                   {"solver.dt": dt_auto, "bridge.modes": modes_auto,
                    "solver.approach_length": app_auto})
+
+
+def bridge_facts(study: Study, bv: int, modes: int) -> tuple:
+    """(highest ω [rad/s], shortest span [m], length [m]) of bridge variant bv with
+    ``modes`` modes: what the records and the checks read of a bridge, from one build
+    (kept in study.memo("bridge-facts") by both)."""
+    from .checks import shortest_span
+
+    with np.errstate(all="ignore"):
+        br = study.bridge(bv, modes)
+        return float(br.omega.max()), shortest_span(br), float(br.length)
 
 
 def _lookup(keys: np.ndarray, table: dict, dtype=float) -> np.ndarray:

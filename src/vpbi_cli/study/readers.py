@@ -448,8 +448,14 @@ def check_bridge_inputs(case: Case, base_dir: Path, where: str) -> None:
     """The bridge's data files and the keys that go with them, for one grid point's case,
     with messages naming ``where`` (CaseError): its model's check (study/models; a model
     without files has none)."""
-    from .models import BRIDGE_MODELS
-
-    check = BRIDGE_MODELS[case.bridge.model].check
+    check = bridge_inputs_check(case.bridge)
     if check is not None:
         check(case.bridge, base_dir, where)
+
+
+def bridge_inputs_check(bridge):
+    """The check of a bridge model's data files (study/models: Model.check), None for a
+    model without files (a grid of its variants has nothing to check)."""
+    from .models import BRIDGE_MODELS
+
+    return BRIDGE_MODELS[bridge.model].check
