@@ -114,8 +114,11 @@ class Scenario:
 
     @functools.cached_property
     def accelerating(self) -> bool:
-        """True where some contact changes speed (the kernels' variable-speed path)."""
-        return bool(np.any(self.accels != 0.0))
+        """True where some contact changes speed (the kernels' variable-speed path). Asked
+        of every scenario a batch packs: from the fields, without making arrays."""
+        if self.contact_accel is not None:
+            return any(a != 0.0 for a in self.contact_accel)
+        return self.acceleration != 0.0
 
     def time_at(self, i: int, x: float) -> float:
         """When contact i's centre reaches x [m] along its travel (inf: never; its start
