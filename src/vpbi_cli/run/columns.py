@@ -39,6 +39,32 @@ SUMMARY_FIXED = (
     column("status", "-", "status", "\"ok\" or \"failed: <reason>\""),
 )
 
+# a [stream] scenario's own columns (study/stream.py), after the fixed ones
+STREAM = (
+    column("n_vehicles", "-", "vehicles", "vehicles of the scenario's stream realisation "
+       "(its rows in vehicles.parquet)"),
+    column("max_vehicles_on_deck", "-", "most vehicles on the deck", "the most vehicles with "
+       "a patch on the deck at one time over the run"),
+    column("stream_span", "s", "stream time span", "time from the first vehicle's entry to "
+       "the last's"),
+)
+STREAM_NAMES = tuple(c.name for c in STREAM)
+
+# vehicles.parquet: the drawn vehicles of every [stream] scenario, one row each
+VEHICLES = (
+    column("case_id", "-", "case id", "the scenario (summary.parquet)"),
+    column("realization", "-", "realisation", "the scenario's realisation: its stream came "
+       "from child realization of SeedSequence([stream.seed, 0x5354524D])"),
+    column("entry_time", "s", "entry time", "when the vehicle's front patch reaches its entry "
+       "support, after the common run-up (the first vehicle: 0)"),
+    column("direction", "-", "direction", "+1: enters at x = 0 (\"+x\"), -1: at the far end "
+       "(\"-x\")"),
+    column("type", "-", "mix entry", "0-based index of its [[stream.mix]] entry"),
+    column("weight_scale", "-", "weight scale", "factor on the entry's own masses (not the "
+       "pavement's contact plates)"),
+    column("speed_kmh", "km/h", "speed", "the vehicle's speed"),
+)
+
 # what each scenario fills in besides its ids and axes and before its metrics, in this order
 # (the order of summary.parquet's columns)
 SUMMARY_FIXED_NAMES = tuple(c.name for c in SUMMARY_FIXED[2:-1])
@@ -133,14 +159,20 @@ _SUFFIX = re.compile(r"^(?P<base>.+?)(?P<v>_v\d+)?(?P<a>_a\d+)?$")
 
 
 def summary_columns() -> list:
-    """The summary's fixed and metric columns (templates for per-point ones)."""
-    return list(SUMMARY_FIXED) + all_columns()
+    """The summary's fixed, stream and metric columns (templates for per-point ones)."""
+    return list(SUMMARY_FIXED) + list(STREAM) + all_columns()
+
+
+def table_columns(kind: str) -> list:
+    """The Columns of a results table: "summary", "history" or "vehicles"."""
+    return {"summary": summary_columns, "history": lambda: list(HISTORY),
+            "vehicles": lambda: list(VEHICLES)}[kind]()
 
 
 def find(name: str, kind: str = "summary") -> Column | None:
     """The Column of a results column name (suffixes and point labels resolved): the
     column itself for a plain name, the template's Column, renamed, otherwise."""
-    cols = summary_columns() if kind == "summary" else list(HISTORY)
+    cols = table_columns(kind)
     for c in cols:
         if c.name == name:
             return c
@@ -240,7 +272,7 @@ def summary_units(axis_names) -> dict:
 
 def is_metric(name: str) -> bool:
     """A summary column a metric computes (not a fixed, axis or unknown one)."""
-    fixed = {f.name for f in SUMMARY_FIXED}
+    fixed = {f.name for f in SUMMARY_FIXED} | set(STREAM_NAMES)
     return name not in fixed and name not in AXES and "." not in name and \
         find(name) is not None
 
@@ -250,7 +282,7 @@ def markdown_table(kind: str = "summary") -> str:
     (``python -m vpbi_cli.run.columns summary|history`` prints it)."""
     from ..core.metrics import METRICS, is_default
 
-    cols = summary_columns() if kind == "summary" else list(HISTORY)
+    cols = table_columns(kind)
     optional = {c.name: m.name for m in METRICS.values() if not is_default(m)
                 for c in m.columns}
     lines = ["| column | unit | per | meaning |", "|---|---|---|---|"]

@@ -72,7 +72,8 @@ class BatchTask:
 
 
 def run_batch(task: BatchTask, on_solved=None) -> dict:
-    """Solve one batch and write parts/histories then parts/summary. Returns {batch, rows,
+    """Solve one batch and write parts/histories (and a stream's parts/vehicles) then
+    parts/summary. Returns {batch, rows,
     failed, run, parts}: ``parts`` the record of each part written (SHA-256, rows, size),
     which the run checks the files against and keeps in its manifest; no results go back.
     ``on_solved(fraction)``: called as parts of the batch are solved (a progress bar)."""
@@ -85,7 +86,8 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
     study = study_for(task.base_raw, task.grid, task.file, task.base_dir)
     items = batch_items(study, task.points, task.numbering, task.start, task.stop)
     watch_changes()
-    rows, hist = solve_points(study, task.points, items, on_solved)
+    drawn = [] if study.case.stream is not None else None
+    rows, hist = solve_points(study, task.points, items, on_solved, vehicles=drawn)
     changed = changes_seen()
     if changed:  # a row failed on it, maybe under another message: nothing is written
         raise DataFileChanged(changed[0])
@@ -95,6 +97,10 @@ def run_batch(task: BatchTask, on_solved=None) -> dict:
         parts["histories"] = store.write_part(
             "histories", task.batch,
             stamped(with_units(hist, {}, "history"), task.stamp, task.run_id))
+    if drawn is not None:
+        parts["vehicles"] = store.write_part(
+            "vehicles", task.batch,
+            stamped(with_units(rows_table(drawn), {}, "vehicles"), task.stamp, task.run_id))
     table = with_units(rows_table(rows), task.units)
     # (a worker process does not keep its parts: only the run's own process merges)
     parts["summary"] = store.write_part("summary", task.batch,
@@ -442,6 +448,9 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     n = plan.n_scenarios
     n_batches = math.ceil(n / batch_size)
     histories = loaded.case.output.histories
+    # the parts beside each batch's summary (store.TABLES)
+    extra = tuple(kind for kind, on in (("histories", histories),
+                                        ("vehicles", loaded.case.stream is not None)) if on)
     if resume and man and man.get("batch_size", batch_size) != batch_size:
         raise CaseError(f"{out_dir}: cannot resume with --batch-size {batch_size}: the run "
                         f"was started with {man['batch_size']} (leave --batch-size out)")
@@ -464,7 +473,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     parts = {}
     for key, rec in (man.get("parts") or {}).items():
         b = int(key)
-        if store.verify_batch(b, *bounds(b), histories, stamp, rec, runs) is not None:
+        if store.verify_batch(b, *bounds(b), extra, stamp, rec, runs) is not None:
             parts[b] = rec
     manifest = {
         "tool": "vpbi",
@@ -519,7 +528,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
         # run still writing) or damaged is removed and its batch solved again below
         b = meta["batch"]
         rec = {"run": meta.get("run"), **(meta.get("parts") or {})}
-        if store.verify_batch(b, *bounds(b), histories, stamp, rec, {run_id}) is None:
+        if store.verify_batch(b, *bounds(b), extra, stamp, rec, {run_id}) is None:
             return
         parts[b] = rec
         manifest["parts"][str(b)] = rec
@@ -567,7 +576,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
                 _local(tasks, min(workers, len(tasks)), record,
                        partial if progress else None, in_flight)
         # a part found wrong as it was recorded, or changed on disk since: solved again
-        bad = store.bad_parts(parts, histories)
+        bad = store.bad_parts(parts, extra)
         forget(bad)
         todo = [b for b in range(n_batches) if b not in parts]
         if todo:
@@ -576,7 +585,7 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
             continue
         t_solved = time.time()
         try:
-            tables = store.finalize(parts, units, histories, n)
+            tables = store.finalize(parts, units, extra, n)
         except BadPart as exc:  # changed between the check and the merge
             forget(exc.batches)
             store.write_manifest(manifest, lock)
@@ -588,8 +597,9 @@ def _run(plan, store, resolved, overwrite, resume, workers, batch_size, progress
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     manifest["tables"] = tables
     counts = {"summary": tables[SUMMARY]["rows"]}
-    if "histories.parquet" in tables:
-        counts["histories"] = tables["histories.parquet"]["rows"]
+    for kind, name in (("histories", "histories.parquet"), ("vehicles", "vehicles.parquet")):
+        if name in tables:
+            counts[kind] = tables[name]["rows"]
     manifest["rows"] = counts
     outcome = _outcome(out_dir, n, n_batches, skipped, t0, counts, tables[SUMMARY])
     manifest["failed"] = outcome.n_failed
@@ -630,8 +640,8 @@ def cost_classes(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
 
     study, rec = plan.study, plan.points
     var = rec.var
-    veh = (var["traffic"] if study.case.traffic is not None
-           else study.structures()[rec.vehicle])
+    veh = (var["traffic"] if study.case.traffic is not None else var["stream"]
+           if study.case.stream is not None else study.structures()[rec.vehicle])
     # a closed-form simple span costs by its mode count alone (any span: the lanes of one
     # group may hold different spans); other bridges by their variant (FE tables, modes files)
     closed = {b: _closed_form(study.section("bridge", b))

@@ -41,6 +41,7 @@ class PartRecord(_Strict):
     run: str = Field(min_length=1)
     summary: FileRecord
     histories: Optional[FileRecord] = None
+    vehicles: Optional[FileRecord] = None  # a [stream]'s drawn vehicles
 
 
 class GridRecord(_Strict):
@@ -72,7 +73,7 @@ class Manifest(_Strict):
     run_id: Optional[str] = None  # the run that wrote this manifest last
     runs: List[str] = []  # every run that has written parts into this folder
     parts: Dict[str, PartRecord] = {}  # batch (as text) -> its parts
-    tables: Dict[str, FileRecord] = {}  # summary.parquet, histories.parquet when complete
+    tables: Dict[str, FileRecord] = {}  # summary.parquet, histories.parquet, vehicles.parquet
     rows: Dict[str, int] = {}
     failed: Optional[int] = None
     finished: Optional[str] = None

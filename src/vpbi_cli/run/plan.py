@@ -3,6 +3,7 @@ estimated; scenarios are addressed by index (case_id), so a batch is an index ra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -11,11 +12,14 @@ from ..core.scenario import road_table_bytes
 from ..core.scenario import Scenario
 from ..core.vehicles import RIGID
 from ..fmt import count
-from ..study.build import resolved_base
+from ..study.build import resolved_base, several_vehicles
 from ..study.checks import LIMITS, _check_limit, scalar_check, point_warning, screen
 from ..study.grid import Grid, build_grid
-from ..study.points import (PointError, Points, Study, _distinct_rows, resolve, resolve_each,
-                            scenario)
+from ..study.build import mix_vehicles
+from ..study.points import (PointError, Points, Study, _distinct_rows, point_case, resolve,
+                            resolve_each, scenario)
+from ..study.stream import (case_spec, check_count, deck_times, draw, extent, spec_of,
+                            stream_rng)
 from ..study.readers import (_check_profile_file, check_bridge_inputs, data_file_hashes,
                              new_snapshot)
 from ..study.schema import CaseError, LoadedCase
@@ -171,13 +175,15 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
     for bv in range(study.count("bridge")):
         check_bridge_inputs(study.case_at({"bridge": bv}), loaded.base_dir,
                             study.where(study.first_point("bridge", bv)))
-    tally = _Tally(loaded.notes)
+    tally = _Tally(loaded.notes + _stream_notes(study))
     parts = []
     for lo in range(0, grid.size, PLAN_CHUNK):
         if progress is not None and lo:
             progress(lo, grid.size)
         g = np.arange(lo, min(lo + PLAN_CHUNK, grid.size), dtype=np.int64)
         rec = _resolved(study, g, force)
+        if case.stream is not None:
+            _stream_steps(study, rec)
         _check_points(study, rec, force, tally)
         _account(plan, study, rec)
         parts.append(rec)
@@ -204,12 +210,56 @@ def _resolved(study: Study, g: np.ndarray, force: bool) -> Points:
     """The records of grid points g: in columns (study/points.resolve), or point by point
     for a [[traffic]] case; a point a model fails on is reported by the scalar path."""
     try:
-        return resolve(study, g) if study.case.traffic is None else \
-            resolve_each(study, g)
+        return resolve_each(study, g) if several_vehicles(study.case) else \
+            resolve(study, g)
     except PointError as exc:
         scalar_check(study, exc.g, force)  # raises the point's own message
         raise CaseError(f"{study.where(exc.g)}: cannot resolve solver.dt / bridge.modes = "
                         f"\"auto\": {exc.exc}") from None
+
+
+def _stream_notes(study: Study) -> list:
+    """Every [stream] variant's settings read (study/stream.spec_of: CaseError naming the
+    first grid point that has it), and what was made of them (shares normalised, speeds
+    truncated)."""
+    if study.case.stream is None:
+        return []
+    notes = []
+    for v in range(study.count("stream")):
+        where = study.where(study.first_point("stream", v))
+        notes += [n for n in spec_of(study.section("stream", v), where).notes
+                  if n not in notes]
+    return notes
+
+
+def _stream_steps(study: Study, rec: Points) -> None:
+    """A stream's records hold the steps of their longest realisation (each draws its own
+    vehicles; resolve_each built the first); CaseError where a realisation holds more
+    vehicles than one scenario may (schema.STREAM_VEHICLES_LIMIT)."""
+    for i, g in enumerate(rec.g.tolist()):
+        pc = point_case(study, rec, i)
+        spec = case_spec(pc.stream)
+        ext = np.array([extent(v) for v in mix_vehicles(pc, study.base_dir, study.cache)])
+        exits = []
+        for r in _point_realizations(study, rec, i):
+            drawn = draw(spec, stream_rng(spec.seed, r))
+            check_count(drawn, study.where(g))
+            exits.append(deck_times(drawn, ext, float(rec.approach[i]),
+                                    float(rec.span[i]))[1].max())
+        dt, free = float(rec.dt[i]), pc.solver.free_vibration
+        last = max(exits)
+        rec.steps_float[i] = max(rec.steps_float[i], last / dt + free / dt)
+        if rec.steps_float[i] <= 2.0**53:
+            steps = math.ceil(last / dt - 1e-9) + math.ceil(free / dt - 1e-9)
+            rec.n_steps[i] = max(int(rec.n_steps[i]), steps)
+
+
+def _point_realizations(study: Study, rec: Points, i: int) -> list:
+    """The realisation numbers of record i's scenarios (a sampling design's road number,
+    else 0 .. roughness.realizations - 1)."""
+    if study.road is not None:
+        return [int(study.road[study.indices(rec.g[i:i + 1])[-1][0]])]
+    return list(range(study.section("roughness", int(rec.var["roughness"][i])).realizations))
 
 
 class _Tally:
@@ -392,7 +442,7 @@ def shape_facts(study: Study, rec: Points) -> ShapeFacts:
     """ShapeFacts of each record, from one scenario per distinct bridge, mode count,
     vehicle structure, output and roughness section (a [[traffic]] case: per point)."""
     var = rec.var
-    if study.case.traffic is None:
+    if not several_vehicles(study.case):
         keys = np.stack([var["bridge"], rec.modes, study.structures()[rec.vehicle],
                          var["output"], var["roughness"]], 1)
     else:

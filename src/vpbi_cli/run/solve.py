@@ -82,10 +82,11 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None)
 def resolve_points(study, g):
     """study/points.resolve, or resolve_each for a [[traffic]] case; a point a model cannot
     be built for is that model's error."""
+    from ..study.build import several_vehicles
     from ..study.points import PointError, resolve, resolve_each
 
     try:
-        return resolve(study, g) if study.case.traffic is None else resolve_each(study, g)
+        return resolve_each(study, g) if several_vehicles(study.case) else resolve(study, g)
     except PointError as exc:
         raise exc.exc from None
 
@@ -96,36 +97,45 @@ def _row(cid: int, r: int, cols: dict) -> dict:
 
 
 def solve_points(study, rec, items, on_solved=None, record_history: bool | None = None,
-                 steps: int | None = None):
+                 steps: int | None = None, vehicles: list | None = None):
     """Solve one batch of resolved grid points (study/points). items: (case_id,
     realization, record index, axis columns). Returns (rows, the histories as an Arrow
     table or None: run/tables.py). A scenario that cannot be built or solved is a failed
     row with its reason; numpy's overflow warnings are silenced because such rows are
     marked failed instead. ``on_solved(fraction)``: told how far the batch's kernels have
     got (core/solver.solve's on_progress). ``steps``: each scenario cut to its first
-    that many steps (calibration: run/executor.calibrate)."""
+    that many steps (calibration: run/executor.calibrate). ``vehicles``: a [stream]
+    case's drawn vehicles are appended to it, one dict per vehicle (vehicles.parquet)."""
     with np.errstate(all="ignore"):
-        return _solve_points(study, rec, list(items), on_solved, record_history, steps)
+        return _solve_points(study, rec, list(items), on_solved, record_history, steps,
+                             vehicles)
+
+
+def _base_key(study, i: int, r: int):
+    """What a scenario without its road is made for: its record, and for a [stream] its
+    realisation too (each draws its own vehicles)."""
+    return (i, r) if study.case.stream is not None else i
 
 
 def _bases(study, rec, items, record_history, cache: dict) -> dict:
-    """{record index: its scenario without the road, or the error building it raised},
+    """{_base_key: its scenario without the road, or the error building it raised},
     and the road periods its ISO 8608 roads are cut from made beforehand on numba's
     threads (roughness.prefetch_periods), numba set up for the kernels meanwhile."""
     from ..study.points import scenario
 
     bases, roads = {}, {}
     for _, r, i, _ in items:
-        if i not in bases:
+        key = _base_key(study, i, r)
+        if key not in bases:
             try:
-                sc = scenario(study, rec, i, record_history, cache)
+                sc = scenario(study, rec, i, record_history, cache, realization=r)
                 sc.points()  # worked out once: the realisations' copies (on_road) carry it
-                bases[i] = sc
+                bases[key] = sc
             except DataFileChanged:
                 raise
             except SCENARIO_ERRORS as exc:
-                bases[i] = exc
-        if not isinstance(bases[i], BaseException):
+                bases[key] = exc
+        if not isinstance(bases[key], BaseException):
             iso = iso_road(_roughness_case(study, rec, i), r)
             if iso is not None:
                 roads[iso] = None
@@ -149,15 +159,19 @@ def _roughness_case(study, rec, i):
     return got
 
 
-def _solve_points(study, rec, items, on_solved, record_history, steps=None):
+def _solve_points(study, rec, items, on_solved, record_history, steps=None, vehicles=None):
     study.trim()  # a worker's study serves many batches: what it keeps stays bounded
     cache: dict = {}
     bases = _bases(study, rec, items, record_history, cache)
     scen, meta, rows = [], [], []
     for cid, r, i, cols in items:
         row = _row(cid, r, cols)
+        if study.case.stream is not None:
+            drawn = _stream_draw(study, rec, i, r)
+            if vehicles is not None:
+                vehicles += _vehicle_rows(cid, r, drawn)
         try:
-            base = bases[i]
+            base = bases[_base_key(study, i, r)]
             if isinstance(base, BaseException):
                 raise base
             sc = with_road(_roughness_case(study, rec, i), base, r, study.base_dir, cache)
@@ -174,6 +188,8 @@ def _solve_points(study, rec, items, on_solved, record_history, steps=None):
             float(rec.pavement_stiffness[i]), float(rec.pavement_damping[i]))))
         for k in columns.fixed_names(cols):
             row[k] = values[k]
+        if study.case.stream is not None:
+            row.update(_stream_columns(study, rec, i, drawn, sc))
         scen.append(sc)
         meta.append(row)
         rows.append(row)
@@ -184,7 +200,7 @@ def _solve_points(study, rec, items, on_solved, record_history, steps=None):
             _fail(row, res)
             continue
         row["status"] = "ok" if res.ok else f"failed: {res.message}"
-        row.update(res.peaks)
+        row.update(res.peaks if study.case.stream is None else worst_of_vehicles(res.peaks))
         # (the names only where some peak is infinite: map is a third of a list's time)
         bad = ([k for k, v in res.peaks.items() if math.isinf(v)]
                if res.ok and any(map(math.isinf, res.peaks.values())) else [])
@@ -197,6 +213,55 @@ def _solve_points(study, rec, items, on_solved, record_history, steps=None):
             hist.append(_history_frame(row["case_id"], sc_of[row["case_id"]], res))
     rows.sort(key=lambda r: r["case_id"])
     return rows, history_table(hist)
+
+
+def _stream_draw(study, rec, i: int, r: int):
+    """Realisation r's vehicles of record i's [stream] (study/stream.draw)."""
+    from ..study.stream import case_spec, draw, stream_rng
+
+    spec = case_spec(study.section("stream", int(rec.var["stream"][i])))
+    return draw(spec, stream_rng(spec.seed, r))
+
+
+def _vehicle_rows(cid: int, r: int, drawn) -> list:
+    """vehicles.parquet's rows of one scenario (run/columns.VEHICLES)."""
+    return [{"case_id": cid, "realization": r, "entry_time": t, "direction": d, "type": k,
+             "weight_scale": w, "speed_kmh": v}
+            for t, d, k, w, v in zip(drawn.entry_time.tolist(), drawn.direction.tolist(),
+                                     drawn.type.tolist(), drawn.weight_scale.tolist(),
+                                     drawn.speed_kmh.tolist())]
+
+
+def _stream_columns(study, rec, i: int, drawn, sc) -> dict:
+    """n_vehicles, max_vehicles_on_deck and stream_span of a stream scenario."""
+    from ..study.build import mix_vehicles
+    from ..study.points import point_case
+    from ..study.stream import deck_times, extent, most_on_deck
+
+    pc = point_case(study, rec, i)
+    ext = np.array([extent(v) for v in mix_vehicles(pc, study.base_dir, study.cache)])
+    on, off = deck_times(drawn, ext, sc.approach_length, sc.bridge.length)
+    return dict(zip(columns.STREAM_NAMES, (len(drawn), most_on_deck(on, off),
+                                           drawn.span)))
+
+
+def worst_of_vehicles(peaks: dict) -> dict:
+    """A stream's peaks with each per-vehicle column (run/columns: per = "vehicle") the
+    worst over its vehicles under the plain name: the smallest for a min_ column, else
+    the largest (NaN where no vehicle has a value); the _v2, _v3 ... columns go (a
+    realisation's vehicles are its rows in vehicles.parquet, not columns)."""
+    per_vehicle = {c.name for c in columns.summary_columns() if c.per == "vehicle"}
+    out = {}
+    for name, value in peaks.items():
+        base, _, k = name.rpartition("_v")
+        key = base if k.isdigit() and base in per_vehicle else name
+        out[key] = _worse(key, out[key], value) if key in out else value
+    return out
+
+
+def _worse(name: str, a: float, b: float) -> float:
+    pick = np.fmin if name.startswith("min_") else np.fmax
+    return float(pick(a, b))
 
 
 def truncated(sc, steps: int):

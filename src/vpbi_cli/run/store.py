@@ -5,7 +5,8 @@ results/<study>/
   case.toml          the resolved case (tomli-w), re-runnable as it is
   summary.parquet    one row per scenario (written when the run completes)
   histories.parquet  long format (when output.histories)
-  parts/summary/part-NNNNNN.parquet, parts/histories/part-NNNNNN.parquet
+  vehicles.parquet   a [stream]'s drawn vehicles, one row each
+  parts/summary/part-NNNNNN.parquet, parts/histories/..., parts/vehicles/...
                      one Parquet dataset per table while a run is in progress, each batch
                      written by whichever process solved it (removed at the end)
   .vpbi.lock         the lock a run holds on the folder
@@ -51,6 +52,10 @@ from .manifest import is_vpbi_manifest, read_manifest
 
 SUMMARY = "summary.parquet"
 HISTORIES = "histories.parquet"
+VEHICLES = "vehicles.parquet"
+# the tables a run writes, by the kind of their parts (parts/<kind>/): the summary, and
+# beside it the histories (output.histories) and a stream's drawn vehicles ([stream])
+TABLES = {"summary": SUMMARY, "histories": HISTORIES, "vehicles": VEHICLES}
 MANIFEST = "manifest.json"
 CASE_TOML = "case.toml"
 PARTS = "parts"
@@ -477,8 +482,7 @@ class ResultStore:
         return FolderLock(self.root)
 
     def _folders(self) -> list[Path]:
-        return [self.parts, self.parts / "summary", self.parts / "histories",
-                self.root / "report"]
+        return [self.parts] + [self.parts / kind for kind in TABLES] + [self.root / "report"]
 
     def _unlink_folder_links(self) -> None:
         """A folder vpbi writes into or removes from that is a symbolic link (parts/,
@@ -498,7 +502,7 @@ class ResultStore:
             man = self.read_manifest() or {}
         except CaseError:
             man = {}
-        for kind in ("summary", "histories"):
+        for kind in TABLES:
             folder = self.parts / kind
             if folder.is_symlink() or not folder.is_dir():
                 continue
@@ -539,14 +543,14 @@ class ResultStore:
         self.remove_parts(man)
         clear_report(self.root / "report")
         self.clean_tmp()
-        for name in (SUMMARY, HISTORIES, CASE_TOML, MANIFEST):
+        for name in (*TABLES.values(), CASE_TOML, MANIFEST):
             p = self.root / name
             if p.is_symlink() or p.is_file():
                 p.unlink()  # a link itself, never what it points to
 
     def clean_tmp(self) -> None:
         """Temporary files of an interrupted write (vpbi's names: .NAME.XXXX.tmp)."""
-        for folder in (self.root, self.parts / "summary", self.parts / "histories"):
+        for folder in (self.root, *(self.parts / kind for kind in TABLES)):
             if folder.is_dir() and not folder.is_symlink() and not self.parts.is_symlink():
                 for p in folder.glob(".*.tmp"):
                     if _is_vpbi_tmp(p.name) and p.is_file() and not p.is_symlink():
@@ -562,7 +566,7 @@ class ResultStore:
                 man = {}
         if self.parts.is_symlink():
             return
-        for kind in ("summary", "histories"):
+        for kind in TABLES:
             folder = self.parts / kind
             if folder.is_symlink() or not folder.is_dir():
                 continue
@@ -617,16 +621,18 @@ class ResultStore:
             _remember_part(path, table, record["sha256"])
         return record
 
-    def verify_batch(self, batch: int, start: int, stop: int, histories: bool, stamp: str,
+    def verify_batch(self, batch: int, start: int, stop: int, extra: tuple, stamp: str,
                      record: dict | None, runs) -> dict | None:
         """The batch's parts if they hold exactly scenarios start..stop-1 of this case, as
-        ``record`` lists them ({"run", "summary", "histories"}: SHA-256, rows, size), written
-        by one of ``runs`` with the run's ``stamp`` (case and data fingerprint): the record,
-        else None. The bytes are read once, hashed and parsed from those bytes. A part that
-        is missing, damaged, of another run or case, or holds other rows is removed (it is
-        vpbi's: at a part's name in vpbi's own parts folder), so the batch is solved
-        again."""
-        s_path, h_path = self.part_path("summary", batch), self.part_path("histories", batch)
+        ``record`` lists them ({"run", "summary", and the ``extra`` kinds: "histories",
+        "vehicles"}: SHA-256, rows, size), written by one of ``runs`` with the run's
+        ``stamp`` (case and data fingerprint): the record, else None. Histories are those of
+        the scenarios that are ok, a stream's vehicles those of every scenario. The bytes
+        are read once, hashed and parsed from those bytes. A part that is missing, damaged,
+        of another run or case, or holds other rows is removed (it is vpbi's: at a part's
+        name in vpbi's own parts folder), so the batch is solved again."""
+        s_path = self.part_path("summary", batch)
+        paths = [s_path] + [self.part_path(kind, batch) for kind in extra]
         try:
             if not isinstance(record, dict) or record.get("run") not in runs:
                 raise IntegrityError("no record of this folder's runs")
@@ -638,28 +644,32 @@ class ResultStore:
             if ids != list(range(start, stop)):
                 raise IntegrityError("rows of another batch")
             ok = {c for c, st in zip(ids, s.column("status").to_pylist()) if st == "ok"}
-            if histories and ok:
-                h = _table_checked(h_path, record.get("histories"), ["case_id"], stamp,
-                                   record["run"], self._checked).column("case_id")
-                if set(pa.compute.unique(h).to_pylist()) != ok:
-                    raise IntegrityError("histories of other scenarios")
+            owners = {"histories": ok, "vehicles": set(ids)}  # whose rows each part holds
+            for kind in extra:
+                if not owners[kind]:
+                    continue
+                t = _table_checked(self.part_path(kind, batch), record.get(kind),
+                                   ["case_id"], stamp, record["run"], self._checked)
+                if set(pa.compute.unique(t.column("case_id")).to_pylist()) != owners[kind]:
+                    raise IntegrityError(f"{kind} of other scenarios")
             return record
         except (OSError, ValueError, KeyError, TypeError, IntegrityError, pa.ArrowException):
-            for p in (s_path, h_path):
+            for p in paths:
                 if not self.parts.is_symlink() and p.is_file() and not p.is_symlink():
                     p.unlink()
             return None
 
-    def finalize(self, parts: dict, units: dict, histories: bool, n_scenarios: int) -> dict:
+    def finalize(self, parts: dict, units: dict, extra: tuple, n_scenarios: int) -> dict:
         """Merge the parts (``parts``: batch -> record, every batch of the plan) into
-        summary.parquet / histories.parquet, streamed a part at a time (the parts stay
+        summary.parquet and the ``extra`` tables (histories.parquet, vehicles.parquet),
+        streamed a part at a time (the parts stay
         until the manifest says complete). A part is used only while its bytes are the
         recorded ones (else BadPart, naming the batches, to be solved again: bad_parts
         checks them all first); the summary must hold every scenario once (else
         IntegrityError); nothing final is replaced then. Checks the free space first.
         Returns {table name: record}."""
         order = sorted(parts)
-        kinds = [("summary", SUMMARY)] + ([("histories", HISTORIES)] if histories else [])
+        kinds = [(kind, TABLES[kind]) for kind in ("summary", *extra)]
         jobs = []
         for kind, name in kinds:
             files = [(b, self.part_path(kind, b), parts[b].get(kind)) for b in order]
@@ -671,13 +681,13 @@ class ResultStore:
                                   n_scenarios if kind == "summary" else None)
                 for kind, name, files in jobs}
 
-    def bad_parts(self, parts: dict, histories: bool) -> list[int]:
+    def bad_parts(self, parts: dict, extra: tuple) -> list[int]:
         """The batches whose parts are not (any longer) the bytes recorded: a part still
         the file verify_batch hashed (the same identity), else its size and SHA-256
         (streamed)."""
         bad = []
         for b in sorted(parts):
-            for kind in ("summary",) + (("histories",) if histories else ()):
+            for kind in ("summary", *extra):
                 rec = parts[b].get(kind)
                 if rec is None:
                     continue
@@ -807,7 +817,7 @@ class ResultStore:
         another size or SHA-256); [] when they are as written."""
         problems = []
         tables = man.get("tables") or {}
-        wanted = [SUMMARY] + ([HISTORIES] if HISTORIES in tables else [])
+        wanted = [SUMMARY] + [t for t in (HISTORIES, VEHICLES) if t in tables]
         for name in wanted:
             if name not in tables:
                 problems.append(f"{self.root / name}: not recorded in the manifest")
@@ -960,8 +970,8 @@ def _part_batch(name: str) -> int:
 
 def _is_vpbi_tmp(name: str) -> bool:
     """Names made by _tmp_beside: '.' + a vpbi file name + '.' + mkstemp's 8 chars + .tmp"""
-    return re.fullmatch(r"\.(summary\.parquet|histories\.parquet|manifest\.json|case\.toml|"
-                        r"part-\d{6,}\.parquet|[\w.-]+\.(png|csv|json|md|html))\.[\w]{8}"
+    return re.fullmatch(r"\.(summary\.parquet|histories\.parquet|vehicles\.parquet|"
+                        r"manifest\.json|case\.toml|part-\d{6,}\.parquet|[\w.-]+\.(png|csv|json|md|html))\.[\w]{8}"
                         r"\.tmp", name) is not None
 
 

@@ -176,12 +176,12 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
     """Per vehicle section: (speed [m/s], its roots' rates [Hz] (vehicle_rates), has a rigid
     contact, shortest patch [m], its roots λ [1/s])."""
     out = []
-    for v in (case.traffic if case.traffic else [case.vehicle]):
+    for _, v in vehicle_sections(case):
         # keyed like vehicle_cached: what the vehicle is built from, its speed left out
         # (appended below), so a speed sweep computes the roots once
         key = ("rates", *_vehicle_key(case, v, base_dir))
         if key not in cache:
-            veh = (vehicle_from(case, v, base_dir) if case.traffic
+            veh = (vehicle_from(case, v, base_dir) if several_vehicles(case)
                    else vehicle_cached(case, base_dir, cache))
             roots = _vehicle_roots(veh)
             # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
@@ -192,6 +192,28 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
                           else None, roots)
         out.append((v.speed_ms(), *cache[key]))
     return out
+
+
+def several_vehicles(case: Case) -> bool:
+    """Whether a scenario of the case holds several vehicles ([[traffic]] or [stream]):
+    resolved point by point (study/points.resolve_each), not in columns."""
+    return case.traffic is not None or case.stream is not None
+
+
+def vehicle_sections(case: Case) -> list:
+    """(key path, vehicle settings with a speed) of each vehicle the case's resolution and
+    checks consider: [vehicle], each [[traffic]] entry, or each [[stream.mix]] entry at the
+    highest speed it can draw (the step, the modes and the run-up of every realisation
+    follow from them: study/stream.py)."""
+    if case.traffic:
+        return [(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)]
+    if case.stream is not None:
+        from .stream import case_spec
+
+        return [(f"stream.mix[{j}]", m.vehicle.model_copy(
+                    update={"speed": None, "speed_kmh": m.top_speed_kmh()}))
+                for j, m in enumerate(case_spec(case.stream).mix)]
+    return [("vehicle", case.vehicle)]
 
 
 def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) -> float:
@@ -286,8 +308,10 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     bridge = bridge_cached(case, cache, base_dir)
     pts, labels = output_points(case, bridge)
     fatigue = case.fatigue.curve() if case.fatigue is not None else None
-    if case.traffic:
-        sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt,
+    if several_vehicles(case):
+        items = (traffic_items(case, base_dir) if case.traffic else
+                 stream_items(case, realization, base_dir, cache))
+        sc = traffic_scenario(bridge, items, dt=s.dt,
                               unilateral=s.contact == "unilateral",
                               **s.integrator(), approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
@@ -364,6 +388,34 @@ def traffic_items(case: Case, base_dir: Path = Path(".")) -> list:
     return items
 
 
+def stream_items(case: Case, realization: int, base_dir: Path, cache: dict) -> list:
+    """Realisation ``realization`` of the case's [stream] as TrafficVehicle (study/stream:
+    the draw, each vehicle its mix entry's scaled by its weight)."""
+    from .stream import case_spec, draw, items_of, stream_rng
+
+    spec = case_spec(case.stream)
+    return items_of(draw(spec, stream_rng(spec.seed, realization)),
+                    mix_vehicles(case, base_dir, cache), plate_mass(case, base_dir))
+
+
+def mix_vehicles(case: Case, base_dir: Path, cache: dict) -> list:
+    """The vehicle of each [[stream.mix]] entry on the case's pavement (unscaled), kept
+    in ``cache`` by what it is built from."""
+    out = []
+    for m in case.stream.mix:
+        key = ("vehicle", *_vehicle_key(case, m.vehicle, base_dir))
+        if key not in cache:
+            cache[key] = vehicle_from(case, m.vehicle, base_dir)
+        out.append(cache[key])
+    return out
+
+
+def plate_mass(case: Case, base_dir: Path) -> float:
+    """The mass [kg] of the pavement's contact plate under each tyre (0 on a rigid one)."""
+    p = case.pavement
+    return float(PAVEMENT_MODELS[p.model].build(p, base_dir).get("contact_mass", 0.0))
+
+
 def point_label(x: float) -> str:
     """Column-safe label of an output point: 12.5 m -> 'x12p5' (12 significant digits, so
     two points a user gives apart have two labels)."""
@@ -414,7 +466,7 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         if key in data[section]:
             data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # keys that do not apply are refused beside the ones that do: leave them out
-    if case.traffic is not None:
+    if several_vehicles(case):
         data.pop("vehicle", None)
     # a model the case chose by its keys or by default is named where it was before
     # models had settings of their own (a vehicle unless a preset chose it, a pavement;

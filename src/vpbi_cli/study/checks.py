@@ -16,8 +16,10 @@ from .build import (
     _unconditionally_stable,
     _vehicle_rates,
     bridge_cached,
+    several_vehicles,
     vehicle_cached,
     vehicle_from,
+    vehicle_sections,
 )
 from .material import dma_warnings
 from .readers import PLAUSIBLE_PROFILE_ELEVATION, _cached_profile
@@ -129,14 +131,13 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
             errors.append(f"{where}: output.points[{i}]: {x:g} m is not on the deck; allowed: "
                           f"0 < x < {Ltot:g} m (the bridge length)")
     vehs = []
-    sections = ([(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)] if case.traffic
-                else [("vehicle", case.vehicle)])
+    sections = vehicle_sections(case)
     for sec, v in sections:
         try:
             # one vehicle object for the grid points it is the same on (a speed or span
             # sweep: built once, not per point); build_scenario takes it from the cache too
             vehs.append(vehicle_cached(case, base_dir, cache)
-                        if cache is not None and not case.traffic
+                        if cache is not None and not several_vehicles(case)
                         else vehicle_from(case, v, base_dir))
         except ValueError as exc:
             errors.append(f"{where}: {sec}: {exc}")
@@ -155,7 +156,8 @@ def physics_checks(case: Case, where: str, cache: dict | None = None,
     for sec, section in [("pavement", case.pavement), ("bridge", case.bridge)] + sections:
         msgs = implausible_values(sec, section)
         if msgs:  # one warning per section (WARNING_KEYS), naming each value
-            key = "plausible_" + ("vehicle" if sec.startswith("traffic") else sec)
+            key = "plausible_" + ("vehicle" if sec.startswith(("traffic", "stream"))
+                                  else sec)
             warns.append((key, f"{where}: " + "; ".join(msgs)))
     for msg in dma_warnings(case.pavement, base_dir):
         warns.append(("dma", f"{where}: {msg}"))
@@ -251,8 +253,7 @@ def shortest_span(bridge) -> float:
 def _crossing_errors(case: Case, bridge, dt: float, T: float, where: str) -> list:
     """An error where a given dt leaves fewer than MIN_CROSSING_STEPS steps for the fastest
     vehicle to cross the shortest span (see MIN_CROSSING_STEPS: why 10)."""
-    sections = ([(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)] if case.traffic
-                else [("vehicle", case.vehicle)])
+    sections = vehicle_sections(case)
     speeds = [(v.speed_ms(), sec) for sec, v in sections if (v.speed or v.speed_kmh)]
     if not speeds:
         return []

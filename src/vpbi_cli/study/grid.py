@@ -299,9 +299,11 @@ def _path_problem(path: str, case: Case) -> str | None:
                 sec = "[[traffic]]" if name == "traffic" else f"{name} entries"
                 return (f"[*] matches nothing: the case has no {sec} to set (give the "
                         f"entries, or sweep the plain key)")
-            if name == "traffic" and idx != "*" and (val is None or int(idx) >= len(val)):
+            if name in ("traffic", "mix") and idx != "*" and (
+                    val is None or int(idx) >= len(val)):
                 have = len(val) if val else 0
-                return f"the case has {have} [[traffic]] entries (0-based index {idx})"
+                sec = "[[traffic]]" if name == "traffic" else "[[stream.mix]]"
+                return f"the case has {have} {sec} entries (0-based index {idx})"
             if name == "damage" and idx != "*" and (val is None or int(idx) >= len(val)):
                 return (f"the case has {len(val) if val else 0} bridge.damage zones (0-based "
                         f"index {idx}): give the zone in [bridge] (damage = [{{x_start, "
@@ -487,6 +489,8 @@ def _check_inside_tables(axes, file: str) -> None:
 
 
 def _check_speed(case: Case, swept: dict, file: str):
+    if case.stream is not None:  # each mix entry's speed_kmh is required by its schema
+        return
     if case.traffic is not None:
         for i, v in enumerate(case.traffic):
             _check_one_speed(v, f"traffic[{i}]", swept, file)

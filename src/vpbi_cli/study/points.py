@@ -39,6 +39,7 @@ from .build import (
     bridge_cached,
     copy_tree,
     output_points,
+    several_vehicles,
     vehicle_from,
 )
 from .grid import Grid, column_value, set_path
@@ -51,7 +52,8 @@ SECTION_MODELS = {"vehicle": VEHICLE_MODELS, "pavement": PAVEMENT_MODELS,
                   "bridge": BRIDGE_MODELS}
 
 # the sections an axis can set, in the order a point's messages name them
-SECTIONS = ("vehicle", "traffic", "pavement", "bridge", "roughness", "solver", "output")
+SECTIONS = ("vehicle", "traffic", "stream", "pavement", "bridge", "roughness", "solver",
+            "output")
 
 
 def _summary_value(v):
@@ -453,7 +455,7 @@ def resolve(study: Study, g: np.ndarray) -> Points:
     g = np.asarray(g, dtype=np.int64)
     study.trim()
     idx = study.indices(g)
-    var = {s: study.variants(s, idx) for s in SECTIONS if s != "traffic"}
+    var = {s: study.variants(s, idx) for s in SECTIONS if s not in ("traffic", "stream")}
     vv, pv, bv, rv, sv = (var[s] for s in ("vehicle", "pavement", "bridge", "roughness",
                                             "solver"))
     sec = study.section
@@ -617,8 +619,8 @@ def _coefficients(study, pv: int) -> tuple:
 
 
 def resolve_each(study: Study, g: np.ndarray) -> Points:
-    """The records of a [[traffic]] case's grid points, point by point through the scalar
-    path (each vehicle of a row has its own speed and place; traffic grids are small).
+    """The records of a [[traffic]] or [stream] case's grid points, point by point through
+    the scalar path (each vehicle of a row has its own speed and place; traffic grids are small).
     Raises the first point's error, as the columns would; keeps each point's warnings."""
     from .checks import scalar_point
 
@@ -655,14 +657,16 @@ def resolve_each(study: Study, g: np.ndarray) -> Points:
                   masks, warns)
 
 
-def _scalar_scenario(study: Study, pc: Case, record_history: bool | None = None) -> Scenario:
-    """build_scenario of a resolved case (the [[traffic]] path), without its road."""
+def _scalar_scenario(study: Study, pc: Case, record_history: bool | None = None,
+                     realization: int = 0) -> Scenario:
+    """build_scenario of a resolved case (the [[traffic]] and [stream] path), without its
+    road; a stream's vehicles are realisation ``realization``'s."""
     from .build import build_scenario
 
     if record_history is not None and record_history != pc.output.histories:
         pc = pc.model_copy(update={"output": pc.output.model_copy(
             update={"histories": record_history})})
-    return build_scenario(pc, 0, study.base_dir, study.cache, with_profile=False)
+    return build_scenario(pc, realization, study.base_dir, study.cache, with_profile=False)
 
 
 def point_case(study: Study, rec: Points, i: int) -> Case:
@@ -676,11 +680,13 @@ def point_case(study: Study, rec: Points, i: int) -> Case:
 
 
 def scenario(study: Study, rec: Points, i: int, record_history: bool | None = None,
-             cache: dict | None = None) -> Scenario:
+             cache: dict | None = None, realization: int = 0) -> Scenario:
     """The Scenario (without its road) of record i: the bridge, the vehicle object and the
-    resolved speed, step and run-up. ``cache`` keeps the output points per bridge."""
-    if study.case.traffic is not None:
-        return _scalar_scenario(study, point_case(study, rec, i), record_history)
+    resolved speed, step and run-up (a stream's: realisation ``realization``'s vehicles).
+    ``cache`` keeps the output points per bridge."""
+    if several_vehicles(study.case):
+        return _scalar_scenario(study, point_case(study, rec, i), record_history,
+                                realization)
     bv, sv, ov = (int(rec.var[s][i]) for s in ("bridge", "solver", "output"))
     s, o = study.section("solver", sv), study.section("output", ov)
     bridge = study.bridge(bv, int(rec.modes[i]))

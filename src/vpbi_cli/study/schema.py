@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import functools
 import hashlib
+import math
 import os
 import re
 import stat
@@ -36,6 +37,7 @@ from pydantic import (
     WrapValidator,
     create_model,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -459,6 +461,146 @@ class FatigueCfg(_Model):
                         self.N_L, self.gamma_Ff, self.gamma_Mf), self.section_modulus)
 
 
+
+# ----------------------------------------------------------------- random traffic streams
+
+MIX_KEYS = ("share", "gross_weight", "speed_kmh")
+STREAM_VEHICLES_LIMIT = 10  # vehicles of one scenario (study/stream.py: why this many)
+
+
+def stream_limit_text(what: str) -> str:
+    """Why a stream of more than STREAM_VEHICLES_LIMIT vehicles per scenario is refused."""
+    return (f"{what}: at most {STREAM_VEHICLES_LIMIT} vehicles in one scenario for now: "
+            f"every vehicle of a scenario is solved at every step of the whole stream, and "
+            f"the step's cost grows with the square of the vehicles' unknowns "
+            f"(benchmarks/README.md, \"Streams\"); allowed: a stream of at most "
+            f"{STREAM_VEHICLES_LIMIT} vehicles (fewer vehicles, a shorter duration or a "
+            f"lower flow_per_hour)")
+
+
+class MixEntry(_Model):
+    """A [[stream.mix]] entry: a vehicle ([vehicle]'s keys, a preset or an inline model;
+    no speed of its own) with its share of the stream, its gross weight as a factor on the
+    vehicle's own masses and its speed [km/h], each a number or a distribution table
+    (study/distributions.py)."""
+
+    vehicle: Annotated[VehicleKeys, WrapValidator(_section(VEHICLE_MODELS)),
+                       SerializeAsAny()]
+    share: float = Key(gt=0, le=1e6, unit="-",
+                       description="share of the stream's vehicles (the shares are "
+                                   "normalised to sum to 1)")
+    gross_weight: Union[Annotated[float, Field(gt=0, le=100)], dict] = Key(
+        default=1.0, unit="-", description="factor on the vehicle's own masses (not the "
+                                          "pavement's contact plates): a number or "
+                                          "{dist = \"<scipy.stats name>\", ...}")
+    speed_kmh: Union[Annotated[float, Field(gt=0, le=3600)], dict] = Key(
+        unit="km/h", description="speed: a number or {dist = \"<scipy.stats name>\", ...} "
+                                 "(truncated at 0 where it could go below)")
+
+    @model_serializer(mode="wrap")
+    def _flat(self, handler):
+        """Written back as the file has it: the vehicle's keys beside the mix keys."""
+        out = handler(self)
+        vehicle = out.pop("vehicle", {}) or {}
+        return {**vehicle, **out}
+
+
+def _mix_entries(value, handler):
+    """[[stream.mix]]: each entry's mix keys, and its vehicle validated by its model's
+    class, errors reported with the entry's index and the key as the file has it."""
+    if value is None or not isinstance(value, list):
+        return handler(value)
+    out, errors = [], []
+    for i, item in enumerate(value):
+        if isinstance(item, MixEntry):
+            out.append(item)
+            continue
+        if not isinstance(item, dict):
+            errors.append({"type": "dict_type", "loc": (i,), "input": item})
+            continue
+        own = {k: item[k] for k in MIX_KEYS if k in item}
+        rest = {k: v for k, v in item.items() if k not in MIX_KEYS}
+        if "speed" in rest:
+            errors.append({"type": "value_error", "loc": (i, "speed"), "input": rest["speed"],
+                           "ctx": {"error": ValueError(
+                               "a mix entry's speed is speed_kmh (a number or a "
+                               "distribution)")}})
+            continue
+        try:
+            own["vehicle"] = validate_section(VEHICLE_MODELS, rest)
+        except ValidationError as err:
+            errors += [_init_error(e, (i,)) for e in err.errors()]
+            own["vehicle"] = None
+        try:
+            if own["vehicle"] is not None:
+                out.append(MixEntry.model_validate(own))
+        except ValidationError as err:
+            errors += [_init_error(e, (i,)) for e in err.errors()]
+    if errors:
+        raise ValidationError.from_exception_data("mix", errors)
+    return handler(out)
+
+
+class StreamCfg(_Model):
+    """[stream]: a random stream of vehicles in place of [vehicle] / [[traffic]]
+    (study/stream.py draws it, one draw per road realisation)."""
+
+    vehicles: Optional[int] = Key(
+        default=None, ge=1, unit="-",
+        description=f"vehicles of the stream (all directions together); or duration. At "
+                    f"most {STREAM_VEHICLES_LIMIT} per scenario for now")
+    duration: Optional[float] = Key(
+        default=None, gt=0, le=1e6, unit="s",
+        description="s from the first vehicle's entry within which vehicles enter; or "
+                    "vehicles")
+    flow_per_hour: float = Key(gt=0, le=36000, unit="1/h",
+                               description="vehicles per hour in each direction")
+    direction: Literal["+x", "-x", "both"] = Field(
+        default="+x", description="+x enters at x = 0, -x at the far end, both: a stream "
+                                  "each way at flow_per_hour")
+    headway: Literal["exponential", "constant"] = Field(
+        default="exponential",
+        description="exponential: free flow, min_gap plus an exponential time between "
+                    "entries; constant: 3600 / flow_per_hour s between entries")
+    min_gap: Optional[float] = Key(
+        default=None, ge=0, le=3600, unit="s",
+        description="exponential headway: the least time between two entries in one "
+                    "direction (default 1 s)")
+    seed: int = Key(default=1, ge=0, le=2**63 - 1, unit="-",
+                    description="realisation r draws its stream from child r of this seed "
+                                "(not the road's: the two are independent)")
+    mix: Annotated[list[MixEntry], WrapValidator(_mix_entries)] = Field(
+        min_length=1, max_length=MAX_PARTS,
+        description="[[stream.mix]]: vehicles with their share, gross_weight and speed_kmh")
+
+    @field_validator("vehicles")
+    @classmethod
+    def _few_enough(cls, v):
+        if v is not None and v > STREAM_VEHICLES_LIMIT:
+            raise ValueError(stream_limit_text(f"vehicles = {v}"))
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if (self.vehicles is None) == (self.duration is None):
+            raise ValueError("give vehicles (a count) or duration [s], one of the two")
+        if self.headway == "constant" and self.min_gap is not None:
+            raise ValueError("min_gap applies to headway = \"exponential\"; a constant "
+                             "headway is 3600 / flow_per_hour s: remove min_gap")
+        gap = self.gap()
+        mean = 3600.0 / self.flow_per_hour
+        if self.headway == "exponential" and not mean > gap:
+            raise ValueError(f"flow_per_hour = {self.flow_per_hour:g} is a mean headway of "
+                             f"{mean:.4g} s, which min_gap = {gap:g} s does not allow; "
+                             f"allowed: flow_per_hour below 3600 / min_gap = "
+                             f"{3600.0 / gap if gap > 0 else math.inf:.6g} per hour")
+        return self
+
+    def gap(self) -> float:
+        """The least headway [s] of an exponential stream (min_gap, default 1 s)."""
+        return 1.0 if self.min_gap is None else self.min_gap
+
+
 class Case(_Model):
     study: StudyCfg = StudyCfg()
     vehicle: Annotated[VehicleKeys, WrapValidator(_section(VEHICLE_MODELS)),
@@ -478,6 +620,9 @@ class Case(_Model):
         default=None, max_length=MAX_PARTS,
         description="several vehicles in one scenario (replaces [vehicle]); sweep their keys "
                     "as \"traffic[0].speed_kmh\" (0-based)")
+    stream: Optional[StreamCfg] = Field(
+        default=None, description="a random stream of vehicles (replaces [vehicle] and "
+                                  "[[traffic]]): one draw per road realisation")
     sweep: dict[str, Union[list, dict, str]] = Field(
         default_factory=dict,
         description="axes: span, speed, speed_kmh, contact_patch, Kp, Cp or any numeric "
@@ -495,6 +640,12 @@ class Case(_Model):
         if self.traffic is not None and "vehicle" in self.model_fields_set:
             raise ValueError("[vehicle] and [[traffic]] exclude each other: with [[traffic]] "
                              "each entry is a vehicle (move the [vehicle] keys into them)")
+        if self.stream is not None:
+            given = [f"[{s}]" if s == "vehicle" else "[[traffic]]"
+                     for s in ("vehicle", "traffic") if s in self.model_fields_set]
+            if given:
+                raise ValueError(f"[stream] and {' and '.join(given)} exclude each other: "
+                                 f"a stream's vehicles are its [[stream.mix]] entries")
         return self
 
     @model_validator(mode="after")
@@ -553,6 +704,8 @@ def _where_key(model_cls, loc, raw):
             if cls is TrafficEntryKeys:
                 cls, registry = section_class(VEHICLE_MODELS, node, traffic=True), \
                     VEHICLE_MODELS
+            elif cls is MixEntry:  # a mix entry's keys are its vehicle's (and MIX_KEYS)
+                cls, registry = section_class(VEHICLE_MODELS, node), VEHICLE_MODELS
             continue
         field = _field_named(cls, part)
         table = _table_type(field.annotation) if field is not None else None
