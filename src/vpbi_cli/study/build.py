@@ -176,13 +176,17 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
     """Per vehicle section: (speed [m/s], its roots' rates [Hz] (vehicle_rates), has a rigid
     contact, shortest patch [m], its roots λ [1/s])."""
     out = []
-    for _, v in vehicle_sections(case):
+    for v, scale in _resolution_vehicles(case):
         # keyed like vehicle_cached: what the vehicle is built from, its speed left out
         # (appended below), so a speed sweep computes the roots once
-        key = ("rates", *_vehicle_key(case, v, base_dir))
+        key = ("rates", *_vehicle_key(case, v, base_dir), scale)
         if key not in cache:
             veh = (vehicle_from(case, v, base_dir) if several_vehicles(case)
                    else vehicle_cached(case, base_dir, cache))
+            if scale != 1.0:
+                from .stream import scaled
+
+                veh = scaled(veh, scale, plate_mass(case, base_dir))
             roots = _vehicle_roots(veh)
             # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
             feels = veh.n_dof > 0 or any(c.mass > 0 for c in veh.contacts)
@@ -214,6 +218,18 @@ def vehicle_sections(case: Case) -> list:
                     update={"speed": None, "speed_kmh": m.top_speed_kmh()}))
                 for j, m in enumerate(case_spec(case.stream).mix)]
     return [("vehicle", case.vehicle)]
+
+
+def _resolution_vehicles(case: Case) -> list:
+    """(vehicle settings with a speed, weight scale) of the vehicles the step, the modes
+    and the run-up follow: vehicle_sections, a stream's mix entries at both ends of their
+    weight scales (a lighter vehicle's roots are faster, a heavier one's decay slower)."""
+    if case.stream is None:
+        return [(v, 1.0) for _, v in vehicle_sections(case)]
+    from .stream import case_spec
+
+    ends = [m.weight_ends() for m in case_spec(case.stream).mix]
+    return [(v, w) for (_, v), scales in zip(vehicle_sections(case), ends) for w in scales]
 
 
 def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) -> float:

@@ -63,6 +63,11 @@ class MixItem:
     weight: float | Distribution
     speed_kmh: float | Distribution
 
+    def weight_ends(self) -> tuple:
+        """The lightest and the heaviest weight scale it can draw (one for a number)."""
+        w = self.weight
+        return (w,) if isinstance(w, float) else (float(w.a), float(w.b))
+
     def top_speed_kmh(self) -> float:
         """The highest speed [km/h] it can draw (the step and the run-up follow it)."""
         return self.speed_kmh if isinstance(self.speed_kmh, float) else float(self.speed_kmh.b)
