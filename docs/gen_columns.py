@@ -7,6 +7,7 @@ Each table sits between a pair of markers, so the prose around it is left as wri
 
     <!-- columns:summary -->  ...  <!-- /columns:summary -->
     <!-- columns:history -->  ...  <!-- /columns:history -->
+    <!-- columns:vehicles -->  ...  <!-- /columns:vehicles -->
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 from pathlib import Path
 
 PAGE = Path(__file__).resolve().parent / "results.md"
-KINDS = ("summary", "history")
+KINDS = ("summary", "history", "vehicles")
 
 
 def generated(text: str) -> str:

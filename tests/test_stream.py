@@ -158,6 +158,43 @@ def test_most_on_deck_counts_overlapping_crossings():
     assert most_on_deck(np.zeros(0), np.zeros(0)) == 0                     # the next comes
 
 
+@pytest.mark.parametrize("make", ["five_axle", "quarter_rigid", "moving_mass", "force"])
+def test_a_scaled_vehicle_is_the_vehicle_built_with_its_masses_scaled(make):
+    from dataclasses import replace
+
+    from vpbi_cli.core import vehicles as V
+    from vpbi_cli.core.planar import five_axle_parts, planar_vehicle
+    from vpbi_cli.study.stream import scaled
+
+    pave = dict(pavement="spring_damper", pavement_stiffness=1.27e10, pavement_damping=5e7,
+                contact_length=0.2, contact_width=0.2, contact_mass=9.6)
+    s = 1.2
+    if make == "five_axle":
+        bodies, axles, hinges = five_axle_parts()
+
+        def build(k):
+            return planar_vehicle([replace(b, mass=k * b.mass, pitch_inertia=k * b.pitch_inertia)
+                                   for b in bodies], [replace(a, mass=k * a.mass) for a in axles],
+                                  hinges, **pave)
+    elif make == "quarter_rigid":
+        def build(k):
+            return V.quarter_car(4500.0 * k, 650.0 * k, 5.7e5, 2.1e4, 3e6, pavement="rigid")
+    elif make == "moving_mass":
+        def build(k):
+            return V.moving_mass(5150.0 * k, **pave)
+    else:
+        def build(k):
+            return V.moving_force(5150.0 * k)
+    got, want = scaled(build(1.0), s, 9.6), build(s)
+    for name in ("mass", "damping", "stiffness", "gravity_load"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12,
+                                   atol=1e-9, err_msg=name)
+    for a, b in zip(got.contacts, want.contacts):
+        for key in ("mass", "weight", "static_load", "static_tire_load", "stiffness"):
+            assert getattr(a, key) == pytest.approx(getattr(b, key), rel=1e-12), key
+    assert scaled(want, 1.0, 9.6) is want
+
+
 # -------------------------------------------------------- the stream against its vehicles
 
 def test_a_stream_of_one_vehicle_is_that_vehicle(tmp_path):

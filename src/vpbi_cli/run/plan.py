@@ -224,11 +224,13 @@ def _stream_notes(study: Study) -> list:
     truncated)."""
     if study.case.stream is None:
         return []
-    notes = []
+    notes, said = [], set()
     for v in range(study.count("stream")):
         where = study.where(study.first_point("stream", v))
-        notes += [n for n in spec_of(study.section("stream", v), where).notes
-                  if n not in notes]
+        for note in spec_of(study.section("stream", v), where).notes:
+            if note[len(where):] not in said:  # once, at the first point that has it
+                said.add(note[len(where):])
+                notes.append(note)
     return notes
 
 

@@ -186,7 +186,7 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
             if scale != 1.0:
                 from .stream import scaled
 
-                veh = scaled(veh, scale, plate_mass(case, base_dir))
+                veh = scaled(veh, scale, plate_mass(case))
             roots = _vehicle_roots(veh)
             # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
             feels = veh.n_dof > 0 or any(c.mass > 0 for c in veh.contacts)
@@ -411,7 +411,7 @@ def stream_items(case: Case, realization: int, base_dir: Path, cache: dict) -> l
 
     spec = case_spec(case.stream)
     return items_of(draw(spec, stream_rng(spec.seed, realization)),
-                    mix_vehicles(case, base_dir, cache), plate_mass(case, base_dir))
+                    mix_vehicles(case, base_dir, cache), plate_mass(case))
 
 
 def mix_vehicles(case: Case, base_dir: Path, cache: dict) -> list:
@@ -426,10 +426,12 @@ def mix_vehicles(case: Case, base_dir: Path, cache: dict) -> list:
     return out
 
 
-def plate_mass(case: Case, base_dir: Path) -> float:
-    """The mass [kg] of the pavement's contact plate under each tyre (0 on a rigid one)."""
-    p = case.pavement
-    return float(PAVEMENT_MODELS[p.model].build(p, base_dir).get("contact_mass", 0.0))
+def plate_mass(case: Case) -> float:
+    """The mass [kg] of the pavement's contact plate under each tyre, as the pavement
+    passes it to the vehicle builders (a rigid pavement has none: study/stream.scaled
+    then leaves no mass out). Read from the settings, not built: building a pavement from
+    its layers runs the RPAP characterisation."""
+    return float(case.pavement.resolved_contact_mass())
 
 
 def point_label(x: float) -> str:
