@@ -295,6 +295,23 @@ def test_the_vehicles_table_survives_a_kill_and_a_resume(tmp_path):
         assert all(drawn[c] == drawn[first] for c in others)
 
 
+def test_streams_do_not_depend_on_the_batch_size_or_the_executor(tmp_path):
+    one = _run(tmp_path, SWEPT, "one", batch_size=6)
+    many = _run(tmp_path, SWEPT, "many", batch_size=1, workers=2)
+    for name in ("summary.parquet", "vehicles.parquet"):
+        assert pq.read_table(one / name).equals(pq.read_table(many / name)), name
+
+
+def test_the_json_schema_has_a_mix_entry_as_the_file_writes_it():
+    from vpbi_cli.study.schema import case_json_schema
+
+    mix = case_json_schema()["$defs"]["MixEntry"]
+    assert {"preset", "model", "axles", "share", "gross_weight", "speed_kmh"} <= \
+        set(mix["properties"])
+    assert "vehicle" not in mix["properties"] and "speed" not in mix["properties"]
+    assert sorted(mix["required"]) == ["share", "speed_kmh"]
+
+
 def test_an_event_reruns_alone_from_its_row(tmp_path):
     out = _run(tmp_path, SWEPT, "ref")
     cars = pq.read_table(out / "vehicles.parquet").to_pandas()

@@ -673,7 +673,27 @@ def case_json_schema() -> dict:
                                   ("bridge", BRIDGE_MODELS))},
         traffic=(Optional[list[union([traffic_class(c) for c in models(VEHICLE_MODELS)])]],
                  Case.model_fields["traffic"]))
-    return doc.model_json_schema(by_alias=True)
+    return _flat_mix(doc.model_json_schema(by_alias=True))
+
+
+def _flat_mix(schema: dict) -> dict:
+    """A [[stream.mix]] entry as the file writes it: its vehicle's keys (of any vehicle
+    model, a speed of their own aside) beside the mix keys, not under "vehicle"."""
+    defs = schema.get("$defs", {})
+    mix = defs.get("MixEntry")
+    if mix is None:
+        return schema
+    variants: dict = {}  # key -> its schema in each model that has it (model, preset...)
+    for m in VEHICLE_MODELS.values():  # (each model's table is in the schema: [vehicle])
+        for k, v in defs.get(m.settings.__name__, {}).get("properties", {}).items():
+            if k not in ("speed", "speed_kmh") and v not in variants.setdefault(k, []):
+                variants[k].append(v)
+    own = {k: v[0] if len(v) == 1 else {"anyOf": v} for k, v in variants.items()}
+    props = mix["properties"]
+    props.pop("vehicle", None)
+    mix["properties"] = {**own, **props}
+    mix["required"] = [k for k in mix.get("required", []) if k != "vehicle"]
+    return schema
 
 
 # ---------------------------------------------------------------------------- loading
