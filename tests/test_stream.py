@@ -383,6 +383,16 @@ def test_bad_streams_are_exit_2_naming_the_key(tmp_path, stream, mix, expect):
     assert str(p) in r.stderr
 
 
+def test_realisations_of_a_stream_on_a_smooth_road_differ_and_no_warning_says_otherwise(
+        tmp_path):
+    text = _stream("vehicles = 2\nflow_per_hour = 900\n").replace('class = "A"',
+                                                                  'class = "smooth"')
+    r = invoke("validate", write(tmp_path, text))
+    assert r.exit_code == 0 and "identical results" not in r.stderr, r.stderr
+    s = _summary(_run(tmp_path, text, "smooth"))
+    assert s["stream_span"].nunique() == 2 and s["max_midspan_moment"].nunique() == 2
+
+
 def test_a_stream_beside_a_vehicle_is_exit_2(tmp_path):
     p = write(tmp_path, _stream("vehicles = 2\nflow_per_hour = 600\n")
               + "[vehicle]\nspeed_kmh = 60.0\n")

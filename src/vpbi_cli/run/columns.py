@@ -26,7 +26,8 @@ SUMMARY_FIXED = (
        "realisations within"),
     column("realization", "-", "road realisation", "0-based realisation of the road at this grid "
        "point: its phases come from SeedSequence(roughness.seed).spawn(...)[realization], the "
-       "same road at every grid point"),
+       "same road at every grid point (a [stream] draws its vehicles for it too: "
+       "vehicles.parquet)"),
     column("speed", "m/s", "speed", "vehicle speed (of vehicle 1 in a [[traffic]] case); "
        "left out when a speed axis holds it (speed_kmh, vehicle.speed_kmh, ...)"),
     column("span", "m", "span", "bridge length (sum of spans of a continuous bridge)"),

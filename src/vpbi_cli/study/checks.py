@@ -365,8 +365,10 @@ def screen(study, rec, step_limit: float | None):
     g = rec.g
     var = rec.var
     rough = {v: study.section("roughness", v) for v in np.unique(var["roughness"]).tolist()}
+    # (a stream draws its vehicles anew for each realisation, on any road)
     real = _by(var["roughness"], {v: r.realizations > 1 and r.class_ == "smooth" and
-                                  r.profile_file is None for v, r in rough.items()}, bool)
+                                  r.profile_file is None and study.case.stream is None
+                                  for v, r in rough.items()}, bool)
     if rec.warnings is not None:  # [[traffic]]: checked point by point already
         masks = {k: np.array([any(key == k for key, _ in w) for w in rec.warnings],
                              dtype=bool) for k in WARNING_KEYS}
