@@ -337,10 +337,11 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
     monkeypatch.undo()
     assert not solver._uncompiled(solver.lanes.integrate_group)
     # ... for the contact count it was loaded for; another count is compiled on its first
-    # use (core/lanes.py) and is announced (seven contacts: no case here has them)
-    one, seven = (numba.typeof((0,) * n) for n in (1, 7))
+    # use (core/lanes.py) and is announced (29 contacts: no case here has them; a stream
+    # of the shipped presets can reach 7)
+    one, many = (numba.typeof((0,) * n) for n in (1, 29))
     assert not solver._uncompiled(solver.lanes.integrate_group, one)
-    assert solver._uncompiled(solver.lanes.integrate_group, seven)
+    assert solver._uncompiled(solver.lanes.integrate_group, many)
 
 
 def test_the_cli_runs_without_click_installed(tmp_path):

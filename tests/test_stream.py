@@ -365,9 +365,11 @@ MIX = f"[[stream.mix]]\n{QUARTER}share = 1.0\nspeed_kmh = 72.0\n"
      f"stream.vehicles: vehicles = {STREAM_VEHICLES_LIMIT + 1}: at most "
      f"{STREAM_VEHICLES_LIMIT} vehicles in one scenario"),
     ("duration = 600.0\nflow_per_hour = 600\n", MIX,
-     f"stream.duration, stream.flow_per_hour: a realisation draws more than "
+     f"realisation 0: stream.duration, stream.flow_per_hour: the stream draws more than "
      f"{STREAM_VEHICLES_LIMIT} vehicles"),
     ("flow_per_hour = 600\n", MIX, "give vehicles (a count) or duration [s]"),
+    ("vehicles = 3\nflow_per_hour = 600\n[solver]\ndt = 2e-7\n", MIX,
+     "3 vehicles over 6.822 s of stream); allowed without --force: 20,000,000"),
     ("vehicles = 2\nflow_per_hour = 600\nheadway = \"constant\"\nmin_gap = 1.0\n", MIX,
      "min_gap applies to headway = \"exponential\""),
     ("vehicles = 2\nflow_per_hour = 600\n",
@@ -375,6 +377,7 @@ MIX = f"[[stream.mix]]\n{QUARTER}share = 1.0\nspeed_kmh = 72.0\n"
      "stream.mix[0].spam: unknown key; allowed here:"),
 ])
 def test_bad_streams_are_exit_2_naming_the_key(tmp_path, stream, mix, expect):
+    # (the steps of every realisation are checked, not only those of the first)
     p = write(tmp_path, _stream(stream, mix))
     r = invoke("validate", p)
     assert r.exit_code == 2, r.stdout + r.stderr

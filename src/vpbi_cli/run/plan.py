@@ -183,7 +183,7 @@ def make_plan(loaded: LoadedCase, force: bool = False, progress=None) -> Plan:
         g = np.arange(lo, min(lo + PLAN_CHUNK, grid.size), dtype=np.int64)
         rec = _resolved(study, g, force)
         if case.stream is not None:
-            _stream_steps(study, rec)
+            _stream_steps(study, rec, force)
         _check_points(study, rec, force, tally)
         _account(plan, study, rec)
         parts.append(rec)
@@ -234,25 +234,29 @@ def _stream_notes(study: Study) -> list:
     return notes
 
 
-def _stream_steps(study: Study, rec: Points) -> None:
+def _stream_steps(study: Study, rec: Points, force: bool) -> None:
     """A stream's records hold the steps of their longest realisation (each draws its own
-    vehicles; resolve_each built the first); CaseError where a realisation holds more
-    vehicles than one scenario may (schema.STREAM_VEHICLES_LIMIT)."""
+    vehicles; resolve_each built the first). CaseError where a realisation holds more
+    vehicles than one scenario may (schema.STREAM_VEHICLES_LIMIT), or more steps
+    (LIMITS["steps_per_scenario"], unless ``force``), naming it."""
     for i, g in enumerate(rec.g.tolist()):
         pc = point_case(study, rec, i)
         spec = case_spec(pc.stream)
         ext = np.array([extent(v) for v in mix_vehicles(pc, study.base_dir, study.cache)])
-        exits = []
+        dt, free = float(rec.dt[i]), pc.solver.free_vibration
+        where = study.where(g)
         for r in _point_realizations(study, rec, i):
             drawn = draw(spec, stream_rng(spec.seed, r))
-            check_count(drawn, study.where(g))
-            exits.append(deck_times(drawn, ext, float(rec.approach[i]),
+            check_count(drawn, f"{where}: realisation {r}")
+            last = float(deck_times(drawn, ext, float(rec.approach[i]),
                                     float(rec.span[i]))[1].max())
-        dt, free = float(rec.dt[i]), pc.solver.free_vibration
-        last = max(exits)
-        rec.steps_float[i] = max(rec.steps_float[i], last / dt + free / dt)
-        if rec.steps_float[i] <= 2.0**53:
+            rec.steps_float[i] = max(rec.steps_float[i], last / dt + free / dt)
+            if not rec.steps_float[i] <= 2.0**53:
+                continue  # (screen refuses it: not countable)
             steps = math.ceil(last / dt - 1e-9) + math.ceil(free / dt - 1e-9)
+            _check_limit("steps_per_scenario", steps, force, f"{where}: realisation {r}",
+                         f"{last + free:.4g} s simulated at dt = {dt:g} s: {len(drawn)} "
+                         f"vehicles over {drawn.span:.4g} s of stream")
             rec.n_steps[i] = max(int(rec.n_steps[i]), steps)
 
 

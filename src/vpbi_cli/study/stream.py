@@ -294,8 +294,9 @@ def most_on_deck(on: np.ndarray, off: np.ndarray) -> int:
 
 
 def check_count(d: Draw, where: str) -> None:
-    """CaseError where a realisation holds more vehicles than one scenario may."""
+    """CaseError where a realisation (``where`` names it) holds more vehicles than one
+    scenario may."""
     if d.over:
         raise CaseError(stream_limit_text(
-            f"{where}: stream.duration, stream.flow_per_hour: a realisation draws more than "
+            f"{where}: stream.duration, stream.flow_per_hour: the stream draws more than "
             f"{STREAM_VEHICLES_LIMIT} vehicles"))
