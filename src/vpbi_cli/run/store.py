@@ -971,8 +971,8 @@ def _part_batch(name: str) -> int:
 def _is_vpbi_tmp(name: str) -> bool:
     """Names made by _tmp_beside: '.' + a vpbi file name + '.' + mkstemp's 8 chars + .tmp"""
     return re.fullmatch(r"\.(summary\.parquet|histories\.parquet|vehicles\.parquet|"
-                        r"manifest\.json|case\.toml|part-\d{6,}\.parquet|[\w.-]+\.(png|csv|json|md|html))\.[\w]{8}"
-                        r"\.tmp", name) is not None
+                        r"manifest\.json|case\.toml|part-\d{6,}\.parquet|"
+                        r"[\w.-]+\.(png|csv|json|md|html))\.[\w]{8}\.tmp", name) is not None
 
 
 def _rmdir_if_empty(folder: Path) -> None:

@@ -36,7 +36,6 @@ scenario are bounded (schema.STREAM_VEHICLES_LIMIT, benchmarks/README.md "Stream
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
