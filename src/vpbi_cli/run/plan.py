@@ -12,10 +12,9 @@ from ..core.scenario import road_table_bytes
 from ..core.scenario import Scenario
 from ..core.vehicles import RIGID
 from ..fmt import count
-from ..study.build import resolved_base, several_vehicles
+from ..study.build import mix_vehicles, resolved_base, several_vehicles
 from ..study.checks import LIMITS, _check_limit, scalar_check, point_warning, screen
 from ..study.grid import Grid, build_grid
-from ..study.build import mix_vehicles
 from ..study.points import (PointError, Points, Study, _distinct_rows, point_case, resolve,
                             resolve_each, scenario)
 from ..study.stream import (case_spec, check_count, deck_times, draw, extent, spec_of,
@@ -208,7 +207,7 @@ PLAN_CHUNK = 50_000  # grid points resolved in one set of columns (bounds the pl
 
 def _resolved(study: Study, g: np.ndarray, force: bool) -> Points:
     """The records of grid points g: in columns (study/points.resolve), or point by point
-    for a [[traffic]] case; a point a model fails on is reported by the scalar path."""
+    for a [[traffic]] or [stream] case; a point a model fails on is reported by the scalar path."""
     try:
         return resolve_each(study, g) if several_vehicles(study.case) else \
             resolve(study, g)

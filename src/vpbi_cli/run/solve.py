@@ -80,8 +80,8 @@ def solve_items(items, base_raw: dict, base_dir: str, file: str, on_solved=None)
 
 
 def resolve_points(study, g):
-    """study/points.resolve, or resolve_each for a [[traffic]] case; a point a model cannot
-    be built for is that model's error."""
+    """study/points.resolve, or resolve_each for a [[traffic]] or [stream] case; a point a
+    model cannot be built for is that model's error."""
     from ..study.build import several_vehicles
     from ..study.points import PointError, resolve, resolve_each
 
