@@ -359,3 +359,36 @@ def test_bad_and_implausible_accelerations(tmp_path):
     r = runner.invoke(app, ["validate", str(p)])
     assert r.exit_code == 0, r.stdout + r.stderr
     assert "vehicle.acceleration: -12 m/s^2 is below -10 m/s^2; tyre grip" in r.stderr
+
+
+def test_a_stream_mix_entry_brakes_as_its_keys_say(tmp_path):
+    """A [[stream.mix]] entry's acceleration and brake_at reach every vehicle drawn from
+    it (each along its own direction), and the scenario follows them: a mix entry braking
+    at 3 m/s² gives a longer run than the same stream at constant speed."""
+    from vpbi_cli.study.build import build_scenario, stream_items
+    from vpbi_cli.study.schema import load_case
+
+    text = CASE + """
+[stream]
+vehicles = 2
+flow_per_hour = 600
+direction = "both"
+headway = "constant"
+seed = 3
+[[stream.mix]]
+preset = "quarter_truck"
+share = 1.0
+speed_kmh = 72.0
+acceleration = -3.0
+brake_at = 4.0
+"""
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    case = load_case(p).case
+    items = stream_items(case, 0, tmp_path, {})
+    assert [(it.acceleration, it.brake_at) for it in items] == [(-3.0, 4.0)] * 2
+    braking = build_scenario(case, 0, tmp_path, {})
+    assert braking.accelerating
+    p.write_text(text.replace("acceleration = -3.0\n", ""))
+    steady = build_scenario(load_case(p).case, 0, tmp_path, {})
+    assert not steady.accelerating and braking.n_steps > steady.n_steps

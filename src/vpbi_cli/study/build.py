@@ -179,13 +179,17 @@ def _vehicles_info(case: Case, base_dir: Path, cache: dict) -> list:
     rates [Hz] (vehicle_rates), has a rigid contact, shortest patch [m], its roots λ
     [1/s])."""
     out = []
-    for v in (case.traffic if case.traffic else [case.vehicle]):
+    for v, scale in _resolution_vehicles(case):
         # keyed like vehicle_cached: what the vehicle is built from, its speed left out
         # (appended below), so a speed sweep computes the roots once
-        key = ("rates", *_vehicle_key(case, v, base_dir))
+        key = ("rates", *_vehicle_key(case, v, base_dir), scale)
         if key not in cache:
-            veh = (vehicle_from(case, v, base_dir) if case.traffic
+            veh = (vehicle_from(case, v, base_dir) if several_vehicles(case)
                    else vehicle_cached(case, base_dir, cache))
+            if scale != 1.0:
+                from .stream import scaled
+
+                veh = scaled(veh, scale, plate_mass(case))
             roots = _vehicle_roots(veh)
             # a moving force (no DOF, no mass) neither feels the road nor the deck's motion
             feels = veh.n_dof > 0 or any(c.mass > 0 for c in veh.contacts)
@@ -203,11 +207,45 @@ def _top_speed(case: Case, v, base_dir: Path, cache: dict) -> float:
     run-up and the road's resolution follow it: docs/theory.md "Variable speed")."""
     if v.acceleration <= 0.0:
         return v.speed_ms()
-    veh = (vehicle_from(case, v, base_dir) if case.traffic
+    veh = (vehicle_from(case, v, base_dir) if several_vehicles(case)
            else vehicle_cached(case, base_dir, cache))
     span = _probe_bridge(case, cache, base_dir).length
     travel = max(span - v.brake_at, 0.0) + veh.length + veh.contacts[0].length
     return top_speed(v.speed_ms(), v.acceleration, travel)
+
+
+def several_vehicles(case: Case) -> bool:
+    """Whether a scenario of the case holds several vehicles ([[traffic]] or [stream]):
+    resolved point by point (study/points.resolve_each), not in columns."""
+    return case.traffic is not None or case.stream is not None
+
+
+def vehicle_sections(case: Case) -> list:
+    """(key path, vehicle settings with a speed) of each vehicle the case's resolution and
+    checks consider: [vehicle], each [[traffic]] entry, or each [[stream.mix]] entry at the
+    highest speed it can draw (the step, the modes and the run-up of every realisation
+    follow from them: study/stream.py)."""
+    if case.traffic:
+        return [(f"traffic[{i}]", v) for i, v in enumerate(case.traffic)]
+    if case.stream is not None:
+        from .stream import case_spec
+
+        return [(f"stream.mix[{j}]", m.vehicle.model_copy(
+                    update={"speed": None, "speed_kmh": m.top_speed_kmh()}))
+                for j, m in enumerate(case_spec(case.stream).mix)]
+    return [("vehicle", case.vehicle)]
+
+
+def _resolution_vehicles(case: Case) -> list:
+    """(vehicle settings with a speed, weight scale) of the vehicles the step, the modes
+    and the run-up follow: vehicle_sections, a stream's mix entries at both ends of their
+    weight scales (a lighter vehicle's roots are faster, a heavier one's decay slower)."""
+    if case.stream is None:
+        return [(v, 1.0) for _, v in vehicle_sections(case)]
+    from .stream import case_spec
+
+    ends = [m.weight_ends() for m in case_spec(case.stream).mix]
+    return [(v, w) for (_, v), scales in zip(vehicle_sections(case), ends) for w in scales]
 
 
 def _forcing_frequency(case: Case, f_acc: float, base_dir: Path, cache: dict) -> float:
@@ -302,8 +340,10 @@ def build_scenario(case: Case, realization: int, base_dir: Path, cache: dict,
     bridge = bridge_cached(case, cache, base_dir)
     pts, labels = output_points(case, bridge)
     fatigue = case.fatigue.curve() if case.fatigue is not None else None
-    if case.traffic:
-        sc = traffic_scenario(bridge, traffic_items(case, base_dir), dt=s.dt,
+    if several_vehicles(case):
+        items = (traffic_items(case, base_dir) if case.traffic else
+                 stream_items(case, realization, base_dir, cache))
+        sc = traffic_scenario(bridge, items, dt=s.dt,
                               unilateral=s.contact == "unilateral",
                               **s.integrator(), approach_length=s.approach_length,
                               free_vibration=s.free_vibration, record_history=o.histories,
@@ -383,6 +423,37 @@ def traffic_items(case: Case, base_dir: Path = Path(".")) -> list:
     return items
 
 
+def stream_items(case: Case, realization: int, base_dir: Path, cache: dict) -> list:
+    """Realisation ``realization`` of the case's [stream] as TrafficVehicle (study/stream:
+    the draw, each vehicle its mix entry's scaled by its weight)."""
+    from .stream import case_spec, draw, items_of, stream_rng
+
+    spec = case_spec(case.stream)
+    return items_of(draw(spec, stream_rng(spec.seed, realization)),
+                    mix_vehicles(case, base_dir, cache), plate_mass(case),
+                    [(m.vehicle.acceleration, m.vehicle.brake_at) for m in case.stream.mix])
+
+
+def mix_vehicles(case: Case, base_dir: Path, cache: dict) -> list:
+    """The vehicle of each [[stream.mix]] entry on the case's pavement (unscaled), kept
+    in ``cache`` by what it is built from."""
+    out = []
+    for m in case.stream.mix:
+        key = ("vehicle", *_vehicle_key(case, m.vehicle, base_dir))
+        if key not in cache:
+            cache[key] = vehicle_from(case, m.vehicle, base_dir)
+        out.append(cache[key])
+    return out
+
+
+def plate_mass(case: Case) -> float:
+    """The mass [kg] of the pavement's contact plate under each tyre, as the pavement
+    passes it to the vehicle builders (a rigid pavement has none: study/stream.scaled
+    then leaves no mass out). Read from the settings, not built: building a pavement from
+    its layers runs the RPAP characterisation."""
+    return float(case.pavement.resolved_contact_mass())
+
+
 def point_label(x: float) -> str:
     """Column-safe label of an output point: 12.5 m -> 'x12p5' (12 significant digits, so
     two points a user gives apart have two labels)."""
@@ -433,7 +504,7 @@ def resolved_case_dict(loaded: LoadedCase) -> dict:
         if key in data[section]:
             data[section][key] = _absolute(data[section][key], loaded.base_dir)
     # keys that do not apply are refused beside the ones that do: leave them out
-    if case.traffic is not None:
+    if several_vehicles(case):
         data.pop("vehicle", None)
     # a model the case chose by its keys or by default is named where it was before
     # models had settings of their own (a vehicle unless a preset chose it, a pavement;

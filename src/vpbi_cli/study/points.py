@@ -39,6 +39,7 @@ from .build import (
     bridge_cached,
     copy_tree,
     output_points,
+    several_vehicles,
     vehicle_from,
 )
 from .grid import Grid, _path_kind, column_value, set_leaf, set_path
@@ -52,7 +53,8 @@ SECTION_MODELS = {"vehicle": VEHICLE_MODELS, "pavement": PAVEMENT_MODELS,
                   "bridge": BRIDGE_MODELS}
 
 # the sections an axis can set, in the order a point's messages name them
-SECTIONS = ("vehicle", "traffic", "pavement", "bridge", "roughness", "solver", "output")
+SECTIONS = ("vehicle", "traffic", "stream", "pavement", "bridge", "roughness", "solver",
+            "output")
 
 
 def _summary_value(v):
@@ -112,9 +114,9 @@ class Study:
         road = [a for a in grid.axes[len(grid.axes) - grid.sample:] if a.name == ROAD]
         # a sampling design's road number per point (study/sample.py), None without
         self.road = np.array([v[0] for v in road[0].values], dtype=np.int64) if road else None
-        # resolved point by point through the scalar path (resolve_each): [[traffic]], and
-        # a vehicle whose speed changes (the columns' kinematics are constant-speed ones)
-        self.pointwise = case.traffic is not None or case.vehicle.acceleration != 0.0 or any(
+        # resolved point by point through the scalar path (resolve_each): [[traffic]],
+        # [stream], and a vehicle whose speed changes (the columns' kinematics are constant-speed ones)
+        self.pointwise = several_vehicles(case) or case.vehicle.acceleration != 0.0 or any(
             p.endswith(".acceleration") for a in grid.axes for p in a.paths)
         self._memo: dict = {}  # name -> {key: value} of resolve's per-distinct results
 
@@ -561,7 +563,7 @@ def resolve(study: Study, g: np.ndarray) -> Points:
     g = np.asarray(g, dtype=np.int64)
     study.trim()
     idx = study.indices(g)
-    var = {s: study.variants(s, idx) for s in SECTIONS if s != "traffic"}
+    var = {s: study.variants(s, idx) for s in SECTIONS if s not in ("traffic", "stream")}
     vv, pv, bv, rv, sv = (var[s] for s in ("vehicle", "pavement", "bridge", "roughness",
                                             "solver"))
     sec = study.section
@@ -735,9 +737,9 @@ def _coefficients(study, pv: int) -> tuple:
 
 
 def resolve_each(study: Study, g: np.ndarray) -> Points:
-    """The records of a [[traffic]] case's grid points, or of a vehicle that changes speed
-    (Study.pointwise), point by point through the scalar path (each vehicle of a row has its
-    own speed and place; such grids are small).
+    """The records of a [[traffic]] or [stream] case's grid points, or of a vehicle that
+    changes speed (Study.pointwise), point by point through the scalar path (each vehicle of
+    a row has its own speed and place; such grids are small).
     Raises the first point's error, as the columns would; keeps each point's warnings."""
     from .checks import scalar_point
 
@@ -774,14 +776,16 @@ def resolve_each(study: Study, g: np.ndarray) -> Points:
                   masks, warns)
 
 
-def _scalar_scenario(study: Study, pc: Case, record_history: bool | None = None) -> Scenario:
-    """build_scenario of a resolved case (the [[traffic]] path), without its road."""
+def _scalar_scenario(study: Study, pc: Case, record_history: bool | None = None,
+                     realization: int = 0) -> Scenario:
+    """build_scenario of a resolved case (the [[traffic]] and [stream] path), without its
+    road; a stream's vehicles are realisation ``realization``'s."""
     from .build import build_scenario
 
     if record_history is not None and record_history != pc.output.histories:
         pc = pc.model_copy(update={"output": pc.output.model_copy(
             update={"histories": record_history})})
-    return build_scenario(pc, 0, study.base_dir, study.cache, with_profile=False)
+    return build_scenario(pc, realization, study.base_dir, study.cache, with_profile=False)
 
 
 def point_case(study: Study, rec: Points, i: int) -> Case:
@@ -795,11 +799,13 @@ def point_case(study: Study, rec: Points, i: int) -> Case:
 
 
 def scenario(study: Study, rec: Points, i: int, record_history: bool | None = None,
-             cache: dict | None = None) -> Scenario:
+             cache: dict | None = None, realization: int = 0) -> Scenario:
     """The Scenario (without its road) of record i: the bridge, the vehicle object and the
-    resolved speed, step and run-up. ``cache`` keeps the output points per bridge."""
+    resolved speed, step and run-up (a stream's: realisation ``realization``'s vehicles).
+    ``cache`` keeps the output points per bridge."""
     if study.pointwise:
-        return _scalar_scenario(study, point_case(study, rec, i), record_history)
+        return _scalar_scenario(study, point_case(study, rec, i), record_history,
+                                realization)
     bv, sv, ov = (int(rec.var[s][i]) for s in ("bridge", "solver", "output"))
     s, o = study.section("solver", sv), study.section("output", ov)
     bridge = study.bridge(bv, int(rec.modes[i]))
