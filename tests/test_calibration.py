@@ -54,20 +54,28 @@ def test_calibration_times_each_cost_class_on_a_cut_group(tmp_path):
     assert cal["estimated_solve_s"] > 0 and cal["steps_per_second"] > 0
 
 
-def test_validate_estimate_knows_the_kernel_and_the_mode_count(tmp_path):
+@pytest.mark.parametrize("speeds, kernel", [(1, "general"), (8, "lane")])
+def test_validate_estimate_knows_the_kernel_and_the_mode_count(tmp_path, speeds, kernel):
     """The model's terms (run/plan.STEP_NS): a lane step costs 5 N (contacts + points) +
     17.1 (DOFs + contacts)^2 ns, so 200 modes against 8 for a quarter car (3 DOFs, 1
     contact, 1 point): (5*400 + 17.1*16) / (5*16 + 17.1*16) = 2273.6 / 353.6 = 6.43 times the
-    steps' cost."""
+    steps' cost; a general step 17.9 N (contacts + points) + 28.2 (DOFs + contacts)^2:
+    (17.9*400 + 28.2*16) / (17.9*16 + 28.2*16) = 7611.2 / 737.6 = 10.32. Eight scenarios
+    (speeds) fill a lane group enough for the lanes; one alone runs in the general kernel
+    (core/scenario.LANE_MIN_FILL)."""
     from vpbi_cli.run.plan import KERNEL_LOAD_S, SCENARIO_OVERHEAD_S, estimated_solve_s
 
     def estimate(modes):
-        text = MINIMAL_CASE.replace("modes = 4", f"modes = {modes}")
+        text = MINIMAL_CASE.replace("modes = 4", f"modes = {modes}") + (
+            f"[sweep]\nspeed_kmh = {{start = 40, stop = 110, num = {speeds}}}\n"
+            if speeds > 1 else "")
         return estimated_solve_s(make_plan(load_case(write(tmp_path, text)), force=True))
 
-    fixed = KERNEL_LOAD_S + SCENARIO_OVERHEAD_S
+    fixed = KERNEL_LOAD_S + SCENARIO_OVERHEAD_S * speeds
     ratio = (estimate(200) - fixed) / (estimate(8) - fixed)
-    assert ratio == pytest.approx((2000 + 273.6) / (80 + 273.6), rel=1e-9)
+    expected = {"lane": (2000 + 273.6) / (80 + 273.6),
+                "general": (7160 + 451.2) / (286.4 + 451.2)}[kernel]
+    assert ratio == pytest.approx(expected, rel=1e-9)
 
 
 def test_a_long_run_says_so_before_it_starts(tmp_path, monkeypatch):

@@ -327,10 +327,17 @@ def test_a_kernel_first_needed_later_says_it_is_compiling(tmp_path, monkeypatch)
 
     monkeypatch.setattr(cli, "kernels_compiled", lambda: True)
     monkeypatch.setattr(solver, "_uncompiled", lambda kernel, last=None: True)
-    r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "o")
+    # (eight scenarios fill a lane group enough for the lane kernel: solver.LANE_MIN_FILL;
+    # one alone runs in the general kernel)
+    eight = MINIMAL + "[sweep]\nspeed_kmh = {start = 40, stop = 110, num = 8}\n"
+    r = invoke("run", write(tmp_path, eight), "--out", tmp_path / "o")
     assert r.exit_code == 0
     assert "compiling the solver's lane kernel (about 15 s), first use only" in r.stderr
+    assert "general kernel" not in r.stderr
     assert solver.compile_notice is None
+    r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "p")
+    assert r.exit_code == 0 and "compiling the solver's general kernel" in r.stderr
+    assert "lane kernel" not in r.stderr
     r = invoke("run", write(tmp_path, MINIMAL), "--out", tmp_path / "q", "-q")
     assert r.exit_code == 0 and "compiling" not in r.stderr
     # a kernel this process has loaded is not announced again

@@ -179,9 +179,10 @@ def test_solver_uses_the_lanes(monkeypatch):
     real = lanes.lane_kernel
     monkeypatch.setattr(solver_mod.lanes, "lane_kernel",
                         lambda *a, **k: (calls.append(a[1].shape[0]), real(*a, **k))[1])
-    # LANES + 3 scenarios of one layout: two groups
+    # LANES + LANE_MIN_FILL scenarios of one layout: two groups (the second just full
+    # enough to stay in the lanes)
     batch = [replace(family_batch()[0], speed=v)
-             for v in np.linspace(10.0, 30.0, lanes.LANES + 3)]
+             for v in np.linspace(10.0, 30.0, lanes.LANES + solver_mod.LANE_MIN_FILL)]
     solve(batch)
     assert calls == [2]
     calls.clear()
@@ -189,7 +190,7 @@ def test_solver_uses_the_lanes(monkeypatch):
     assert calls == [2]  # with histories too
     calls.clear()
     solve([replace(sc, unilateral=True, profile=iso8608_profile("H", 1, -10.0, 60.0),
-                   speed=33.0, dt=5e-4) for sc in batch[:2]])
+                   speed=33.0, dt=5e-4) for sc in batch[:solver_mod.LANE_MIN_FILL]])
     assert calls == [1]  # lanes tried; their tyres leave the road: the general kernel
 
 
@@ -323,3 +324,37 @@ def test_lane_groups_equal_a_plain_loop_over_the_scenarios():
             clen=rng.choice([0.0, 0.2], (S, NC)) if mixed else np.full((S, NC), 0.2))
         which = rng.random(S) < 0.9
         assert np.array_equal(lanes.lane_groups(B, which), _plain_lane_groups(B, which)), trial
+
+
+def test_a_sparse_lane_group_runs_in_the_general_kernel(monkeypatch):
+    """A lane group computes all its lanes: fewer than solver.LANE_MIN_FILL scenarios of a
+    layout leave the lane family for the general kernel (the same bits); a fuller group
+    stays. Counted by the scenarios each kernel is handed."""
+    from vpbi_cli.core import newmark, solver as solver_mod
+
+    handed = {"lane": 0, "general": 0}
+    real_lane, real_gen = lanes.lane_kernel, newmark.newmark_kernel
+
+    def lane(B, groups, *a, **k):
+        handed["lane"] += int((groups >= 0).sum())
+        return real_lane(B, groups, *a, **k)
+
+    def general(B, todo, *a, **k):
+        handed["general"] += len(todo)
+        return real_gen(B, todo, *a, **k)
+
+    monkeypatch.setattr(solver_mod.lanes, "lane_kernel", lane)
+    monkeypatch.setattr(solver_mod.nm, "newmark_kernel", general)
+    br = SimplySupportedBeam(20.0, EI, MBAR, n_modes=4)
+    few = [Scenario(br, qcar(), v, dt=2e-3) for v in (10.0, 15.0, 20.0)]
+    alone = [solve([sc])[0] for sc in few]
+    assert handed == {"lane": 0, "general": 3}
+    n = solver_mod.LANE_MIN_FILL
+    many = [Scenario(br, qcar(), 10.0 + v, dt=2e-3) for v in range(n)]
+    handed.update(lane=0, general=0)
+    together = solve(few + many)
+    assert handed == {"lane": n + 3, "general": 0}
+    for a, b in zip(alone, together):
+        assert a.peaks == b.peaks or all(
+            a.peaks[k] == b.peaks[k] or (np.isnan(a.peaks[k]) and np.isnan(b.peaks[k]))
+            for k in a.peaks)

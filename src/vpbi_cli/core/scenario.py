@@ -230,6 +230,15 @@ class Scenario:
         return np.asarray(pts, dtype=float), labels
 
 
+# A lane group (core/lanes.py) computes all its lanes, filled or not: a group of fewer
+# scenarios than this runs them in the general kernel instead (core/solver.py; the same
+# bits: the two kernels do the same arithmetic). One five-axle truck alone took 0.35 s in a
+# group against 0.04 s in the general kernel, one scenario of five trucks 24.6 against
+# 1.7 s; 8 quarter cars 14 against 11 ms, 256 of them (full groups) 43 against 101 ms
+# (2026-12-25). Here, not in the kernels' modules: validate's estimate reads it.
+LANE_MIN_FILL = 8
+
+
 def acceleration_cutoff(omega: np.ndarray) -> float:
     """Highest frequency [Hz] in the deck accelerations: max(30 Hz, 1.5 f₁, f₃) (EN 1990
     A2.4.4.2.1, the frequency range for deck accelerations of railway bridges; under moving

@@ -15,7 +15,8 @@ from . import lanes
 from . import newmark as nm
 from .pack import Outputs, pack, vehicle_inverse
 # (Scenario and acceleration_cutoff are also imported from here, pack.py among others)
-from .scenario import Scenario, acceleration_cutoff, channel_layout, layout_key  # noqa: F401
+from .scenario import (LANE_MIN_FILL, Scenario, acceleration_cutoff,  # noqa: F401
+                       channel_layout, layout_key)
 from .vehicles import SPRING, Vehicle, vehicle_key
 
 # called with a kernel's description before this process compiles it (numba's cache lacks
@@ -313,6 +314,17 @@ def failure_message(status: int, sc: Scenario) -> str:
             f"0.5, newmark_beta = 0.25")
 
 
+def _filled_groups(groups: np.ndarray, family: np.ndarray) -> np.ndarray:
+    """The lane groups with at least LANE_MIN_FILL scenarios (core/scenario.py: why); the
+    scenarios of the others leave the lane family (``family`` updated in place) for the
+    general kernel."""
+    sparse = (groups >= 0).sum(axis=1) < LANE_MIN_FILL
+    if sparse.any():
+        left = groups[sparse]
+        family[left[left >= 0]] = False
+    return groups[~sparse]
+
+
 def solve(scenarios, metrics=None, on_progress=None):
     """Solve a batch of scenarios; returns one ScenarioResult per scenario (same order), its
     ``peaks`` filled by the metrics pipeline (core/metrics: the registered metrics, or the
@@ -367,7 +379,8 @@ def solve(scenarios, metrics=None, on_progress=None):
     inverse, invertible = vehicle_inverse(batch, np.ones(S, dtype=np.bool_))
     if family.any():
         family &= invertible
-        groups = lanes.lane_groups(batch, family)
+        groups = _filled_groups(lanes.lane_groups(batch, family), family)
+    if family.any():
         _announce(lanes.integrate_group, "lane kernel (about 15 s)",
                   lanes.compiled_for(batch, groups))
         lanes.lane_kernel(batch, groups, inverse, out.stats, out.hist, out.status,

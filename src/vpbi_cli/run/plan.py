@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.scenario import road_table_bytes
+from ..core.scenario import LANE_MIN_FILL, road_table_bytes
 from ..core.scenario import Scenario
 from ..core.vehicles import RIGID
 from ..fmt import count
@@ -40,19 +40,28 @@ KERNEL_LOAD_S = 0.4  # a kernel loaded from numba's cache in a fresh process
 STEPS_PER_SECOND = 2.0e6  # the order of magnitude the work limits are phrased in
 
 
-def step_ns(sc: Scenario) -> tuple[str, float]:
-    """(kernel, CPU ns per step) of a scenario by STEP_NS: the lane kernel takes spring
-    contacts on the closed-form simple span (core/lanes.eligible), the general one the
-    rest."""
+def step_ns(sc: Scenario) -> tuple[str, float, float]:
+    """(kernel, CPU ns per step, CPU ns per step in the general kernel) of a scenario by
+    STEP_NS: the lane kernel takes spring contacts on the closed-form simple span at
+    constant speed (core/lanes.eligible), the general one the rest (and the lane family's
+    scenarios where too few fill a group: core/solver.LANE_MIN_FILL)."""
     from ..core.simple_beam import SimplySupportedBeam
     from ..core.vehicles import SPRING
 
     lane = (isinstance(sc.bridge, SimplySupportedBeam) and sc.vehicle.n_contacts > 0
-            and all(c.kind == SPRING for c in sc.vehicle.contacts))
-    kernel = "lane" if lane else "general"
-    c0, c1, c2 = STEP_NS[kernel]
+            and all(c.kind == SPRING for c in sc.vehicle.contacts) and not sc.accelerating)
     N, nc, no = sc.bridge.omega.size, sc.vehicle.n_contacts, len(sc.points()[0])
-    return kernel, c0 + c1 * N * (nc + no) + c2 * (sc.vehicle.n_dof + nc) ** 2
+    # the general kernel sums each vehicle's block alone (core/pack.dof_blocks): K equal
+    # vehicles cost (DOFs + contacts)^2 / K; the lane kernel's elimination is dense
+    K = max(1, len(sc.vehicle.groups))
+
+    def ns(kernel: str) -> float:
+        c0, c1, c2 = STEP_NS[kernel]
+        dense = (sc.vehicle.n_dof + nc) ** 2
+        return c0 + c1 * N * (nc + no) + c2 * (dense / K if kernel == "general" else dense)
+
+    general = ns("general")
+    return ("lane", ns("lane"), general) if lane else ("general", general, general)
 
 
 def estimated_solve_s(plan) -> float:
@@ -65,7 +74,9 @@ def estimated_solve_s(plan) -> float:
     threads = os.cpu_count() or 1
     total = 0.0
     for kernel, (steps, scen) in plan.work.items():
-        if kernel == "lane":
+        if kernel == "lane" and scen < LANE_MIN_FILL:  # run by the general kernel
+            total += plan.lane_as_general * 1e-9 / min(threads, max(1, scen))
+        elif kernel == "lane":
             groups = max(1, -(-scen // LANES))
             cpu = steps * LANES / scen if 0 < scen < LANES else steps  # the padded lanes
             total += cpu * 1e-9 / min(threads, groups)
@@ -84,6 +95,7 @@ class Plan:
     warnings: list = field(default_factory=list)
     total_steps: int = 0
     work: dict = field(default_factory=dict)  # kernel -> (CPU ns of its steps, scenarios)
+    lane_as_general: float = 0.0  # CPU ns of the lane family's steps in the general kernel
     max_steps: int = 0  # of one scenario
     history_rows: int = 0  # of histories.parquet, all scenarios
     max_history_rows: int = 0  # of one scenario
@@ -324,6 +336,8 @@ def _account(plan: Plan, study: Study, rec: Points) -> None:
             steps, scen = plan.work.get(kernel, (0.0, 0))
             plan.work[kernel] = (steps + float((n * n_real * shapes.step_ns)[at].sum()),
                                  scen + int(n_real[at].sum()))
+            if kernel == "lane":
+                plan.lane_as_general += float((n * n_real * shapes.general_ns)[at].sum())
     plan.max_steps = max(plan.max_steps, int(n.max(initial=0)))
     plan.max_table_bytes = max(plan.max_table_bytes,
                                int((8 * (n + 1) * shapes.table_per_step).max(initial=0)))
@@ -442,6 +456,7 @@ class ShapeFacts:
     contacts: np.ndarray
     kernel: np.ndarray  # "lane" or "general" (step_ns)
     step_ns: np.ndarray  # CPU ns per step (step_ns)
+    general_ns: np.ndarray  # ... in the general kernel
 
 
 def shape_facts(study: Study, rec: Points) -> ShapeFacts:
@@ -472,4 +487,5 @@ def shape_facts(study: Study, rec: Points) -> ShapeFacts:
                       np.asarray(cols[3], dtype=np.int64)[inv],
                       np.asarray(cols[4], dtype=bool)[inv], np.asarray(cols[5], dtype=bool)[inv],
                       np.asarray(cols[6], dtype=np.int64)[inv], np.asarray(cols[7])[inv],
-                      np.asarray(cols[8], dtype=float)[inv])
+                      np.asarray(cols[8], dtype=float)[inv],
+                      np.asarray(cols[9], dtype=float)[inv])

@@ -465,7 +465,7 @@ class FatigueCfg(_Model):
 # ----------------------------------------------------------------- random traffic streams
 
 MIX_KEYS = ("share", "gross_weight", "speed_kmh")
-STREAM_VEHICLES_LIMIT = 10  # vehicles of one scenario (study/stream.py: why this many)
+STREAM_VEHICLES_LIMIT = 20  # vehicles of one scenario (study/stream.py: why this many)
 
 
 def stream_limit_text(what: str) -> str:
