@@ -30,21 +30,10 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(__file__))
 import _common  # noqa: E402,F401  (BLAS threads pinned)
 
-BASE = """[study]
-name = "{name}"
-[vehicle]
-{speed}
-[bridge]
-span = 25.0
-modes = 8
-[roughness]
-class = "B"
-seed = 1
-[solver]
-dt = 0.001
-[output]
-histories = false
-"""
+from bench_plan import BASE as PLAN_BASE  # noqa: E402  (the same quarter-car study)
+
+# bench_plan's study, its [vehicle] speed left to the design where the design samples it
+BASE = PLAN_BASE.split("[sweep]")[0].replace("speed_kmh = 72.0", "{speed}")
 
 # key -> (case key, low, high) of each design's inputs
 DESIGNS = {
