@@ -265,7 +265,8 @@ def pack(scenarios, record, decim, hcol) -> Batch:
     for s, sc in enumerate(scenarios):
         if sc.profile is not None:
             rlen[s, :nc[s]] = [sc.profile.road_length(c.length, abs(v) * sc.dt)
-                               for c, v in zip(sc.vehicle.contacts, sc.top_speeds.tolist())]
+                               for c, v in zip(sc.vehicle.contacts, (
+                                   sc.top_speeds if sc.accelerating else sc.speeds).tolist())]
     RB0, DRB0 = _start_roads(pxs, pr, pslope, pcum, prof_start, prof_end, cx0, rlen, cvel, nc)
     u0[:], v0[:], a0[:], act0[:] = _start_states(scenarios, RB0, DRB0, NV, NC)
 
@@ -299,8 +300,12 @@ def pack(scenarios, record, decim, hcol) -> Batch:
                 S_vv = S_vv.copy()
                 S_vv[con.dof, con.dof] += alpha
         Svv[s, :v_, :v_] = S_vv
-        vblk[s, :v_] = dof_blocks(veh.mass, veh.damping, veh.stiffness)
-        cblk[s, :c_] = contact_blocks(veh, vblk[s, :v_])
+        if veh.groups:  # traffic: one block per vehicle
+            vblk[s, :v_] = dof_blocks(veh.mass, veh.damping, veh.stiffness)
+            cblk[s, :c_] = contact_blocks(veh, vblk[s, :v_])
+        else:  # one vehicle: its whole range (right whatever its structure)
+            vblk[s, :v_] = (0, v_)
+            cblk[s, :c_] = (0, c_)
         for r, row in enumerate(veh.outputs.values()):
             # re-pack the row from (3 nv + 3 nc) into the padded (3 NV + 3 NC) layout
             for blk in range(3):
