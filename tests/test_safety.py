@@ -611,10 +611,11 @@ def test_ctrl_c_says_how_to_resume(tmp_path, monkeypatch):
     out = tmp_path / "o"
     r = invoke("run", p, "--out", out, "--batch-size", "3")
     assert r.exit_code == 130
-    # batch 0, and batch 1 if it finished in flight (run/executor: two at once): the
-    # message counts the batches on disk
+    # none (the callback hears the first batch part way: a batch of 3 runs in the general
+    # kernel, which reports as its parts finish), batch 0, or batch 1 too if it finished
+    # in flight (run/executor: two at once): the message counts the batches on disk
     kept = len(list((out / "parts" / "summary").glob("part-*.parquet")))
-    assert kept in (1, 2)
+    assert kept in (0, 1, 2)
     assert f"{kept} of 4 batches are saved" in r.stderr and "--resume" in r.stderr
     monkeypatch.undo()
     assert invoke("run", p, "--out", out, "--resume", "-q").exit_code == 0
